@@ -1,0 +1,220 @@
+"""Kinematics of the Kinova Jaco v2 (j2n6s300) from the thesis DH table.
+
+Every function here is written once and works on numpy arrays and on CasADi
+symbols (``SX``/``MX``/``DM``): the backend is picked from the argument's type, so
+the NMPC builds its symbolic model from exactly the code the tests check against
+MuJoCo.
+
+Conventions: angles in rad, lengths in m, quaternions ``(w, x, y, z)``, the base
+frame is the DH base frame (= MuJoCo world), the Jacobian has rows ``[v; w]``.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+
+# Thesis DH parameters (Kinova user guide, appendix A of the thesis).
+D1, D2, D3, D4, D5, D6 = 0.2755, 0.4100, 0.2073, 0.0743, 0.0743, 0.1687
+E2 = 0.0098
+AA = math.pi / 6.0
+_K = math.sin(AA) / math.sin(2.0 * AA)
+DH_ALPHA = (math.pi / 2, math.pi, math.pi / 2, 2 * AA, 2 * AA, math.pi)
+DH_A = (0.0, D2, 0.0, 0.0, 0.0, 0.0)
+DH_D = (D1, 0.0, -E2, -(D3 + _K * D4), -_K * (D4 + D5), -(_K * D5 + D6))
+# q_i = sign_i * theta_i + offset_i  (the arm's joint angles to DH angles).
+DH_SIGN = (-1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+DH_OFFSET = (0.0, -math.pi / 2, math.pi / 2, 0.0, -math.pi, math.pi / 2)
+
+#: Default threshold angle of the intuitive frame (eq. 4.2), rad.
+EE2_MIN_ANGLE_RAD = math.radians(5.0)
+
+
+def _is_symbolic(*args) -> bool:
+    return any(isinstance(a, (ca.SX, ca.MX, ca.DM)) for a in args)
+
+
+_NP = SimpleNamespace(
+    sin=np.sin,
+    cos=np.cos,
+    sqrt=np.sqrt,
+    matmul=lambda a, b: a @ b,
+    cross=lambda a, b: np.cross(a, b),
+    dot=lambda a, b: float(np.dot(a, b)),
+    hcat=lambda cols: np.stack(cols, axis=1),
+    vcat=lambda parts: np.concatenate([np.reshape(p, -1) for p in parts]),
+    mat=lambda rows: np.array(rows, dtype=float),
+    where=lambda c, a, b: np.where(c, a, b),
+    vec=lambda v: np.asarray(v, dtype=float).reshape(-1),
+)
+_CA = SimpleNamespace(
+    sin=ca.sin,
+    cos=ca.cos,
+    sqrt=ca.sqrt,
+    matmul=ca.mtimes,
+    cross=lambda a, b: ca.cross(a, b),
+    dot=lambda a, b: ca.dot(a, b),
+    hcat=lambda cols: ca.horzcat(*cols),
+    vcat=lambda parts: ca.vertcat(*parts),
+    mat=lambda rows: ca.vertcat(*[ca.horzcat(*r) for r in rows]),
+    where=lambda c, a, b: ca.if_else(c, a, b),
+    vec=lambda v: v if isinstance(v, (ca.SX, ca.MX, ca.DM)) else ca.DM(v),
+)
+
+
+def _backend(*args):
+    return _CA if _is_symbolic(*args) else _NP
+
+
+def _dh_transform(bk, q, d, a, alpha):
+    """T = Rz(q) Tz(d) Tx(a) Rx(alpha) as a 4x4 matrix."""
+    cq, sq = bk.cos(q), bk.sin(q)
+    cal, sal = math.cos(alpha), math.sin(alpha)
+    return bk.mat(
+        [
+            [cq, -sq * cal, sq * sal, a * cq],
+            [sq, cq * cal, -cq * sal, a * sq],
+            [0.0, sal, cal, d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def _theta_entry(theta, i):
+    return theta[i]
+
+
+def frame_chain(theta):
+    """Base-frame homogeneous transforms of DH frames 0..6 (frame 6 = tool).
+
+    Args:
+        theta: joint angles (6,), numpy or CasADi.
+
+    Returns:
+        List of seven 4x4 transforms ``T_0^i``; ``T_0^0`` is the identity.
+    """
+    bk = _backend(theta)
+    if bk is _NP:
+        theta = np.asarray(theta, dtype=float).reshape(-1)
+        if theta.shape != (6,):
+            raise ValueError(f"theta must have shape (6,), got {theta.shape}")
+    frames = [np.eye(4) if bk is _NP else ca.DM.eye(4)]
+    for i in range(6):
+        q = DH_SIGN[i] * _theta_entry(theta, i) + DH_OFFSET[i]
+        frames.append(bk.matmul(frames[-1], _dh_transform(bk, q, DH_D[i], DH_A[i], DH_ALPHA[i])))
+    return frames
+
+
+def forward_kinematics(theta):
+    """Tool (end-effector) pose from joint angles.
+
+    Returns:
+        ``(position (3,), rotation matrix (3, 3))`` in the base frame.
+    """
+    t = frame_chain(theta)[-1]
+    return t[0:3, 3], t[0:3, 0:3]
+
+
+def joint_positions(theta):
+    """Base-frame origins of DH frames 1..6 as a list of (3,) vectors.
+
+    Frame ``i`` sits on the axis of joint ``i + 1``; the occlusion constraint uses
+    the origins of frames 3 and 5 (the elbow and the wrist).
+    """
+    return [t[0:3, 3] for t in frame_chain(theta)[1:]]
+
+
+def jacobian(theta):
+    """Geometric Jacobian (6, 6) with rows ``[v; w]`` in the base frame.
+
+    Column ``i`` is ``s_i [z_{i-1} x (p - o_{i-1}); z_{i-1}]`` where ``s_i`` is
+    dq_i/dtheta_i (-1 for joint 1, whose DH angle is ``-theta_1``).
+    """
+    frames = frame_chain(theta)
+    bk = _backend(theta)
+    p = frames[-1][0:3, 3]
+    cols = []
+    for i in range(6):
+        z = frames[i][0:3, 2]
+        o = frames[i][0:3, 3]
+        s = DH_SIGN[i]
+        cols.append(bk.vcat([s * bk.cross(z, p - o), s * z]))
+    return bk.hcat(cols)
+
+
+def quat_error(q_ref, q):
+    """Thesis quaternion error (eq. 3.4) of ``q`` against the reference ``q_ref``.
+
+    ``dq = w1 v2 - w2 v1 - v1 x v2`` with ``q_ref = (w1, v1)`` and ``q = (w2, v2)``;
+    ``dq = 0`` exactly when the two frames coincide (for unit quaternions of the
+    same hemisphere; ``q`` and ``-q`` give opposite signs, see ``quat_angle``).
+    """
+    bk = _backend(q_ref, q)
+    q_ref, q = bk.vec(q_ref), bk.vec(q)
+    w1, v1 = q_ref[0], q_ref[1:4]
+    w2, v2 = q[0], q[1:4]
+    return w1 * v2 - w2 * v1 - bk.cross(v1, v2)
+
+
+def quat_rate_matrix(omega):
+    """The 4x4 matrix ``Omega(w)`` of eq. 3.5, ``q_dot = 0.5 Omega(w) q``."""
+    bk = _backend(omega)
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    return bk.mat(
+        [
+            [0.0, -wx, -wy, -wz],
+            [wx, 0.0, -wz, wy],
+            [wy, wz, 0.0, -wx],
+            [wz, -wy, wx, 0.0],
+        ]
+    )
+
+
+def quat_rate(q, omega):
+    """Quaternion derivative for a base-frame angular velocity (eq. 3.5)."""
+    bk = _backend(q, omega)
+    return 0.5 * bk.matmul(quat_rate_matrix(omega), bk.vec(q))
+
+
+def quat_angle(q_ref, q) -> np.ndarray:
+    """Rotation angle (rad, in [0, pi]) between two unit quaternions; sign-invariant.
+
+    Works on (..., 4) arrays for vectorised reward computation.
+    """
+    q_ref = np.asarray(q_ref, dtype=float)
+    q = np.asarray(q, dtype=float)
+    d = np.abs(np.sum(q_ref * q, axis=-1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def intuitive_frame(rotation, min_angle_rad: float = EE2_MIN_ANGLE_RAD):
+    """The intuitive frame EE2 of Campeau-Lecours et al. (thesis eqs. 4.1-4.3).
+
+    ``z2`` is the hand's z axis; ``x2 = (z0 x z2) / |z0 x z2|`` is horizontal. Where
+    ``z2`` is within ``min_angle_rad`` of the vertical (up or down) the cross product
+    vanishes and ``x2`` falls back to ``x0`` projected off ``z2`` (eq. 4.2), so the
+    frame is defined at every pose.
+
+    Args:
+        rotation: EE rotation matrix (3, 3), base frame.
+        min_angle_rad: threshold angle alpha_min of eq. 4.2.
+
+    Returns:
+        Rotation matrix (3, 3) with columns ``[x2, y2, z2]``.
+    """
+    bk = _backend(rotation)
+    z2 = rotation[0:3, 2]
+    z0 = bk.vec([0.0, 0.0, 1.0])
+    x0 = bk.vec([1.0, 0.0, 0.0])
+    c = bk.cross(z0, z2)
+    n = bk.sqrt(bk.dot(c, c))
+    degenerate = n < math.sin(min_angle_rad)
+    x_fallback = x0 - bk.dot(x0, z2) * z2
+    x_fallback = x_fallback / bk.sqrt(bk.dot(x_fallback, x_fallback))
+    safe_n = bk.where(degenerate, 1.0, n)
+    x2 = bk.where(degenerate, x_fallback, c / safe_n)
+    y2 = bk.cross(z2, x2)
+    return bk.hcat([x2, y2, z2])
