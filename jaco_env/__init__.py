@@ -5,6 +5,13 @@ Importing the package registers its environments; ``ENV_IDS`` lists them.
 
 from __future__ import annotations
 
+import os
+import sys
+
+# Headless Linux: render offscreen through EGL unless the user chose a backend.
+if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 import numpy as np
 from gymnasium.envs.registration import register, registry
 
@@ -16,7 +23,7 @@ RETRACT_QPOS = np.array([-1.56695, 2.6189, 0.4688, -1.6088, 0.0904, 1.741])
 RETRACT_QPOS.setflags(write=False)
 
 _ENVS = {
-    "JacoReach-v0": ("jaco_env.envs.reach:JacoReachEnv", 200),
+    "JacoReach-v0": ("jaco_env.envs.reach:JacoReachEnv", 300),
 }
 
 #: Every environment id this package registers.

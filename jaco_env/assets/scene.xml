@@ -1,8 +1,8 @@
 <!--
   The jaco_env workspace: the arm mounted at the world origin on its bench, whose top is
   the ground plane z = 0 (the thesis's "ground": the plane removed from the point
-  cloud), a work table in front of the arm (-y, "forward" in the thesis), three kinds
-  of graspable objects, and a RealSense D435-like RGB-D camera beside the arm.
+  cloud), a work table in front of the arm (-y, "forward" in the thesis), five graspable
+  objects of the kinds the thesis used (bottle, cup, box, can, jar), and a RealSense D435-like RGB-D camera beside the arm.
 
   Objects are mocap bodies: the environments place them at reset; they collide with
   the arm (contype 2) but not with each other or the table, which keeps the physics
@@ -43,6 +43,8 @@
     <material name="bottle" rgba="0.2 0.55 0.85 0.9" specular="0.6" shininess="0.8"/>
     <material name="cup" rgba="0.85 0.3 0.25 1" specular="0.3"/>
     <material name="box" rgba="0.95 0.75 0.2 1" specular="0.2"/>
+    <material name="can" rgba="0.75 0.78 0.8 1" specular="0.8" shininess="0.9"/>
+    <material name="jar" rgba="0.35 0.7 0.35 0.85" specular="0.5"/>
   </asset>
 
   <worldbody>
@@ -71,6 +73,13 @@
     </body>
     <body name="box" mocap="true" pos="-0.2 -0.55 0.08">
       <geom name="box" class="object" type="box" size="0.028 0.028 0.08" material="box"/>
+    </body>
+    <!-- Two more objects so that up to five candidate goals can be placed. -->
+    <body name="can" mocap="true" pos="0.15 -0.7 0.06">
+      <geom name="can" class="object" type="cylinder" size="0.033 0.06" material="can"/>
+    </body>
+    <body name="jar" mocap="true" pos="-0.1 -0.7 0.075">
+      <geom name="jar" class="object" type="cylinder" size="0.045 0.075" material="jar"/>
     </body>
   </worldbody>
 </mujoco>

@@ -1,0 +1,132 @@
+"""``JacoReach-v0``: goal-conditioned reaching of an object's grasp pose."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from jaco_env.envs.base import JacoBaseEnv
+
+
+class JacoReachEnv(JacoBaseEnv):
+    """Reach the grasp pose of one of the objects on the table.
+
+    Goal-conditioned in the Gymnasium-Robotics style. Observation (Dict, float64):
+
+    - ``observation`` (28,): robot state, ``jaco_env.robot.STATE_LAYOUT`` order:
+      joint positions (6, rad), joint velocities (6, rad/s), finger positions (3, rad),
+      EE position (3, m), EE quaternion (4, w first), EE twist (6, [m/s; rad/s], base).
+    - ``achieved_goal`` (7,): EE pose, position + unit quaternion (w first).
+    - ``desired_goal`` (7,): grasp pose of the target object.
+
+    Action: Box(7) = six joint velocities (rad/s, bounds from the actuators' control
+    ranges) and one finger velocity (rad/s, positive closes). Out-of-range values are
+    clipped to those ranges; NaN, infinite or wrongly shaped actions raise ValueError
+    before the simulation is touched.
+
+    Reward (sum of named terms, each also in ``info`` as ``reward_<name>``):
+    dense: ``position`` = -position error (m) and ``orientation`` =
+    -``orientation_weight`` x orientation error (rad); sparse: ``success`` = -1 until
+    reached, 0 once reached. ``compute_reward`` evaluates the same on batches (HER).
+
+    Reset: Kinova home plus seeded Gaussian noise; ``n_objects`` objects placed at
+    seeded-random spots of the table; the goal is the IK-checked reachable grasp pose of
+    one of them, chosen at random.
+
+    Args:
+        reward_type: ``"dense"`` or ``"sparse"``.
+        orientation_weight: metres of position error worth one radian (dense reward).
+        n_objects: objects on the table (1-5); the target is one of them.
+        terminate_on_success: end the episode when the goal is reached.
+        **kwargs: forwarded to :class:`JacoBaseEnv` (control_dt, render_mode, ...).
+    """
+
+    def __init__(
+        self,
+        reward_type: str = "dense",
+        orientation_weight: float = 0.1,
+        n_objects: int = 3,
+        terminate_on_success: bool = False,
+        **kwargs: Any,
+    ):
+        super().__init__(**kwargs)
+        if reward_type not in ("dense", "sparse"):
+            raise ValueError(f"reward_type must be 'dense' or 'sparse', got {reward_type!r}")
+        self.reward_type = reward_type
+        self.orientation_weight = float(orientation_weight)
+        self.n_objects = int(n_objects)
+        self.terminate_on_success = bool(terminate_on_success)
+        pose_space = self.pose_space()
+        low, high = self.robot.state_bounds()
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(low, high, dtype=np.float64),
+                "achieved_goal": pose_space,
+                "desired_goal": pose_space,
+            }
+        )
+        self.goal = np.zeros(7)
+        self.target_object = ""
+        self.objects: list[str] = []
+
+    # -- Gymnasium API -------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._reset_robot()
+        self.objects, poses = self.sample_scene(self.n_objects)
+        self.target_object = self.objects[0]
+        self.goal = poses[0]
+        obs = self._get_obs()
+        return obs, self._get_info(obs)
+
+    def step(self, action):
+        a = self._check_action(action)
+        self._apply_action(a)
+        obs = self._get_obs()
+        info = self._get_info(obs)
+        reward = float(sum(v for k, v in info.items() if k.startswith("reward_")))
+        terminated = bool(self.terminate_on_success and info["is_success"])
+        return obs, reward, terminated, False, info
+
+    # -- task ----------------------------------------------------------------------
+    def reward_terms(self, achieved_goal, desired_goal) -> dict[str, Any]:
+        """Named reward terms; vectorised over leading dimensions."""
+        if self.reward_type == "sparse":
+            reached = self.is_reached(achieved_goal, desired_goal)
+            return {"success": np.where(reached, 0.0, -1.0)}
+        pos, ori = self.goal_errors(achieved_goal, desired_goal)
+        return {"position": -pos, "orientation": -self.orientation_weight * ori}
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
+        """Reward of (batches of) achieved and desired goals, as in ``step``."""
+        terms = self.reward_terms(achieved_goal, desired_goal)
+        total = sum(terms.values())
+        return float(total) if np.ndim(total) == 0 else total
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        state = self.robot.state_vector()
+        return {
+            "observation": state,
+            "achieved_goal": state[15:22].copy(),
+            "desired_goal": self.goal.copy(),
+        }
+
+    def _get_info(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
+        achieved, desired = obs["achieved_goal"], obs["desired_goal"]
+        pos, ori = self.goal_errors(achieved, desired)
+        info: dict[str, Any] = {
+            "is_success": bool(
+                pos < self.success_position_m and ori < self.success_orientation_rad
+            ),
+            "position_error_m": float(pos),
+            "orientation_error_rad": float(ori),
+            "ee_speed_mps": float(np.linalg.norm(obs["observation"][22:25])),
+            "target_object": self.target_object,
+            "time_s": self._time_s,
+        }
+        info.update(self.violations(obs["observation"][22:28]))
+        for name, value in self.reward_terms(achieved, desired).items():
+            info[f"reward_{name}"] = float(value)
+        return info

@@ -1,0 +1,207 @@
+"""The one place that reads and writes MuJoCo data for the Jaco arm.
+
+Dimensions and limits are read from the compiled model (``jaco_env/assets``), never
+typed here; joints, actuators and sites are found by name.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+ASSETS_DIR = Path(__file__).resolve().parent / "assets"
+SCENE_XML = ASSETS_DIR / "scene.xml"
+
+ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+FINGER_JOINTS = ("finger1", "finger2", "finger3")
+EE_SITE = "ee"
+SCENE_CAMERA = "scene_camera"
+
+#: Layout of the robot-state vector returned by ``JacoRobot.state_vector``:
+#: name -> slice. Environments put it first in their ``observation`` entry.
+STATE_LAYOUT = {
+    "qpos": slice(0, 6),
+    "qvel": slice(6, 12),
+    "finger_qpos": slice(12, 15),
+    "ee_pos": slice(15, 18),
+    "ee_quat": slice(18, 22),
+    "ee_twist": slice(22, 28),
+}
+STATE_DIM = 28
+
+#: Finite observation bounds (generous physical envelopes, not limits): rad for a
+#: continuous joint after many turns, rad/s, m, m/s and rad/s.
+_BOUND_JOINT_RAD = 8 * np.pi
+_BOUND_JOINT_VEL = 50.0
+_BOUND_POS_M = 3.0
+_BOUND_LIN_VEL = 20.0
+_BOUND_ANG_VEL = 100.0
+
+
+def load_model(xml_path: str | Path = SCENE_XML) -> mujoco.MjModel:
+    """Compile the scene (default) or another MJCF file that includes the arm."""
+    return mujoco.MjModel.from_xml_path(str(xml_path))
+
+
+class JacoRobot:
+    """Typed access to the arm inside an ``MjModel``/``MjData`` pair.
+
+    Args:
+        model: compiled model containing the arm (joint, actuator and site names as
+            in ``jaco_j2n6s300.xml``).
+        data: its data.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        self.model = model
+        self.data = data
+        arm_j = [model.joint(n) for n in ARM_JOINTS]
+        fin_j = [model.joint(n) for n in FINGER_JOINTS]
+        self.qpos_adr = np.array([j.qposadr[0] for j in arm_j])
+        self.dof_adr = np.array([j.dofadr[0] for j in arm_j])
+        self.finger_qpos_adr = np.array([j.qposadr[0] for j in fin_j])
+        self.finger_dof_adr = np.array([j.dofadr[0] for j in fin_j])
+        self.arm_actuators = np.array([model.actuator(n).id for n in ARM_JOINTS])
+        self.finger_actuators = np.array([model.actuator(n).id for n in FINGER_JOINTS])
+        self.ee_site = model.site(EE_SITE).id
+        self.camera = model.camera(SCENE_CAMERA).id
+        self.n_joints = len(ARM_JOINTS)
+
+        ctrl = model.actuator_ctrlrange
+        #: Joint velocity command bounds (rad/s), from the actuators.
+        self.joint_vel_low = ctrl[self.arm_actuators, 0].copy()
+        self.joint_vel_high = ctrl[self.arm_actuators, 1].copy()
+        #: Finger velocity command bounds (rad/s), one command for all three fingers.
+        self.finger_vel_low = float(ctrl[self.finger_actuators, 0].max())
+        self.finger_vel_high = float(ctrl[self.finger_actuators, 1].min())
+        #: Actuator torque limits (N m).
+        self.joint_torque_limit = model.actuator_forcerange[self.arm_actuators, 1].copy()
+        limited = np.array([model.jnt_limited[j.id] for j in arm_j], dtype=bool)
+        rng = np.array([model.jnt_range[j.id] for j in arm_j])
+        #: Joint position limits (rad); +-inf for continuous joints.
+        self.joint_low = np.where(limited, rng[:, 0], -np.inf)
+        self.joint_high = np.where(limited, rng[:, 1], np.inf)
+        self.joint_limited = limited
+        self.finger_low = float(model.jnt_range[fin_j[0].id, 0])
+        self.finger_high = float(model.jnt_range[fin_j[0].id, 1])
+        self._twist = np.zeros(6)
+        self._quat = np.zeros(4)
+        self._contiguous = bool(np.all(np.diff(self.qpos_adr) == 1))
+
+    # -- reading -------------------------------------------------------------------
+    @property
+    def qpos(self) -> np.ndarray:
+        """Arm joint positions (6,), rad (a copy)."""
+        return self.data.qpos[self.qpos_adr]
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """Arm joint velocities (6,), rad/s (a copy)."""
+        return self.data.qvel[self.dof_adr]
+
+    @property
+    def finger_qpos(self) -> np.ndarray:
+        """Finger joint positions (3,), rad; larger is more closed."""
+        return self.data.qpos[self.finger_qpos_adr]
+
+    @property
+    def ee_pos(self) -> np.ndarray:
+        """End-effector (DH tool frame) position (3,), m, base frame."""
+        return self.data.site_xpos[self.ee_site].copy()
+
+    @property
+    def ee_rot(self) -> np.ndarray:
+        """End-effector rotation matrix (3, 3), base frame."""
+        return self.data.site_xmat[self.ee_site].reshape(3, 3).copy()
+
+    @property
+    def ee_quat(self) -> np.ndarray:
+        """End-effector orientation as a unit quaternion (w, x, y, z), w >= 0."""
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, self.data.site_xmat[self.ee_site])
+        return q if q[0] >= 0 else -q
+
+    @property
+    def ee_twist(self) -> np.ndarray:
+        """End-effector twist (6,) = [linear m/s; angular rad/s] in the base frame."""
+        vel = np.empty(6)
+        mujoco.mj_objectVelocity(
+            self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self.ee_site, vel, 0
+        )
+        return np.concatenate([vel[3:], vel[:3]])
+
+    def ee_jacobian(self) -> np.ndarray:
+        """MuJoCo's site Jacobian (6, 6) of the arm joints, rows [v; w]."""
+        jp = np.zeros((3, self.model.nv))
+        jr = np.zeros((3, self.model.nv))
+        mujoco.mj_jacSite(self.model, self.data, jp, jr, self.ee_site)
+        return np.vstack([jp[:, self.dof_adr], jr[:, self.dof_adr]])
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) and rotation (3, 3) of ``scene_camera`` in the base frame.
+
+        The camera looks along its -z axis (MuJoCo convention).
+        """
+        return (
+            self.data.cam_xpos[self.camera].copy(),
+            self.data.cam_xmat[self.camera].reshape(3, 3).copy(),
+        )
+
+    def state_vector(self) -> np.ndarray:
+        """Robot state (28,) laid out as ``STATE_LAYOUT``."""
+        return np.concatenate(
+            [self.qpos, self.qvel, self.finger_qpos, self.ee_pos, self.ee_quat, self.ee_twist]
+        )
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Finite low/high bounds of ``state_vector`` for observation spaces."""
+        high = np.concatenate(
+            [
+                np.where(self.joint_limited, self.joint_high, _BOUND_JOINT_RAD),
+                np.full(6, _BOUND_JOINT_VEL),
+                np.full(3, self.finger_high + 0.2),
+                np.full(3, _BOUND_POS_M),
+                np.ones(4),
+                np.full(3, _BOUND_LIN_VEL),
+                np.full(3, _BOUND_ANG_VEL),
+            ]
+        )
+        low = -high
+        low[STATE_LAYOUT["qpos"]] = np.where(self.joint_limited, self.joint_low, -_BOUND_JOINT_RAD)
+        low[STATE_LAYOUT["finger_qpos"]] = self.finger_low - 0.2
+        return low, high
+
+    # -- writing -------------------------------------------------------------------
+    def command(self, joint_vel: np.ndarray, finger_vel: float = 0.0) -> None:
+        """Set the velocity-servo targets: six joint velocities and one finger velocity.
+
+        Values are clipped to the actuators' control ranges.
+        """
+        ctrl = self.data.ctrl
+        ctrl[self.arm_actuators] = np.clip(joint_vel, self.joint_vel_low, self.joint_vel_high)
+        ctrl[self.finger_actuators] = min(
+            max(float(finger_vel), self.finger_vel_low), self.finger_vel_high
+        )
+
+    def set_state(
+        self,
+        qpos: np.ndarray,
+        qvel: np.ndarray | None = None,
+        finger_qpos: float | np.ndarray | None = None,
+    ) -> None:
+        """Write joint positions (and optionally velocities, fingers), then run forward
+        kinematics so every derived quantity is current."""
+        self.data.qpos[self.qpos_adr] = qpos
+        self.data.qvel[self.dof_adr] = 0.0 if qvel is None else qvel
+        if finger_qpos is not None:
+            self.data.qpos[self.finger_qpos_adr] = finger_qpos
+            self.data.qvel[self.finger_dof_adr] = 0.0
+        self.data.ctrl[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def joint_limit_violation(self, qpos: np.ndarray | None = None, tol: float = 1e-3) -> bool:
+        """Whether any limited arm joint is outside its range by more than ``tol`` rad."""
+        q = self.qpos if qpos is None else qpos
+        return bool(np.any(q < self.joint_low - tol) or np.any(q > self.joint_high + tol))

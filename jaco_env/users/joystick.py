@@ -1,0 +1,318 @@
+"""The 3-axis, 2-button joystick of the thesis (section 4.4) and its mode state machine.
+
+Raw input (:class:`JoystickInput`) is three axes in [-1, 1] and two buttons. The
+:class:`JoystickInterface` turns it into a :class:`JoystickCommand`:
+
+- the right button (rising edge) toggles mode 1 <-> 2, the left one 1 <-> 3; both at
+  once request the home pose, and no other command is accepted until the environment
+  calls :meth:`JoystickInterface.home_reached`;
+- mode 1 (position): EE linear velocity in the base frame, at most 0.2 m/s; forward
+  push -> -Y, left push -> +X, counter-clockwise twist -> +Z;
+- mode 2 (orientation): EE angular velocity in the intuitive frame EE2, at most
+  0.4 rad/s; forward push -> roll about x2, left push -> pitch about y2, twist -> yaw
+  about z2; the command is returned in the base frame;
+- mode 3 (fingers): tilt left closes, tilt right opens.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from jaco_env.kinematics import EE2_MIN_ANGLE_RAD, intuitive_frame
+
+#: Axis indices of :attr:`JoystickInput.axes`.
+AXIS_LEFT, AXIS_FORWARD, AXIS_TWIST = 0, 1, 2
+#: Button indices of :attr:`JoystickInput.buttons`.
+BUTTON_LEFT, BUTTON_RIGHT = 0, 1
+
+
+class Mode(enum.IntEnum):
+    """Joystick control modes of the thesis (section 4.4.1)."""
+
+    POSITION = 1
+    ORIENTATION = 2
+    FINGERS = 3
+
+
+def mode_after_press(mode: Mode, button: int) -> Mode:
+    """The mode a rising edge of ``button`` leads to from ``mode``.
+
+    The right button toggles 1 <-> 2 and the left one 1 <-> 3; from the third mode a
+    button leads to its own mode (right from 3 -> 2, left from 2 -> 3), which keeps
+    every mode one press from every other.
+    """
+    own = Mode.ORIENTATION if button == BUTTON_RIGHT else Mode.FINGERS
+    return Mode.POSITION if mode == own else own
+
+
+def button_for_mode(current: Mode, target: Mode) -> int | None:
+    """The button whose press goes from ``current`` to ``target`` (``None`` if equal)."""
+    if current == target:
+        return None
+    for b in (BUTTON_LEFT, BUTTON_RIGHT):
+        if mode_after_press(current, b) == target:
+            return b
+    raise AssertionError("every mode is one press from every other")  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class JoystickInput:
+    """One sample of the raw joystick.
+
+    Attributes:
+        axes: (3,) in [-1, 1]: [left/right tilt (+1 = left), forward/back (+1 =
+            forward), twist (+1 = counter-clockwise)].
+        buttons: (left, right) pressed states.
+    """
+
+    axes: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    buttons: tuple[bool, bool] = (False, False)
+
+    def __post_init__(self):
+        try:
+            axes = np.array(self.axes, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"joystick axes must be 3 numbers in [-1, 1], got {self.axes!r}"
+            ) from exc
+        if axes.shape != (3,):
+            raise ValueError(
+                "joystick axes must have shape (3,) = [left, forward, twist], "
+                f"got shape {axes.shape}"
+            )
+        if not np.all(np.isfinite(axes)):
+            raise ValueError(f"joystick axes must be finite, got {axes}")
+        if np.any(np.abs(axes) > 1.0 + 1e-9):
+            raise ValueError(f"joystick axes must lie in [-1, 1], got {axes}")
+        buttons = tuple(self.buttons) if np.ndim(self.buttons) == 1 else None
+        if buttons is None or len(buttons) != 2:
+            raise ValueError(f"joystick buttons must be a pair (left, right), got {self.buttons!r}")
+        if not all(isinstance(b, (bool, np.bool_)) or b in (0, 1) for b in buttons):
+            raise ValueError(f"joystick buttons must be booleans, got {self.buttons!r}")
+        axes = np.clip(axes, -1.0, 1.0)
+        axes.setflags(write=False)
+        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "buttons", (bool(buttons[0]), bool(buttons[1])))
+
+    @classmethod
+    def neutral(cls) -> JoystickInput:
+        """Stick centred, no button pressed."""
+        return cls()
+
+    @classmethod
+    def press(cls, button: int) -> JoystickInput:
+        """Stick centred, one button (``BUTTON_LEFT`` or ``BUTTON_RIGHT``) pressed."""
+        return cls(buttons=(button == BUTTON_LEFT, button == BUTTON_RIGHT))
+
+
+@dataclass(frozen=True)
+class JoystickConfig:
+    """Scaling of the joystick interface (thesis section 4.4.1)."""
+
+    max_linear_speed_mps: float = 0.2
+    """Largest EE linear speed a full push commands in mode 1 (m/s; thesis: 0.2)."""
+    max_angular_speed_rps: float = 0.4
+    """Largest EE angular speed a full push commands in mode 2 (rad/s; thesis: 0.4)."""
+    max_finger_speed_rps: float = 1.0
+    """Finger joint speed of a full tilt in mode 3 (rad/s; the finger servos' range)."""
+    dead_zone: float = 0.05
+    """Radial dead zone as a fraction of full deflection; the rest is rescaled to
+    [0, 1] so the command is continuous."""
+    ee2_min_angle_rad: float = EE2_MIN_ANGLE_RAD
+    """Threshold angle alpha_min of the intuitive frame (thesis eq. 4.2, rad)."""
+
+    def __post_init__(self):
+        if not 0.0 <= self.dead_zone < 1.0:
+            raise ValueError(f"dead_zone must be in [0, 1), got {self.dead_zone}")
+        for name in ("max_linear_speed_mps", "max_angular_speed_rps", "max_finger_speed_rps"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class JoystickCommand:
+    """What the joystick interface sends to the controller at one step.
+
+    Attributes:
+        twist: (6,) user twist [linear m/s; angular rad/s] in the base frame.
+        finger_vel: finger joint velocity (rad/s), positive closes.
+        mode: the mode in which the command was interpreted (after any switch).
+        home_request: the arm is going home; every other command is ignored.
+        axes: the raw axes (3,).
+        buttons: the raw buttons (left, right).
+        mode_switched: the mode changed at this step.
+    """
+
+    twist: np.ndarray
+    finger_vel: float
+    mode: Mode
+    home_request: bool
+    axes: np.ndarray
+    buttons: tuple[bool, bool]
+    mode_switched: bool = False
+
+    def to_vector(self) -> np.ndarray:
+        """The command as a flat vector laid out as ``COMMAND_LAYOUT`` (float64)."""
+        out = np.zeros(COMMAND_DIM)
+        out[COMMAND_LAYOUT["twist"]] = self.twist
+        out[COMMAND_LAYOUT["finger_vel"]] = self.finger_vel
+        out[COMMAND_LAYOUT["mode_one_hot"].start + int(self.mode) - 1] = 1.0
+        out[COMMAND_LAYOUT["home_request"]] = float(self.home_request)
+        out[COMMAND_LAYOUT["axes"]] = self.axes
+        out[COMMAND_LAYOUT["buttons"]] = self.buttons
+        return out
+
+
+#: Layout of :meth:`JoystickCommand.to_vector`: name -> slice.
+COMMAND_LAYOUT = {
+    "twist": slice(0, 6),
+    "finger_vel": slice(6, 7),
+    "mode_one_hot": slice(7, 10),
+    "home_request": slice(10, 11),
+    "axes": slice(11, 14),
+    "buttons": slice(14, 16),
+}
+COMMAND_DIM = 16
+
+
+def apply_dead_zone(axes: np.ndarray, dead_zone: float) -> np.ndarray:
+    """Radial dead zone: deflections of norm <= ``dead_zone`` give zero, the rest is
+    rescaled so that the norm grows continuously from 0; the result has norm <= 1."""
+    a = np.asarray(axes, dtype=np.float64)
+    n = float(np.linalg.norm(a))
+    if n <= dead_zone:
+        return np.zeros(3)
+    scale = min((n - dead_zone) / (1.0 - dead_zone), 1.0) / n
+    return a * scale
+
+
+def axes_to_linear(axes: np.ndarray) -> np.ndarray:
+    """Mode 1 direction (base frame, unscaled): left -> +X, forward -> -Y, CCW -> +Z."""
+    return np.array([axes[AXIS_LEFT], -axes[AXIS_FORWARD], axes[AXIS_TWIST]])
+
+
+def linear_to_axes(direction: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`axes_to_linear`."""
+    return np.array([direction[0], -direction[1], direction[2]])
+
+
+def axes_to_angular_ee2(axes: np.ndarray) -> np.ndarray:
+    """Mode 2 direction in EE2: forward -> roll (x2), left -> pitch (y2), CCW -> yaw."""
+    return np.array([axes[AXIS_FORWARD], axes[AXIS_LEFT], axes[AXIS_TWIST]])
+
+
+def angular_ee2_to_axes(direction: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`axes_to_angular_ee2`."""
+    return np.array([direction[1], direction[0], direction[2]])
+
+
+class JoystickInterface:
+    """The thesis mode state machine and command scaling.
+
+    Args:
+        config: scaling and dead zone; defaults to the thesis values.
+    """
+
+    def __init__(self, config: JoystickConfig | None = None):
+        self.config = config or JoystickConfig()
+        self.reset()
+
+    def reset(self, mode: Mode = Mode.POSITION) -> None:
+        """Start in ``mode`` with no button held and no homing."""
+        self.mode = Mode(mode)
+        self.homing = False
+        self.n_mode_switches = 0
+        self._prev_buttons = (False, False)
+
+    def home_reached(self) -> None:
+        """Called by the environment once the arm is home: commands are accepted again
+        and the mode returns to 1 (position)."""
+        self.homing = False
+        self.mode = Mode.POSITION
+
+    def step(self, joystick_input: JoystickInput, ee_rot: np.ndarray) -> JoystickCommand:
+        """Interpret one input sample.
+
+        Args:
+            joystick_input: raw axes and buttons.
+            ee_rot: current EE rotation matrix (3, 3), base frame (for the EE2 frame).
+
+        Returns:
+            The command; zero twist and finger velocity while homing.
+        """
+        if not isinstance(joystick_input, JoystickInput):
+            raise ValueError(
+                f"expected a JoystickInput, got {type(joystick_input).__name__}: {joystick_input!r}"
+            )
+        buttons = joystick_input.buttons
+        rising = tuple(b and not p for b, p in zip(buttons, self._prev_buttons, strict=True))
+        self._prev_buttons = buttons
+        switched = False
+        if not self.homing:
+            if all(buttons) and any(rising):
+                self.homing = True
+            elif any(rising):
+                pressed = BUTTON_RIGHT if rising[BUTTON_RIGHT] else BUTTON_LEFT
+                self.mode = mode_after_press(self.mode, pressed)
+                self.n_mode_switches += 1
+                switched = True
+        twist = np.zeros(6)
+        finger_vel = 0.0
+        if not self.homing:
+            cfg = self.config
+            a = apply_dead_zone(joystick_input.axes, cfg.dead_zone)
+            if self.mode == Mode.POSITION:
+                twist[:3] = cfg.max_linear_speed_mps * axes_to_linear(a)
+            elif self.mode == Mode.ORIENTATION:
+                frame = intuitive_frame(np.asarray(ee_rot, dtype=float), cfg.ee2_min_angle_rad)
+                twist[3:] = frame @ (cfg.max_angular_speed_rps * axes_to_angular_ee2(a))
+            else:
+                finger_vel = cfg.max_finger_speed_rps * float(a[AXIS_LEFT])
+        return JoystickCommand(
+            twist=twist,
+            finger_vel=finger_vel,
+            mode=self.mode,
+            home_request=self.homing,
+            axes=joystick_input.axes,
+            buttons=buttons,
+            mode_switched=switched,
+        )
+
+
+def neutral_command() -> JoystickCommand:
+    """The command of an idle joystick in mode 1 (for observations before any input)."""
+    return JoystickCommand(
+        twist=np.zeros(6),
+        finger_vel=0.0,
+        mode=Mode.POSITION,
+        home_request=False,
+        axes=np.zeros(3),
+        buttons=(False, False),
+    )
+
+
+__all__ = [
+    "AXIS_FORWARD",
+    "AXIS_LEFT",
+    "AXIS_TWIST",
+    "BUTTON_LEFT",
+    "BUTTON_RIGHT",
+    "COMMAND_DIM",
+    "COMMAND_LAYOUT",
+    "JoystickCommand",
+    "JoystickConfig",
+    "JoystickInput",
+    "JoystickInterface",
+    "Mode",
+    "angular_ee2_to_axes",
+    "apply_dead_zone",
+    "axes_to_angular_ee2",
+    "axes_to_linear",
+    "button_for_mode",
+    "linear_to_axes",
+    "mode_after_press",
+    "neutral_command",
+]
