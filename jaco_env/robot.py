@@ -18,6 +18,7 @@ ARM_JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 FINGER_JOINTS = ("finger1", "finger2", "finger3")
 EE_SITE = "ee"
 SCENE_CAMERA = "scene_camera"
+_SITE = mujoco.mjtObj.mjOBJ_SITE
 
 #: Layout of the robot-state vector returned by ``JacoRobot.state_vector``:
 #: name -> slice. Environments put it first in their ``observation`` entry.
@@ -38,6 +39,13 @@ _BOUND_JOINT_VEL = 50.0
 _BOUND_POS_M = 3.0
 _BOUND_LIN_VEL = 20.0
 _BOUND_ANG_VEL = 100.0
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """A slice equal to a run of consecutive indices, else the index array itself."""
+    if idx.size and np.all(np.diff(idx) == 1):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
 
 
 def load_model(xml_path: str | Path = SCENE_XML) -> mujoco.MjModel:
@@ -86,25 +94,34 @@ class JacoRobot:
         self.joint_limited = limited
         self.finger_low = float(model.jnt_range[fin_j[0].id, 0])
         self.finger_high = float(model.jnt_range[fin_j[0].id, 1])
-        self._twist = np.zeros(6)
-        self._quat = np.zeros(4)
-        self._contiguous = bool(np.all(np.diff(self.qpos_adr) == 1))
+        self._quat = np.empty(4)
+        self._vel = np.empty(6)
+        # Slices (faster than index arrays) when the joints are contiguous, as in the MJCF.
+        self._qpos_idx = _as_slice(self.qpos_adr)
+        self._dof_idx = _as_slice(self.dof_adr)
+        self._finger_idx = _as_slice(self.finger_qpos_adr)
+        self._arm_ctrl = _as_slice(self.arm_actuators)
+        self._finger_ctrl = _as_slice(self.finger_actuators)
+        self._limited_bounds = [
+            (i, float(self.joint_low[i]), float(self.joint_high[i]))
+            for i in np.flatnonzero(limited)
+        ]
 
     # -- reading -------------------------------------------------------------------
     @property
     def qpos(self) -> np.ndarray:
         """Arm joint positions (6,), rad (a copy)."""
-        return self.data.qpos[self.qpos_adr]
+        return self.data.qpos[self._qpos_idx].copy()
 
     @property
     def qvel(self) -> np.ndarray:
         """Arm joint velocities (6,), rad/s (a copy)."""
-        return self.data.qvel[self.dof_adr]
+        return self.data.qvel[self._dof_idx].copy()
 
     @property
     def finger_qpos(self) -> np.ndarray:
         """Finger joint positions (3,), rad; larger is more closed."""
-        return self.data.qpos[self.finger_qpos_adr]
+        return self.data.qpos[self._finger_idx].copy()
 
     @property
     def ee_pos(self) -> np.ndarray:
@@ -126,10 +143,8 @@ class JacoRobot:
     @property
     def ee_twist(self) -> np.ndarray:
         """End-effector twist (6,) = [linear m/s; angular rad/s] in the base frame."""
-        vel = np.empty(6)
-        mujoco.mj_objectVelocity(
-            self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self.ee_site, vel, 0
-        )
+        vel = self._vel
+        mujoco.mj_objectVelocity(self.model, self.data, _SITE, self.ee_site, vel, 0)
         return np.concatenate([vel[3:], vel[:3]])
 
     def ee_jacobian(self) -> np.ndarray:
@@ -150,9 +165,24 @@ class JacoRobot:
         )
 
     def state_vector(self) -> np.ndarray:
-        """Robot state (28,) laid out as ``STATE_LAYOUT``."""
+        """Robot state (28,) laid out as ``STATE_LAYOUT`` (a new array)."""
+        d = self.data
+        q = self._quat
+        mujoco.mju_mat2Quat(q, d.site_xmat[self.ee_site])
+        if q[0] < 0:
+            q *= -1.0
+        vel = self._vel
+        mujoco.mj_objectVelocity(self.model, d, _SITE, self.ee_site, vel, 0)
         return np.concatenate(
-            [self.qpos, self.qvel, self.finger_qpos, self.ee_pos, self.ee_quat, self.ee_twist]
+            (
+                d.qpos[self._qpos_idx],
+                d.qvel[self._dof_idx],
+                d.qpos[self._finger_idx],
+                d.site_xpos[self.ee_site],
+                q,
+                vel[3:],
+                vel[:3],
+            )
         )
 
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -180,8 +210,8 @@ class JacoRobot:
         Values are clipped to the actuators' control ranges.
         """
         ctrl = self.data.ctrl
-        ctrl[self.arm_actuators] = np.clip(joint_vel, self.joint_vel_low, self.joint_vel_high)
-        ctrl[self.finger_actuators] = min(
+        ctrl[self._arm_ctrl] = np.clip(joint_vel, self.joint_vel_low, self.joint_vel_high)
+        ctrl[self._finger_ctrl] = min(
             max(float(finger_vel), self.finger_vel_low), self.finger_vel_high
         )
 
@@ -201,7 +231,7 @@ class JacoRobot:
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
 
-    def joint_limit_violation(self, qpos: np.ndarray | None = None, tol: float = 1e-3) -> bool:
+    def joint_limit_violation(self, qpos=None, tol: float = 1e-3) -> bool:
         """Whether any limited arm joint is outside its range by more than ``tol`` rad."""
-        q = self.qpos if qpos is None else qpos
-        return bool(np.any(q < self.joint_low - tol) or np.any(q > self.joint_high + tol))
+        q = self.data.qpos[self._qpos_idx] if qpos is None else qpos
+        return any(not low - tol <= q[i] <= high + tol for i, low, high in self._limited_bounds)

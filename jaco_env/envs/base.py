@@ -181,6 +181,8 @@ class JacoBaseEnv(gym.Env):
     def _check_action(self, action) -> np.ndarray:
         """Validate and clip an action; raises ValueError before touching the state."""
         a = np.asarray(action, dtype=np.float64)
+        if a.shape == (7,) and np.isfinite(a).all():  # the common case, fast
+            return np.minimum(np.maximum(a, self._act_low), self._act_high)
         if a.shape != (7,):
             if a.size == 7 and a.ndim == 2 and 1 in a.shape:
                 a = a.reshape(7)
@@ -195,8 +197,11 @@ class JacoBaseEnv(gym.Env):
         return np.minimum(np.maximum(a, self._act_low), self._act_high)
 
     def _apply_action(self, action: np.ndarray) -> None:
-        """Command the servos and advance the physics by one control period."""
-        self.robot.command(action[:6], action[6])
+        """Command the servos (``action`` already clipped) and advance the physics by one
+        control period."""
+        ctrl = self.data.ctrl
+        ctrl[self.robot._arm_ctrl] = action[:6]
+        ctrl[self.robot._finger_ctrl] = action[6]
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         # mj_step leaves positions of the last substep's start; refresh the kinematics
         # and velocities so the observation is consistent with qpos/qvel.
@@ -267,18 +272,22 @@ class JacoBaseEnv(gym.Env):
         yaw = math.atan2(pos[1], pos[0]) + yaw_noise_rad
         return np.concatenate([pos, mat_to_quat(side_grasp_rotation(yaw))])
 
-    def sample_scene(self, n: int, max_tries: int = 50) -> tuple[list[str], np.ndarray]:
-        """Place ``n`` objects and draw a reachable (IK-checked) grasp pose for each.
+    def sample_scene(
+        self, n: int, n_checked: int | None = None, max_tries: int = 50
+    ) -> tuple[list[str], np.ndarray]:
+        """Place ``n`` objects and draw a grasp pose for each, the first ``n_checked``
+        (default all) checked reachable by IK.
 
         Returns:
-            Object names and their grasp poses (n, 7); a placement any of whose
-            grasps is unreachable is drawn again.
+            Object names and their grasp poses (n, 7); a placement with an unreachable
+            checked grasp is drawn again.
         """
         noise = self.workspace.approach_yaw_noise_rad
+        n_checked = n if n_checked is None else n_checked
         for _ in range(max_tries):
             names = self._sample_objects(n)
             poses = [self.grasp_pose(name, self.np_random.uniform(-noise, noise)) for name in names]
-            if all(self.solve_ik(p) is not None for p in poses):
+            if all(self.solve_ik(p) is not None for p in poses[:n_checked]):
                 return names, np.array(poses)
         raise RuntimeError(f"no reachable placement of {n} objects in {max_tries} tries")
 
@@ -348,18 +357,30 @@ class JacoBaseEnv(gym.Env):
         ori = quat_angle(achieved[..., 3:7], desired[..., 3:7])
         return pos, ori
 
+    @staticmethod
+    def pose_errors(achieved, desired) -> tuple[float, float]:
+        """Position (m) and orientation (rad) errors of one pose against one goal, in
+        plain float arithmetic (the per-step path; ``goal_errors`` is the batch one)."""
+        ax, ay, az, aw, a1, a2, a3 = (float(v) for v in achieved)
+        dx, dy, dz, dw, d1, d2, d3 = (float(v) for v in desired)
+        pos = math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
+        dot = abs(aw * dw + a1 * d1 + a2 * d2 + a3 * d3)
+        return pos, 2.0 * math.acos(min(dot, 1.0))
+
     def is_reached(self, achieved: np.ndarray, desired: np.ndarray):
         """Success test of a pose against a goal; vectorised."""
         pos, ori = self.goal_errors(achieved, desired)
         return (pos < self.success_position_m) & (ori < self.success_orientation_rad)
 
-    def violations(self, twist: np.ndarray | None = None) -> dict[str, bool]:
-        """Safety flags of the current state: ground, joint limits, EE speed."""
-        twist = self.robot.ee_twist if twist is None else twist
-        speed = float(np.linalg.norm(twist[:3]))
+    def safety_info(self, state: np.ndarray) -> dict[str, Any]:
+        """EE speed and the safety flags (ground, joint limits, EE speed) of a robot
+        state vector (``jaco_env.robot.STATE_LAYOUT``)."""
+        vx, vy, vz = state[22:25].tolist()
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         return {
-            "violation_ground": bool(self.robot.ee_pos[2] < self.ground_height_m),
-            "violation_joint_limits": self.robot.joint_limit_violation(),
+            "ee_speed_mps": speed,
+            "violation_ground": bool(state[17] < self.ground_height_m),
+            "violation_joint_limits": self.robot.joint_limit_violation(state[0:6]),
             "violation_speed": speed > self.max_ee_speed_mps,
         }
 

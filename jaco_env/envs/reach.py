@@ -75,7 +75,8 @@ class JacoReachEnv(JacoBaseEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._reset_robot()
-        self.objects, poses = self.sample_scene(self.n_objects)
+        # Only the target's grasp must be reachable; the others are distractors.
+        self.objects, poses = self.sample_scene(self.n_objects, n_checked=1)
         self.target_object = self.objects[0]
         self.goal = poses[0]
         obs = self._get_obs()
@@ -91,19 +92,27 @@ class JacoReachEnv(JacoBaseEnv):
         return obs, reward, terminated, False, info
 
     # -- task ----------------------------------------------------------------------
+    def _terms(self, pos_err, ori_err) -> dict[str, Any]:
+        if self.reward_type == "sparse":
+            reached = (pos_err < self.success_position_m) & (ori_err < self.success_orientation_rad)
+            return {
+                "success": np.where(reached, 0.0, -1.0)
+                if np.ndim(reached)
+                else (0.0 if reached else -1.0)
+            }
+        return {"position": -pos_err, "orientation": -self.orientation_weight * ori_err}
+
     def reward_terms(self, achieved_goal, desired_goal) -> dict[str, Any]:
         """Named reward terms; vectorised over leading dimensions."""
-        if self.reward_type == "sparse":
-            reached = self.is_reached(achieved_goal, desired_goal)
-            return {"success": np.where(reached, 0.0, -1.0)}
-        pos, ori = self.goal_errors(achieved_goal, desired_goal)
-        return {"position": -pos, "orientation": -self.orientation_weight * ori}
+        achieved_goal = np.asarray(achieved_goal, dtype=float)
+        desired_goal = np.asarray(desired_goal, dtype=float)
+        if achieved_goal.ndim == 1 and desired_goal.ndim == 1:
+            return self._terms(*self.pose_errors(achieved_goal, desired_goal))
+        return self._terms(*self.goal_errors(achieved_goal, desired_goal))
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
-        """Reward of (batches of) achieved and desired goals, as in ``step``."""
-        terms = self.reward_terms(achieved_goal, desired_goal)
-        total = sum(terms.values())
-        return float(total) if np.ndim(total) == 0 else total
+        """Reward of (batches of) achieved and desired goals, equal to ``step``'s."""
+        return sum(self.reward_terms(achieved_goal, desired_goal).values())
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         state = self.robot.state_vector()
@@ -114,19 +123,15 @@ class JacoReachEnv(JacoBaseEnv):
         }
 
     def _get_info(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
-        achieved, desired = obs["achieved_goal"], obs["desired_goal"]
-        pos, ori = self.goal_errors(achieved, desired)
+        pos, ori = self.pose_errors(obs["achieved_goal"], self.goal)
         info: dict[str, Any] = {
-            "is_success": bool(
-                pos < self.success_position_m and ori < self.success_orientation_rad
-            ),
-            "position_error_m": float(pos),
-            "orientation_error_rad": float(ori),
-            "ee_speed_mps": float(np.linalg.norm(obs["observation"][22:25])),
+            "is_success": pos < self.success_position_m and ori < self.success_orientation_rad,
+            "position_error_m": pos,
+            "orientation_error_rad": ori,
             "target_object": self.target_object,
             "time_s": self._time_s,
         }
-        info.update(self.violations(obs["observation"][22:28]))
-        for name, value in self.reward_terms(achieved, desired).items():
-            info[f"reward_{name}"] = float(value)
+        info.update(self.safety_info(obs["observation"]))
+        for name, value in self._terms(pos, ori).items():
+            info[f"reward_{name}"] = value
         return info
