@@ -24,6 +24,8 @@ RETRACT_QPOS.setflags(write=False)
 
 _ENVS = {
     "JacoReach-v0": ("jaco_env.envs.reach:JacoReachEnv", 300),
+    "JacoTeleop-v0": ("jaco_env.envs.teleop:JacoTeleopEnv", 400),
+    "JacoSharedAutonomy-v0": ("jaco_env.envs.shared_autonomy:JacoSharedAutonomyEnv", 400),
 }
 
 #: Every environment id this package registers.

@@ -15,6 +15,7 @@ import math
 from types import SimpleNamespace
 
 import casadi as ca
+import mujoco
 import numpy as np
 
 # Thesis DH parameters (Kinova user guide, appendix A of the thesis).
@@ -188,6 +189,20 @@ def quat_angle(q_ref, q) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     d = np.abs(np.sum(q_ref * q, axis=-1))
     return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def rotation_error(q_goal, q) -> np.ndarray:
+    """Rotation vector (3,), rad, base frame, that turns ``q`` into ``q_goal`` (numpy
+    only; MuJoCo's quaternion functions, shortest way round)."""
+    neg = np.empty(4)
+    dq = np.empty(4)
+    vel = np.empty(3)
+    mujoco.mju_negQuat(neg, np.asarray(q, dtype=float))
+    mujoco.mju_mulQuat(dq, np.asarray(q_goal, dtype=float), neg)
+    if dq[0] < 0.0:
+        dq = -dq
+    mujoco.mju_quat2Vel(vel, dq, 1.0)
+    return vel
 
 
 def intuitive_frame(rotation, min_angle_rad: float = EE2_MIN_ANGLE_RAD):

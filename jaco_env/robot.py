@@ -48,6 +48,15 @@ def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
     return idx
 
 
+def home_error(qpos: np.ndarray, joint_limited: np.ndarray) -> np.ndarray:
+    """``HOME_QPOS - qpos`` (rad), wrapped to [-pi, pi) on the continuous joints."""
+    from jaco_env import HOME_QPOS
+
+    err = HOME_QPOS - np.asarray(qpos, dtype=float)
+    wrapped = np.remainder(err + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(joint_limited, err, wrapped)
+
+
 def load_model(xml_path: str | Path = SCENE_XML) -> mujoco.MjModel:
     """Compile the scene (default) or another MJCF file that includes the arm."""
     return mujoco.MjModel.from_xml_path(str(xml_path))

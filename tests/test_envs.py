@@ -112,7 +112,8 @@ def test_make_vec_with_two_envs(env_id):
     first, _ = single.reset(seed=0)
     for key in first:
         np.testing.assert_array_equal(obs[key][0], first[key])
-    assert not np.array_equal(obs["desired_goal"][0], obs["desired_goal"][1])
+    per_env = [_flatten({k: v[i] for k, v in obs.items()}) for i in range(2)]
+    assert not np.array_equal(per_env[0], per_env[1]), "two seeds, two scenes"
     obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
     assert reward.shape == terminated.shape == truncated.shape == (2,)
     assert envs.observation_space.contains(obs)

@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env import HOME_QPOS
-from jaco_env.kinematics import quat_angle
+from jaco_env.kinematics import quat_angle, rotation_error
 from jaco_env.robot import SCENE_CAMERA, JacoRobot, load_model
 
 #: Graspable objects of the scene (body and geom names in ``scene.xml``).
@@ -314,18 +314,13 @@ class JacoBaseEnv(gym.Env):
         jp = np.zeros((3, m.nv))
         jr = np.zeros((3, m.nv))
         cur_q = np.empty(4)
-        err_rot = np.empty(3)
-        neg = np.empty(4)
         for _ in range(iterations):
             d.qpos[r.qpos_adr] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             e_p = target_p - d.site_xpos[r.ee_site]
             mujoco.mju_mat2Quat(cur_q, d.site_xmat[r.ee_site])
-            mujoco.mju_negQuat(neg, cur_q)
-            dq = np.empty(4)
-            mujoco.mju_mulQuat(dq, target_q, neg)
-            mujoco.mju_quat2Vel(err_rot, dq, 1.0)
+            err_rot = rotation_error(target_q, cur_q)
             if np.linalg.norm(e_p) < tol_m and np.linalg.norm(err_rot) < tol_rad:
                 return q
             mujoco.mj_jacSite(m, d, jp, jr, r.ee_site)

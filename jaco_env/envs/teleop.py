@@ -14,10 +14,9 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env.envs.base import OBJECT_NAMES, JacoBaseEnv
-from jaco_env.robot import STATE_DIM, STATE_LAYOUT
+from jaco_env.robot import STATE_LAYOUT, home_error
 from jaco_env.users import make_user
 from jaco_env.users.joystick import (
-    COMMAND_DIM,
     JoystickCommand,
     JoystickConfig,
     JoystickInterface,
@@ -42,8 +41,8 @@ class JacoTeleopEnv(JacoBaseEnv):
     Observation (Dict, float64):
 
     - ``observation`` (28,): robot state, ``jaco_env.robot.STATE_LAYOUT``.
-    - ``candidate_goals`` (n_goals, 7): grasp poses (position m + quaternion w first)
-      of the candidate objects.
+    - ``candidate_goals`` (7 n_goals,): grasp poses (position m + quaternion w first)
+      of the candidate objects, flattened row by row (goal i at ``7i:7i+7``).
     - ``user_command`` (16,): ``jaco_env.users.COMMAND_LAYOUT``: user twist (6, base
       frame, [m/s; rad/s]), finger velocity (rad/s), mode one-hot (3), home request,
       raw axes (3), raw buttons (2).
@@ -125,14 +124,17 @@ class JacoTeleopEnv(JacoBaseEnv):
         self.agreement_weight = float(agreement_weight)
         self.home_tolerance_rad = float(home_tolerance_rad)
 
-        box = spaces.Box
         obs_spaces = {
-            "observation": box(-np.inf, np.inf, shape=(STATE_DIM,), dtype=np.float64),
-            "candidate_goals": box(-np.inf, np.inf, shape=(self.n_goals, 7), dtype=np.float64),
-            "user_command": box(-np.inf, np.inf, shape=(COMMAND_DIM,), dtype=np.float64),
+            "observation": spaces.Box(*self.robot.state_bounds(), dtype=np.float64),
+            "candidate_goals": spaces.Box(
+                self.pose_space(self.n_goals).low.ravel(),
+                self.pose_space(self.n_goals).high.ravel(),
+                dtype=np.float64,
+            ),
+            "user_command": spaces.Box(*self.interface.config.command_bounds(), dtype=np.float64),
         }
         if self.reveal_goal:
-            obs_spaces["desired_goal"] = box(-np.inf, np.inf, shape=(7,), dtype=np.float64)
+            obs_spaces["desired_goal"] = self.pose_space()
         self.observation_space = spaces.Dict(obs_spaces)
 
         self._object_geoms = {
@@ -216,8 +218,6 @@ class JacoTeleopEnv(JacoBaseEnv):
         self._stats["user_switch_time_s"] += dt if self.user.is_switching else 0.0
 
     def _is_home(self) -> bool:
-        from policies.teleop import home_error
-
         err = home_error(self.robot.qpos, self.robot.joint_limited)
         return bool(np.all(np.abs(err) < self.home_tolerance_rad))
 
@@ -260,7 +260,7 @@ class JacoTeleopEnv(JacoBaseEnv):
     def _get_obs(self) -> dict[str, np.ndarray]:
         obs = {
             "observation": self.robot.state_vector(),
-            "candidate_goals": self.candidate_goals.copy(),
+            "candidate_goals": self.candidate_goals.flatten(),
             "user_command": self.command.to_vector(),
         }
         if self.reveal_goal:
@@ -285,7 +285,7 @@ class JacoTeleopEnv(JacoBaseEnv):
             **self._stats,
             "time_s": self._time_s,
         }
-        info.update(self.violations(state[STATE_LAYOUT["ee_twist"]]))
+        info.update(self.safety_info(state))
         for name in self._term_names():
             info[f"reward_{name}"] = float(terms[name])
         return info

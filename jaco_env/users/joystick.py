@@ -58,7 +58,7 @@ def button_for_mode(current: Mode, target: Mode) -> int | None:
     raise AssertionError("every mode is one press from every other")  # pragma: no cover
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class JoystickInput:
     """One sample of the raw joystick.
 
@@ -97,6 +97,15 @@ class JoystickInput:
         object.__setattr__(self, "axes", axes)
         object.__setattr__(self, "buttons", (bool(buttons[0]), bool(buttons[1])))
 
+    def __eq__(self, other) -> bool:
+        return (
+            isinstance(other, JoystickInput)
+            and self.buttons == other.buttons
+            and bool(np.array_equal(self.axes, other.axes))
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
     @classmethod
     def neutral(cls) -> JoystickInput:
         """Stick centred, no button pressed."""
@@ -131,8 +140,20 @@ class JoystickConfig:
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
+    def command_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Low/high bounds (``COMMAND_LAYOUT``) of :meth:`JoystickCommand.to_vector`."""
+        high = np.ones(COMMAND_DIM)
+        high[COMMAND_LAYOUT["twist"]] = np.repeat(
+            [self.max_linear_speed_mps, self.max_angular_speed_rps], 3
+        )
+        high[COMMAND_LAYOUT["finger_vel"]] = self.max_finger_speed_rps
+        low = -high
+        for name in ("mode_one_hot", "home_request", "buttons"):
+            low[COMMAND_LAYOUT[name]] = 0.0
+        return low, high
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, eq=False)
 class JoystickCommand:
     """What the joystick interface sends to the controller at one step.
 

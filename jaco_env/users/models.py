@@ -19,10 +19,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
-from jaco_env.kinematics import intuitive_frame
+from jaco_env.kinematics import intuitive_frame, rotation_error
 from jaco_env.users.joystick import (
     AXIS_LEFT,
     JoystickInput,
@@ -70,21 +69,10 @@ def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:
     return v if n <= max_norm else v * (max_norm / n)
 
 
-def rotation_error(q_goal: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,), rad, base frame, that turns ``q`` into ``q_goal``."""
-    neg = np.empty(4)
-    dq = np.empty(4)
-    vel = np.empty(3)
-    mujoco.mju_negQuat(neg, np.asarray(q, dtype=float))
-    mujoco.mju_mulQuat(dq, np.asarray(q_goal, dtype=float), neg)
-    if dq[0] < 0.0:
-        dq = -dq
-    mujoco.mju_quat2Vel(vel, dq, 1.0)
-    return vel
-
-
 class UserModel:
     """Interface of every simulated (or real) joystick user."""
+
+    _goal_index: int = 0
 
     def reset(
         self, rng: np.random.Generator, *, goal_index: int = 0, n_goals: int = 1, dt_s: float
@@ -97,7 +85,7 @@ class UserModel:
             n_goals: number of candidate goals.
             dt_s: control period (s), for parameters given in seconds.
         """
-        raise NotImplementedError
+        self._goal_index = int(goal_index)
 
     def act(self, view: UserView) -> JoystickInput:
         """The joystick input at this step."""
@@ -106,11 +94,11 @@ class UserModel:
     @property
     def goal_index(self) -> int:
         """Index of the goal the user pursues now."""
-        raise NotImplementedError
+        return self._goal_index
 
     @goal_index.setter
     def goal_index(self, value: int) -> None:
-        raise NotImplementedError
+        self._goal_index = int(value)
 
     @property
     def is_switching(self) -> bool:
@@ -144,7 +132,7 @@ class GoalDirectedParams:
     rotate_first_rad: float = 0.2
     """Above this orientation error the user rotates before translating, away from the
     objects (rad)."""
-    switch_time_s: float = 1.0
+    switch_time_s: float = 0.65
     """Idle time before each mode-switch press: deciding, looking at the mode display
     and reaching the button (s). Calibrated so that a reach needing a change of
     orientation spends 15-20 % of its time switching (Herlant et al. 2016: 17.4 %)."""
@@ -169,24 +157,15 @@ class GoalDirectedUser(UserModel):
 
     def __init__(self, params: GoalDirectedParams | None = None):
         self.params = params or GoalDirectedParams()
-        self._goal_index = 0
         self._switch_steps = 0
         self._pause_left = -1
         self._switching = False
 
     def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
-        self._goal_index = int(goal_index)
+        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
         self._switch_steps = max(round(self.params.switch_time_s / dt_s), 0)
         self._pause_left = -1
         self._switching = False
-
-    @property
-    def goal_index(self) -> int:
-        return self._goal_index
-
-    @goal_index.setter
-    def goal_index(self, value: int) -> None:
-        self._goal_index = int(value)
 
     @property
     def is_switching(self) -> bool:

@@ -1,0 +1,192 @@
+"""NMPC expert timing and closed-loop reaching figures.
+
+Times the RTI step (preparation, feedback, total as called from Python) for
+N in {10, 20, 40}, both model variants, constraints on and off, then runs the
+autonomous reaching experiment in ``JacoReach-v0`` (thesis and tuned weights).
+
+    python -m benchmarks.nmpc_timing            # full run
+    python -m benchmarks.nmpc_timing --quick    # N = 10 only, 10 reaching seeds
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._machine import machine_info, machine_line
+from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+METHOD = (
+    "Gauss-Newton RTI, multiple shooting, RK4; CasADi-generated C (gcc, disk cache) for "
+    "linearisation + O(N^2) condensing; dense qpOASES, hot-started; Function.buffer calls"
+)
+HOME = np.array([4.8046852, 2.92482, 1.002, 4.2031852, 1.4458, 1.3233])
+
+
+@dataclass
+class Args:
+    """Command-line arguments."""
+
+    quick: bool = False
+    """Only N = 10 and 10 reaching seeds."""
+    steps: int = 2000
+    """Timed RTI steps per configuration."""
+    seeds: int = 50
+    """Reaching episodes per weight preset."""
+    out: str = "nmpc_timing.json"
+    """JSON output path."""
+
+
+def _stats(x_s: list[float]) -> dict[str, float]:
+    a = np.asarray(x_s) * 1e3
+    return {
+        "median_ms": float(np.median(a)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "max_ms": float(a.max()),
+    }
+
+
+def time_config(model: str, horizon: int, constraints: bool, steps: int) -> dict:
+    """Closed-loop-like timing: the joints follow the commands (kinematic update)."""
+    cfg = NMPCConfig(
+        model=model,
+        horizon=horizon,
+        default_mode="autonomous_fast",
+        joint_position_bounds=constraints,
+        ee_speed_bound=constraints,
+        ee_angular_speed_bound=constraints,
+        ground_bound=constraints,
+        occlusion_bound=constraints,
+    )
+    t0 = time.perf_counter()
+    expert = NMPCExpert(cfg)
+    construct_s = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    prep, fb, total = [], [], []
+    q = HOME.copy()
+    target = np.array([0.25, -0.5, 0.15, 0.0, 1.0, 0.0, 0.0])
+    for k in range(steps):
+        if k % 200 == 0:  # new target every 10 s, as in a sequence of reaches
+            q = HOME.copy()
+            target[0:3] = rng.uniform([-0.2, -0.6, 0.08], [0.35, -0.35, 0.35])
+            expert.reset()
+        t = time.perf_counter()
+        u = expert.solve(q, target)
+        dt = time.perf_counter() - t
+        q = q + 0.05 * u
+        if k % 200 == 0:
+            continue  # cold starts (3 iterations) are not RTI steps
+        rec = expert.last_record
+        prep.append(rec.preparation_s)
+        fb.append(rec.feedback_s)
+        total.append(dt)
+    return {
+        "model": model,
+        "N": horizon,
+        "constraints": constraints,
+        "nz": expert.nz,
+        "rows": expert.nr,
+        "compiled": expert.build_info["compiled"],
+        "construct_s": construct_s,
+        "first_build_s": expert.build_info["build_s"],
+        "preparation": _stats(prep),
+        "feedback": _stats(fb),
+        "total": _stats(total),
+    }
+
+
+def reach(mode: str, model: str, seeds: int, limit_s: float = 15.0) -> dict:
+    """Autonomous reaching from (noisy) home to seeded grasp poses in JacoReach-v0."""
+    import gymnasium as gym
+
+    import jaco_env  # noqa: F401 - registers the environments
+
+    expert = NMPCExpert(NMPCConfig(model=model, default_mode=mode))
+    env = gym.make("JacoReach-v0")
+    times, violations = [], 0
+    for seed in range(seeds):
+        obs, _ = env.reset(seed=seed)
+        expert.reset()
+        hit = None
+        for _ in range(int(limit_s / env.unwrapped.control_dt)):
+            action, _ = expert.predict(obs)
+            obs, _, _, _, info = env.step(action)
+            violations += int(
+                info["violation_ground"]
+                or info["violation_joint_limits"]
+                or info["ee_speed_mps"] > 1.02 * expert.config.ee_speed_max_mps
+            )
+            if info["is_success"]:
+                hit = info["time_s"]
+                break
+        times.append(np.inf if hit is None else hit)
+    t = np.asarray(times)
+    return {
+        "mode": mode,
+        "model": model,
+        "seeds": seeds,
+        "success": int(np.isfinite(t).sum()),
+        "median_time_s": float(np.median(t)),
+        "max_time_s": float(t.max()),
+        "violation_steps": violations,
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="only N = 10, 10 reaching seeds")
+    parser.add_argument("--steps", type=int, default=Args.steps, help="timed steps per config")
+    parser.add_argument("--seeds", type=int, default=Args.seeds, help="reaching seeds")
+    parser.add_argument("--out", default=Args.out, help="JSON output path")
+    ns = parser.parse_args(argv)
+    horizons = (10,) if ns.quick else (10, 20, 40)
+    seeds = min(ns.seeds, 10) if ns.quick else ns.seeds
+    print(f"method: {METHOD}")
+    print(f"machine: {machine_line()}")
+    rows = []
+    header = (
+        f"{'model':<10}{'N':>4} {'cons':<5}{'prep med/p99/max ms':>22}"
+        f"{'feedback med/p99/max':>24}{'total med/p99/max':>22}"
+    )
+    print(header)
+    for model in ("jacobian", "kinematic"):
+        for horizon in horizons:
+            for cons in (True, False):
+                r = time_config(model, horizon, cons, ns.steps)
+                rows.append(r)
+
+                def f(s):
+                    return f"{s['median_ms']:.3f}/{s['p99_ms']:.3f}/{s['max_ms']:.3f}"
+
+                print(
+                    f"{model:<10}{horizon:>4} {'on' if cons else 'off':<5}"
+                    f"{f(r['preparation']):>22}{f(r['feedback']):>24}{f(r['total']):>22}"
+                    f"   (build {r['first_build_s']:.1f} s, construct {r['construct_s']:.2f} s)"
+                )
+    reaching = []
+    print(f"\nreaching in JacoReach-v0, {seeds} seeds, 15 s limit")
+    for model, mode in (
+        ("jacobian", "autonomous"),
+        ("jacobian", "autonomous_fast"),
+        ("kinematic", "autonomous_fast"),
+    ):
+        r = reach(mode, model, seeds)
+        reaching.append(r)
+        print(
+            f"{model:<10} {mode:<16} success {r['success']}/{r['seeds']}  "
+            f"median {r['median_time_s']:.2f} s  max {r['max_time_s']:.2f} s  "
+            f"violation steps {r['violation_steps']}"
+        )
+    result = {"method": METHOD, "machine": machine_info(), "timing": rows, "reaching": reaching}
+    Path(ns.out).write_text(json.dumps(result, indent=2))
+    print(f"wrote {ns.out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()

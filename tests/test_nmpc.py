@@ -1,0 +1,396 @@
+"""Tests of the NMPC expert: formulation, compiled code, modes, robustness, closed loop."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import warnings
+
+import casadi as ca
+import mujoco
+import numpy as np
+import pytest
+
+from jaco_env import HOME_QPOS
+from jaco_env import kinematics as kin
+from jaco_env.robot import JacoRobot, load_model
+from policies import _codegen
+from policies import _nmpc_ocp as ocp
+from policies.nmpc_expert import MODE_PRESETS, ModeWeights, NMPCConfig, NMPCExpert
+
+CONTROL_SUBSTEPS = 10  # 50 ms of 5 ms physics steps
+
+
+@pytest.fixture(scope="module")
+def experts() -> dict[str, NMPCExpert]:
+    """One compiled expert per model variant (compiled once, then cached on disk)."""
+    return {m: NMPCExpert(NMPCConfig(model=m)) for m in ("jacobian", "kinematic")}
+
+
+@pytest.fixture
+def sim():
+    model = load_model()
+    data = mujoco.MjData(model)
+    robot = JacoRobot(model, data)
+    robot.set_state(HOME_QPOS)
+    return model, data, robot
+
+
+def _pose(robot: JacoRobot) -> np.ndarray:
+    return np.concatenate([robot.ee_pos, robot.ee_quat])
+
+
+def _run(expert, sim, target, steps, twist=None, mode=None):
+    """Closed loop on MuJoCo: returns per-step (pos, quat, twist, qvel, command)."""
+    model, data, robot = sim
+    log = []
+    for _ in range(steps):
+        u = expert.solve(robot.qpos, target, twist_ref=twist, mode=mode)
+        robot.command(u)
+        mujoco.mj_step(model, data, nstep=CONTROL_SUBSTEPS)
+        log.append((robot.ee_pos, robot.ee_quat, robot.ee_twist, robot.qvel, u))
+    return log
+
+
+# -- formulation ------------------------------------------------------------------------
+def test_config_is_frozen_and_validated():
+    cfg = NMPCConfig()
+    assert (cfg.horizon, cfg.ts_s) == (10, 0.1)
+    with pytest.raises(AttributeError):
+        cfg.horizon = 20  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        NMPCConfig(model="dynamic")
+
+
+def test_fk_quaternion_matches_mujoco(sim):
+    _, _, robot = sim
+    pose = ocp.ee_pose_function()
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(0.5, 5.5, size=(30, 6)):
+        robot.set_state(q)
+        p, quat = (np.asarray(v).ravel() for v in pose(q))
+        assert np.linalg.norm(p - robot.ee_pos) < 1e-3
+        assert kin.quat_angle(quat, robot.ee_quat) < 2e-3
+
+
+def test_thesis_weights_are_the_defaults():
+    w = MODE_PRESETS["position"]
+    assert w.stage[0] == 5e-4 and w.stage[3] == 5e-1 and w.stage[6] == 5e4
+    assert w.stage[9] == 1e2 and w.stage[12] == 1e-8 and w.terminal == (1e-6,) * 3 + (1e-3,) * 3
+    a = MODE_PRESETS["autonomous"]
+    assert a == ModeWeights.from_blocks(5e-4, 5e-4, 1e-3, 5e-3, 1e-8, 1e-6, 1e-6)
+    o = MODE_PRESETS["orientation"]
+    assert o.stage[0] == 3e4 and o.stage[9] == 5e4 and o.terminal[0] == 1e-3
+
+
+def test_condensed_qp_matches_finite_differences(experts):
+    """The QP gradient equals the finite-difference gradient of the NLP cost."""
+    e = experts["kinematic"]
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    e.reset()
+    e.solve(HOME_QPOS, target)
+    e._prep_eval()
+    g = e._g0[: 6 * e.config.horizon].copy()
+    # Cost of a control trajectory for the kinematic model (exact shooting).
+    pose = ocp.ee_pose_function()
+    w = e._P[13:37]
+
+    def cost(u_flat):
+        u = u_flat.reshape(-1, 6)
+        th = e._X[0].copy()
+        total = 0.0
+        for k in range(e.config.horizon + 1):
+            p, q = (np.asarray(v).ravel() for v in pose(th))
+            dq = kin.quat_error(e._P[3:7], q)
+            if k < e.config.horizon:
+                tw = kin.jacobian(th) @ u[k]
+                h = np.concatenate([p - e._P[0:3], dq, tw[:3], tw[3:], u[k]])
+                total += 0.5 * float(h @ (w[:18] * h))
+                th = th + e.config.ts_s * u[k]
+            else:
+                hn = np.concatenate([p - e._P[0:3], dq])
+                total += 0.5 * float(hn @ (w[18:24] * hn))
+        return total
+
+    u0 = e._U.ravel().copy()
+    eps = 1e-6
+    fd = np.array(
+        [(cost(u0 + eps * ei) - cost(u0 - eps * ei)) / (2 * eps) for ei in np.eye(u0.size)]
+    )
+    assert np.allclose(g, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+@pytest.mark.parametrize("model", ["kinematic", "jacobian"])
+def test_compiled_and_uncompiled_agree(experts, model):
+    compiled = experts[model]
+    assert compiled.build_info["compiled"]
+    plain = NMPCExpert(NMPCConfig(model=model, compile=False))
+    compiled.reset()
+    target = np.array([0.25, -0.45, 0.2, 0.0, 1.0, 0.0, 0.0])
+    rng = np.random.default_rng(1)
+    q = HOME_QPOS.copy()
+    for _ in range(4):
+        u1 = compiled.solve(q, target)
+        u2 = plain.solve(q, target)
+        assert np.max(np.abs(u1 - u2)) < 1e-6
+        assert np.max(np.abs(compiled.last_record.states - plain.last_record.states)) < 1e-6
+        q = q + 0.05 * u1 + 1e-3 * rng.standard_normal(6)
+
+
+# -- modes and interface ------------------------------------------------------------------
+def test_modes_switch_without_rebuild(experts):
+    e = experts["jacobian"]
+    prep_fn = e._prep_fn
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    twist = np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0])
+    e.reset()
+    u_auto = e.solve(HOME_QPOS, target, twist, mode="autonomous")
+    e.reset()
+    u_pos = e.solve(HOME_QPOS, target, twist, mode="position")
+    assert not np.allclose(u_auto, u_pos)
+    # In position mode the EE velocity follows the user twist.
+    v = (kin.jacobian(HOME_QPOS) @ u_pos)[:3]
+    assert np.allclose(v, twist[:3], atol=0.01)
+    e.register_mode("slow_user", ModeWeights.from_blocks(1e-3, 1.0, 1e3, 1e3, 1e-2, 0.0, 0.0))
+    e.set_mode("slow_user")
+    e.reset()
+    e.solve(HOME_QPOS, target, twist)
+    assert e.last_record.mode == "slow_user" and e.mode == "slow_user"
+    e.set_mode("autonomous")
+    with pytest.raises(KeyError):
+        e.set_mode("nope")
+    assert e._prep_fn is prep_fn  # parameters only, nothing rebuilt
+
+
+def test_fingers_mode_holds_the_arm(experts):
+    e = experts["kinematic"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    u = e.solve(HOME_QPOS, target, twist_ref=np.full(6, 0.1), mode="fingers")
+    assert np.abs(u).max() < 1e-3
+
+
+def test_nan_inputs_raise(experts):
+    e = experts["kinematic"]
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    bad_q = HOME_QPOS.copy()
+    bad_q[2] = np.nan
+    with pytest.raises(ValueError):
+        e.solve(bad_q, target)
+    with pytest.raises(ValueError):
+        e.solve(HOME_QPOS, np.full(7, np.nan))
+    with pytest.raises(ValueError):
+        e.solve(HOME_QPOS, target, twist_ref=[np.inf] * 6)
+    with pytest.raises(ValueError):
+        e.solve(HOME_QPOS, np.zeros(7))
+
+
+def test_unreachable_targets_give_best_effort(experts, sim):
+    e = experts["jacobian"]
+    e.reset()
+    model, data, robot = sim
+    for target in ([2.0, 0.0, 0.5, 1, 0, 0, 0], [0.3, -0.4, -0.3, 0, 1, 0, 0]):
+        for _ in range(10):
+            u = e.solve(robot.qpos, target)
+            assert np.all(np.isfinite(u))
+            robot.command(u)
+            mujoco.mj_step(model, data, nstep=CONTROL_SUBSTEPS)
+        assert e.last_record.status == "target_unreachable"
+    assert robot.ee_pos[2] > 0.04  # the ground constraint held for the target below it
+
+
+def test_solver_failure_decelerates(experts, monkeypatch):
+    e = experts["kinematic"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    u_ok = e.solve(HOME_QPOS, target)
+    assert e.last_record.success
+
+    def broken():
+        e._dz[:] = np.nan
+
+    monkeypatch.setattr(e, "_qp_eval", broken)
+    u_fail = e.solve(HOME_QPOS, target)
+    rec = e.last_record
+    assert rec.status == "solver_failed" and not rec.success
+    assert np.allclose(u_fail, e.config.deceleration_factor * u_ok)
+    monkeypatch.undo()
+    e.solve(HOME_QPOS, target)  # recovers with a cold start
+    assert e.last_record.success and e.last_record.rti_iterations == e.config.cold_start_iterations
+
+
+def test_record_contents(experts):
+    e = experts["jacobian"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    e.solve(HOME_QPOS, target)
+    e.solve(HOME_QPOS, target)
+    rec = e.last_record
+    n = e.config.horizon
+    assert rec.states.shape == (n + 1, 13) and rec.controls.shape == (n, 6)
+    assert rec.rti_iterations == 1 and rec.qp_status == 0
+    assert set(rec.slack) == set(ocp.SLACK_GROUPS)
+    assert 0 < rec.preparation_s < 0.05 and 0 < rec.feedback_s < 0.05
+    assert np.allclose(rec.states[0, :6], HOME_QPOS, atol=1e-9)
+    assert e.qp_iterations() is not None
+
+
+def test_predict_on_dict_observations_and_batches(experts, sim):
+    e = experts["kinematic"]
+    _, _, robot = sim
+    state = robot.state_vector()
+    goal = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    obs = {"observation": state, "desired_goal": goal, "achieved_goal": _pose(robot)}
+    e.reset()
+    action, st = e.predict(obs, state=None, episode_start=np.array([True]))
+    assert action.shape == (7,) and action.dtype == np.float32 and st is None
+    assert np.all(action[:6] <= e.joint_vel_high + 1e-6) and action[6] == 0.0
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}
+    actions, _ = e.predict(batch, episode_start=np.array([True, True]))
+    assert actions.shape == (2, 7)
+    assert np.allclose(actions[0], actions[1], atol=1e-9)
+    assert np.allclose(actions[0], action, atol=1e-5)
+
+
+def test_constraints_hold_under_random_twists_and_targets(experts, sim):
+    """Commands within the joint-velocity bounds, joints in their boxes, EE above ground."""
+    e = experts["jacobian"]
+    robot = sim[2]
+    rng = np.random.default_rng(7)
+    e.reset()
+    for episode in range(3):
+        target = np.concatenate([rng.uniform([-0.3, -0.6, 0.0], [0.4, -0.2, 0.4]), [0, 1, 0, 0]])
+        twist = np.concatenate([rng.uniform(-0.2, 0.2, 3), rng.uniform(-0.4, 0.4, 3)])
+        mode = ("position", "orientation", "autonomous_fast")[episode]
+        for pos, _, tw, qvel, u in _run(e, sim, target, 40, twist=twist, mode=mode):
+            assert np.all(u >= e.joint_vel_low - 1e-12) and np.all(u <= e.joint_vel_high + 1e-12)
+            assert np.all(np.abs(qvel) <= 1.02 * e.joint_vel_high + 1e-3)
+            assert pos[2] > e.config.ee_height_min_m - 0.01
+            assert np.linalg.norm(tw[:3]) < 1.02 * e.config.ee_speed_max_mps
+        q = robot.qpos
+        assert np.all(q >= np.array(e.config.joint_low_rad) - 0.02)
+        assert np.all(q <= np.array(e.config.joint_high_rad) + 0.02)
+
+
+# -- closed loop -----------------------------------------------------------------------
+@pytest.mark.parametrize("model", ["kinematic", "jacobian"])
+def test_autonomous_fast_reaches_a_target(experts, sim, model):
+    e = experts[model]
+    e.reset()
+    _, _, robot = sim
+    start = _pose(robot)
+    target = start.copy()
+    target[0:3] += [0.15, -0.1, -0.2]
+    log = _run(e, sim, target, 80, mode="autonomous_fast")
+    reached = [
+        k
+        for k, (p, q, *_rest) in enumerate(log)
+        if np.linalg.norm(p - target[:3]) < 0.01 and kin.quat_angle(target[3:], q) < np.radians(3)
+    ]
+    assert reached and reached[0] * 0.05 <= 4.0
+
+
+@pytest.mark.parametrize("mode", ["position", "position_fast"])
+def test_position_mode_tracks_user_twist(experts, sim, mode):
+    """EE velocity reaches 90 % of a constant user twist within 150 ms; the tuned
+    preset also holds the orientation within 2 degrees (thesis weights: 3)."""
+    e = experts["jacobian"]
+    e.reset()
+    _, _, robot = sim
+    hold = _pose(robot)
+    twist = np.array([0.1, 0.0, -0.05, 0.0, 0.0, 0.0])
+    log = _run(e, sim, hold, 30, twist=twist, mode=mode)
+    v_dir = twist[:3] / np.linalg.norm(twist[:3])
+    along = np.array([tw[:3] @ v_dir for _, _, tw, _, _ in log])
+    first = int(np.argmax(along >= 0.9 * np.linalg.norm(twist[:3])))
+    assert along[first] >= 0.9 * np.linalg.norm(twist[:3])
+    assert (first + 1) * 0.05 <= 0.15 + 1e-9
+    limit_deg = 2.0 if mode == "position_fast" else 3.0
+    assert max(kin.quat_angle(hold[3:], q) for _, q, *_ in log) < np.radians(limit_deg)
+    assert np.allclose(along[5:], np.linalg.norm(twist[:3]), atol=0.01)
+
+
+# -- code generation cache -----------------------------------------------------------------
+def _tiny_function(tag: str) -> ca.Function:
+    x = ca.SX.sym("x", 2)
+    return ca.Function(f"tiny_{tag}", [x], [ca.sin(x) * 3.0])
+
+
+def test_cache_key_depends_on_formulation_and_flags():
+    f, g = _tiny_function("a"), _tiny_function("b")
+    assert _codegen.cache_key([f], "gcc", ["-O2"]) == _codegen.cache_key([f], "gcc", ["-O2"])
+    assert _codegen.cache_key([f], "gcc", ["-O2"]) != _codegen.cache_key([g], "gcc", ["-O2"])
+    assert _codegen.cache_key([f], "gcc", ["-O2"]) != _codegen.cache_key([f], "gcc", ["-O1"])
+
+
+def test_cache_directory_honours_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv(_codegen.CACHE_ENV_VAR, str(tmp_path))
+    assert _codegen.cache_dir() == tmp_path / "casadi"
+
+
+def test_concurrent_builds_share_one_library(tmp_path):
+    script = textwrap.dedent(
+        f"""
+        import casadi as ca
+        from policies._codegen import compile_functions
+        x = ca.SX.sym("x", 2)
+        f = ca.Function("tiny_conc", [x], [ca.cos(x) * 2.0])
+        (g,), info = compile_functions([f], "tiny", directory={str(tmp_path)!r})
+        assert info["compiled"]
+        print(float(g([0.0, 0.0])[0]))
+        """
+    )
+    procs = [
+        subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+        for _ in range(3)
+    ]
+    outs = [p.communicate(timeout=120)[0].strip() for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert outs == ["2.0"] * 3
+    libs = list((tmp_path / "casadi").glob("tiny_*.so"))
+    assert len(libs) == 1
+    assert not list((tmp_path / "casadi").glob(".build-*"))  # temp dirs cleaned up
+
+
+def test_missing_compiler_falls_back_with_warning(tmp_path):
+    f = _tiny_function("nocc")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        (g,), info = _codegen.compile_functions(
+            [f], "tiny", compiler="no-such-cc-xyz", directory=tmp_path
+        )
+    assert not info["compiled"]
+    assert any(issubclass(w.category, RuntimeWarning) for w in caught)
+    assert np.allclose(np.asarray(g([0.5, 1.0])).ravel(), 3 * np.sin([0.5, 1.0]))
+
+
+def test_warm_cache_construction_is_fast(experts):
+    e = NMPCExpert(NMPCConfig(model="jacobian"))
+    assert e.build_info["cached"] and e.build_info["construct_s"] < 1.0
+
+
+# -- slow: the issue's closed-loop figures in JacoReach-v0 ------------------------------------
+@pytest.mark.slow
+def test_reach_50_seeded_targets():
+    gym = pytest.importorskip("gymnasium")
+    import jaco_env  # noqa: F401 - registers the environments
+
+    e = NMPCExpert(NMPCConfig(default_mode="autonomous_fast"))
+    env = gym.make("JacoReach-v0")
+    times = []
+    for seed in range(50):
+        obs, _ = env.reset(seed=seed)
+        e.reset()
+        hit = None
+        for _ in range(int(15.0 / env.unwrapped.control_dt)):
+            action, _ = e.predict(obs)
+            obs, _, _, _, info = env.step(action)
+            assert not info["violation_ground"] and not info["violation_joint_limits"]
+            assert info["ee_speed_mps"] <= 1.02 * e.config.ee_speed_max_mps
+            if info["is_success"]:
+                hit = info["time_s"]
+                break
+        assert hit is not None, f"seed {seed} not reached in 15 s"
+        times.append(hit)
+    assert np.median(times) <= 4.0
