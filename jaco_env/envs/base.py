@@ -36,17 +36,17 @@ THESIS_JOINT_HIGH = np.array([6.28, 5.46, 5.95, 6.28, 6.28, 6.28])
 class Workspace:
     """Region of the work table where objects are placed, and how grasps are made."""
 
-    x_range_m: tuple[float, float] = (-0.25, 0.35)
+    x_range_m: tuple[float, float] = (-0.40, 0.45)
     """Object centre x range on the table (m, base frame)."""
-    y_range_m: tuple[float, float] = (-0.75, -0.42)
+    y_range_m: tuple[float, float] = (-0.78, -0.35)
     """Object centre y range (m); the table is in front of the arm, at -y."""
     radius_range_m: tuple[float, float] = (0.50, 0.72)
     """Horizontal distance of an object from the arm's axis (m)."""
-    min_separation_m: float = 0.14
+    min_separation_m: float = 0.16
     """Minimum distance between two object centres (m)."""
-    min_azimuth_separation_rad: float = 0.2
+    min_azimuth_separation_rad: float = 0.3
     """Minimum difference of azimuth between objects, so no object stands on the line
-    of approach to another."""
+    of approach to another or in the sweep of the arm reaching it."""
     approach_yaw_noise_rad: float = 0.25
     """Uniform noise on the approach direction around the radial one (rad)."""
     min_grasp_height_m: float = 0.07
