@@ -183,12 +183,16 @@ def quat_rate(q, omega):
 def quat_angle(q_ref, q) -> np.ndarray:
     """Rotation angle (rad, in [0, pi]) between two unit quaternions; sign-invariant.
 
-    Works on (..., 4) arrays for vectorised reward computation.
+    Uses ``4 atan2(|q_ref - q|, |q_ref + q|)`` (``q`` sign-aligned), exact at zero and
+    accurate for small angles, unlike ``2 acos(|q_ref . q|)``. Works on (..., 4) arrays.
     """
     q_ref = np.asarray(q_ref, dtype=float)
     q = np.asarray(q, dtype=float)
-    d = np.abs(np.sum(q_ref * q, axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+    sign = np.where(np.sum(q_ref * q, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
+    q = sign * q
+    diff = np.sqrt(np.sum((q_ref - q) ** 2, axis=-1))
+    total = np.sqrt(np.sum((q_ref + q) ** 2, axis=-1))
+    return 4.0 * np.arctan2(diff, total)
 
 
 def rotation_error(q_goal, q) -> np.ndarray:

@@ -359,8 +359,11 @@ class JacoBaseEnv(gym.Env):
         ax, ay, az, aw, a1, a2, a3 = (float(v) for v in achieved)
         dx, dy, dz, dw, d1, d2, d3 = (float(v) for v in desired)
         pos = math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
-        dot = abs(aw * dw + a1 * d1 + a2 * d2 + a3 * d3)
-        return pos, 2.0 * math.acos(min(dot, 1.0))
+        if aw * dw + a1 * d1 + a2 * d2 + a3 * d3 < 0.0:
+            aw, a1, a2, a3 = -aw, -a1, -a2, -a3
+        diff = math.sqrt((dw - aw) ** 2 + (d1 - a1) ** 2 + (d2 - a2) ** 2 + (d3 - a3) ** 2)
+        total = math.sqrt((dw + aw) ** 2 + (d1 + a1) ** 2 + (d2 + a2) ** 2 + (d3 + a3) ** 2)
+        return pos, 4.0 * math.atan2(diff, total)  # same formula as kinematics.quat_angle
 
     def is_reached(self, achieved: np.ndarray, desired: np.ndarray):
         """Success test of a pose against a goal; vectorised."""
