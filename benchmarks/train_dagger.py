@@ -1,0 +1,205 @@
+"""DAgger: an MLP imitates the NMPC expert, which relabels the states the learner visits.
+
+Iteration 0 is behaviour cloning on expert rollouts; each further iteration rolls out
+a mixture (the expert acts with probability beta), the expert labels every visited
+state, the data are aggregated and the MLP retrained (Ross et al. 2011). On
+``JacoSharedAutonomy-v0`` the learner sees the candidates and the user's command, the
+expert the true goal (``info["true_goal_index"]``).
+
+    python -m benchmarks.train_dagger --env-id JacoReach-v0 --seed 0
+    python -m benchmarks.train_dagger --iterations 0            # behaviour cloning only
+    python -m benchmarks.train_dagger --env-id JacoSharedAutonomy-v0
+
+Outputs under ``runs/<env>__train_dagger__<seed>__<time>/``: ``args.json``,
+``progress.csv`` (one row per iteration), ``checkpoints/iter_<i>.pt``, ``policy.pt``
+(+ ``policy.json``), ``dataset.npz`` (aggregated, ``policies.imitation`` format) and
+``results.json`` (expert vs learner: success rate, predict time per step).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+
+import jaco_env  # noqa: F401  (registers the environments)
+from benchmarks._args import make_run_dir, parse_args, run_name
+from benchmarks._machine import machine_line
+from policies.imitation import (
+    DAggerConfig,
+    MLPPolicy,
+    StatelessExpert,
+    TrainConfig,
+    dagger,
+    evaluate,
+    reveal_true_goal,
+)
+from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+
+@dataclass(frozen=True)
+class Args:
+    env_id: str = "JacoReach-v0"
+    """Environment id."""
+    env_kwargs: str = "{}"
+    """JSON dict of keyword arguments for gym.make."""
+    seed: int = 0
+    """Seed of the rollouts, the weights and the minibatches."""
+    expert_mode: str = "autonomous_fast"
+    """NMPC weight mode of the expert."""
+    expert_rti_iterations: int = 1
+    """RTI iterations of the expert per label, from a reset guess (stateless expert)."""
+    initial_steps: int = 20_000
+    """Expert-driven steps of the behaviour-cloning iteration."""
+    iterations: int = 4
+    """DAgger iterations after behaviour cloning (0: behaviour cloning only)."""
+    steps_per_iteration: int = 10_000
+    """Environment steps rolled out and relabelled per DAgger iteration."""
+    beta0: float = 0.5
+    """Probability that the expert acts in the first DAgger iteration."""
+    beta_decay: float = 0.5
+    """Factor applied to beta at each further iteration."""
+    initial_epochs: int = 30
+    """Training epochs on the behaviour-cloning data."""
+    epochs_per_iteration: int = 10
+    """Training epochs on the aggregated data after each DAgger iteration."""
+    batch_size: int = 256
+    """Minibatch size."""
+    learning_rate: float = 1e-3
+    """Adam learning rate."""
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the MLP."""
+    eval_episodes: int = 10
+    """Evaluation episodes after each iteration (0: none)."""
+    final_eval_episodes: int = 50
+    """Evaluation episodes of the final learner and of the expert (same seeds)."""
+    export: str | None = None
+    """Also copy the final policy (.pt + .json) here, e.g. policies/checkpoints/dagger_reach.pt."""
+    torch_threads: int = 1
+    """Torch CPU threads (the machine is shared)."""
+    progress: bool = True
+    """Show progress bars."""
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(Args, argv)
+    torch.set_num_threads(args.torch_threads)
+    env_kwargs = json.loads(args.env_kwargs)
+    name = run_name(args.env_id, Path(__file__).stem, args.seed)
+    run_dir = make_run_dir(name, args)
+    (run_dir / "checkpoints").mkdir(exist_ok=True)
+    env = gym.make(args.env_id, **env_kwargs)
+    privileged = "desired_goal" not in env.observation_space.spaces
+    nmpc = NMPCExpert(
+        NMPCConfig(default_mode=args.expert_mode, cold_start_iterations=args.expert_rti_iterations)
+    )
+    expert = StatelessExpert(nmpc)
+    config = DAggerConfig(
+        initial_steps=args.initial_steps,
+        iterations=args.iterations,
+        steps_per_iteration=args.steps_per_iteration,
+        beta0=args.beta0,
+        beta_decay=args.beta_decay,
+        initial_epochs=args.initial_epochs,
+        epochs_per_iteration=args.epochs_per_iteration,
+        eval_episodes=args.eval_episodes,
+    )
+    train = TrainConfig(
+        batch_size=args.batch_size, learning_rate=args.learning_rate, seed=args.seed
+    )
+    meta = {
+        "env_id": args.env_id,
+        "env_kwargs": env_kwargs,
+        "algorithm": "BC" if args.iterations == 0 else "DAgger",
+        "expert": (
+            f"StatelessExpert(NMPCExpert(default_mode={args.expert_mode!r}, "
+            f"cold_start_iterations={args.expert_rti_iterations}))"
+        ),
+        "privileged_expert": privileged,
+        "run_name": name,
+        "dagger": asdict(config),
+    }
+    policy = MLPPolicy.for_env(env, hidden_sizes=args.hidden_sizes, meta=meta)
+    csv_path = run_dir / "progress.csv"
+    t_start = time.perf_counter()
+
+    def log(it: int, pol: MLPPolicy, record: dict) -> None:
+        record = {**record, "wall_s": time.perf_counter() - t_start}
+        new = not csv_path.exists()
+        with csv_path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(record))
+            if new:
+                writer.writeheader()
+            writer.writerow(record)
+        pol.save(run_dir / "checkpoints" / f"iter_{it}.pt", sidecar=False)
+        print(
+            json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in record.items()})
+        )
+
+    policy, data, history = dagger(
+        env,
+        expert,
+        config,
+        train,
+        policy=policy,
+        expert_obs_fn=reveal_true_goal if privileged else None,
+        seed=args.seed,
+        progress=args.progress,
+        on_iteration=log,
+    )
+    train_wall_s = time.perf_counter() - t_start
+    policy.meta["samples"] = len(data)
+    policy.meta["train_wall_s"] = train_wall_s
+    data.save(run_dir / "dataset.npz")
+
+    eval_seed = 100_000 + args.seed
+    learner = evaluate(env, policy, args.final_eval_episodes, seed=eval_seed)
+    expert_env = gym.make(args.env_id, **{**env_kwargs, "reveal_goal": True}) if privileged else env
+    expert_eval = evaluate(expert_env, expert, args.final_eval_episodes, seed=eval_seed)
+    # The NMPC as deployed: warm-started from its previous solution, default RTI settings.
+    warm = NMPCExpert(NMPCConfig(default_mode=args.expert_mode))
+    warm_eval = evaluate(expert_env, warm, args.final_eval_episodes, seed=eval_seed)
+    policy.meta["evaluation"] = {
+        "learner": learner,
+        "expert": expert_eval,
+        "expert_warm_started": warm_eval,
+        "seed": eval_seed,
+    }
+    policy.save(run_dir / "policy.pt")
+    results = {
+        "run_name": name,
+        "machine": machine_line(),
+        "train_wall_s": train_wall_s,
+        "samples": len(data),
+        "learner": learner,
+        "expert": expert_eval,
+        "expert_warm_started": warm_eval,
+        "success_ratio": learner["success_rate"] / max(expert_eval["success_rate"], 1e-9),
+        "speedup_per_step": expert_eval["predict_ms"] / max(learner["predict_ms"], 1e-9),
+        "history": history,
+    }
+    (run_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    if args.export:
+        target = Path(args.export)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(run_dir / "policy.pt", target)
+        shutil.copy(run_dir / "policy.json", target.with_suffix(".json"))
+    print(f"Machine: {results['machine']}")
+    print(
+        f"{args.env_id}: learner success {learner['success_rate']:.2f} vs expert "
+        f"{expert_eval['success_rate']:.2f} ({args.final_eval_episodes} episodes); predict "
+        f"{learner['predict_ms']:.3f} ms vs {expert_eval['predict_ms']:.3f} ms per step "
+        f"({results['speedup_per_step']:.1f}x); warm-started NMPC success "
+        f"{warm_eval['success_rate']:.2f}; training {train_wall_s:.0f} s; run {run_dir}"
+    )
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""Load trained assistants as policies with the stable-baselines3 ``predict`` protocol.
+
+:func:`load_policy` accepts
+
+- a torch checkpoint ``*.pt`` of :class:`policies.imitation.MLPPolicy` (BC, DAgger);
+- a stable-baselines3 ``*.zip`` (SAC, PPO, TD3, A2C, DDPG), plain or residual, with
+  the sidecar ``*.json`` written by the training scripts
+  (:func:`policies.residual.sb3_spec`): the loaded policy then replays the wrappers
+  (action rescaling or the residual map on the user's command, observation
+  flattening) so that it acts on raw env observations. Without a sidecar the model
+  is used on its own spaces (an agent trained directly on the Dict env);
+- the name of a checkpoint shipped with the package (:data:`SHIPPED_CHECKPOINTS`),
+  e.g. ``"dagger_reach"``.
+
+Every loaded policy answers ``predict(observation, state=None, episode_start=None,
+deterministic=True) -> (action, state)`` on one observation or a batch, and has a
+``meta`` dict (``env_id``, ``env_kwargs``, ...) saying which env it was trained on.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from policies.imitation import MLPPolicy
+from policies.obs_features import flatten_dict_obs, is_batch
+from policies.residual import ResidualAction, plain_action_map, read_sidecar
+
+#: Directory of the checkpoints shipped with the package.
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+#: Shipped checkpoint name -> file in :data:`CHECKPOINT_DIR`.
+SHIPPED_CHECKPOINTS = {"dagger_reach": "dagger_reach.pt"}
+
+_SB3_ALGOS = ("SAC", "PPO", "TD3", "A2C", "DDPG")
+
+
+def shipped_checkpoint(name: str = "dagger_reach") -> Path:
+    """Path of a shipped checkpoint by name."""
+    if name not in SHIPPED_CHECKPOINTS:
+        raise KeyError(f"unknown shipped checkpoint {name!r}; known: {sorted(SHIPPED_CHECKPOINTS)}")
+    return CHECKPOINT_DIR / SHIPPED_CHECKPOINTS[name]
+
+
+class SB3Policy:
+    """A stable-baselines3 model acting on raw env observations.
+
+    Args:
+        model: the loaded SB3 model.
+        spec: its sidecar (``policies.residual.sb3_spec``), or None to use the model
+            on its own observation and action spaces.
+    """
+
+    def __init__(self, model, spec: dict[str, Any] | None):
+        self.model = model
+        self.spec = spec
+        self.meta: dict[str, Any] = dict(spec or {})
+        self._residual: ResidualAction | None = None
+        if spec is None:
+            return
+        self._shapes = {k: tuple(s) for k, s in spec["obs_shapes"].items()}
+        low, high = np.array(spec["action_low"]), np.array(spec["action_high"])
+        if spec["wrapper"] == "residual":
+            self._residual = ResidualAction(low, high, spec["residual_scale"])
+        elif spec["wrapper"] == "plain":
+            self._to_env = plain_action_map(low, high)
+        else:
+            raise ValueError(f"unknown wrapper {spec['wrapper']!r} in the sidecar")
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "cpu") -> SB3Policy:
+        """Load ``path`` (``.zip``) with the algorithm named in its sidecar (else try
+        the common SB3 algorithms in turn)."""
+        import stable_baselines3 as sb3
+
+        spec = read_sidecar(path)
+        names = [spec["algo"]] if spec is not None else list(_SB3_ALGOS)
+        errors = []
+        for name in names:
+            try:
+                model = getattr(sb3, name).load(str(path), device=device)
+                break
+            except Exception as exc:
+                errors.append(f"{name}: {exc}")
+        else:
+            raise ValueError(f"could not load {path} as an SB3 model: {'; '.join(errors)}")
+        return cls(model, spec)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3 protocol on one raw env observation or a batch.
+
+        Returns:
+            ``(action, state)``: (7,) or (B, 7) float32 actions in env units; the
+            model's recurrent state if it has one, else ``state`` unchanged.
+        """
+        if self.spec is None:
+            return self.model.predict(observation, state, episode_start, deterministic)
+        obs = observation
+        base = None
+        if self._residual is not None:
+            obs, base = self._residual.augment(observation)
+        flat = flatten_dict_obs(obs, self._shapes).astype(np.float32)
+        agent, state = self.model.predict(flat, state, episode_start, deterministic)
+        if self._residual is not None:
+            action = self._residual.env_action(agent, base)
+        else:
+            action = self._to_env(np.asarray(agent, dtype=np.float32))
+        action = np.asarray(action, dtype=np.float32)
+        if not is_batch(obs, self._shapes):
+            action = action.reshape(-1)
+        return action, state
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
+    """Load a trained assistant (see the module docstring) as an SB3-``predict`` policy.
+
+    Args:
+        path: ``.pt`` imitation checkpoint, SB3 ``.zip``, or a shipped name.
+        device: torch device for SB3 models.
+    """
+    if str(path) in SHIPPED_CHECKPOINTS:
+        path = shipped_checkpoint(str(path))
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no policy file at {path}")
+    if path.suffix == ".pt":
+        return MLPPolicy.load(path)
+    if path.suffix == ".zip":
+        return SB3Policy.load(path, device=device)
+    raise ValueError(f"unknown policy file type {path.suffix!r} (expected .pt or .zip)")
+
+
+__all__ = [
+    "CHECKPOINT_DIR",
+    "SHIPPED_CHECKPOINTS",
+    "SB3Policy",
+    "load_policy",
+    "shipped_checkpoint",
+]
