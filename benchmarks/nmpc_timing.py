@@ -23,7 +23,9 @@ from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
 METHOD = (
     "Gauss-Newton RTI, multiple shooting, RK4; CasADi-generated C (gcc, disk cache) for "
-    "linearisation + O(N^2) condensing; dense qpOASES, hot-started; Function.buffer calls"
+    "linearisation + O(N^2) condensing; dense qpOASES (full LI tests, fresh instance "
+    "after reset or a failed hot start), hot-started; Function.buffer calls; "
+    "'constraints off' keeps one inactive dummy row so qpOASES can hot-start"
 )
 HOME = np.array([4.8046852, 2.92482, 1.002, 4.2031852, 1.4458, 1.3233])
 
@@ -116,10 +118,12 @@ def reach(mode: str, model: str, seeds: int, limit_s: float = 15.0) -> dict:
         for _ in range(int(limit_s / env.unwrapped.control_dt)):
             action, _ = expert.predict(obs)
             obs, _, _, _, info = env.step(action)
+            ang_speed = float(np.linalg.norm(obs["observation"][25:28]))  # STATE_LAYOUT
             violations += int(
                 info["violation_ground"]
                 or info["violation_joint_limits"]
                 or info["ee_speed_mps"] > 1.02 * expert.config.ee_speed_max_mps
+                or ang_speed > 1.02 * expert.config.ee_angular_speed_max_radps
             )
             if info["is_success"]:
                 hit = info["time_s"]
@@ -167,6 +171,18 @@ def main(argv: list[str] | None = None) -> dict:
                     f"{model:<10}{horizon:>4} {'on' if cons else 'off':<5}"
                     f"{f(r['preparation']):>22}{f(r['feedback']):>24}{f(r['total']):>22}"
                     f"   (build {r['first_build_s']:.1f} s, construct {r['construct_s']:.2f} s)"
+                )
+    for model in ("jacobian", "kinematic"):
+        for cons in (True, False):
+            med = {
+                r["N"]: r["total"]["median_ms"]
+                for r in rows
+                if r["model"] == model and r["constraints"] == cons
+            }
+            if 10 in med and 20 in med:
+                print(
+                    f"{model:<10} constraints {'on' if cons else 'off':<3}: total median "
+                    f"N=20 / N=10 = {med[20] / med[10]:.2f} (goal <= 2)"
                 )
     reaching = []
     print(f"\nreaching in JacoReach-v0, {seeds} seeds, 15 s limit")

@@ -33,7 +33,15 @@ import mujoco
 import numpy as np
 
 from jaco_env import kinematics as kin
-from jaco_env.robot import SCENE_CAMERA, SCENE_XML, STATE_LAYOUT, JacoRobot, load_model
+from jaco_env.robot import (
+    SCENE_CAMERA,
+    SCENE_XML,
+    STATE_LAYOUT,
+    JacoRobot,
+    home_error,
+    load_model,
+)
+from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
 from policies import _nmpc_ocp as ocp
 from policies._codegen import DEFAULT_FLAGS, compile_functions
 
@@ -171,6 +179,16 @@ class NMPCConfig:
     approach_gain: float = 1.5
     """Depth (m) the approach reference advances per metre of lateral alignment error
     removed: the reference slides into the target as the EE reaches the approach line."""
+    joystick_modes: tuple[str, str, str] = ("position", "orientation", "fingers")
+    """Weight modes ``predict`` uses for joystick modes 1, 2, 3 (``user_command``); the
+    thesis weights by default (e.g. ``("position_fast", "orientation", "fingers")``)."""
+    teleop_max_lead_m: float = 0.05
+    """Pure teleoperation: the integrated reference position stays within this
+    distance of the measured EE position (m), so it cannot run away from the arm."""
+    teleop_max_lead_rad: float = 0.15
+    """Pure teleoperation: the same for the reference orientation (rad)."""
+    home_gain_per_s: float = 1.5
+    """Proportional gain of the joint-space homing motion on a home request (1/s)."""
     cold_start_iterations: int = 3
     """RTI iterations at the first call or after a reset (1 afterwards)."""
     qp_max_iterations: int = 200
@@ -193,6 +211,8 @@ class NMPCConfig:
             raise ValueError("horizon, ts_s and control_dt_s must be positive")
         if len(self.joint_low_rad) != 6 or len(self.joint_high_rad) != 6:
             raise ValueError("joint boxes need six entries")
+        if len(self.joystick_modes) != 3:
+            raise ValueError("joystick_modes needs three mode names (modes 1, 2, 3)")
 
 
 @dataclass
@@ -200,7 +220,8 @@ class NMPCRecord:
     """What one call of ``solve`` did."""
 
     status: str
-    """``ok``, ``slack_active``, ``target_unreachable`` or ``solver_failed``."""
+    """``ok``, ``slack_active``, ``target_unreachable``, ``solver_failed`` or
+    ``homing`` (joystick home request, joint-space motion, no NMPC solve)."""
     success: bool
     """Whether the QP solver succeeded (a command from the NMPC was applied)."""
     command: np.ndarray
@@ -227,6 +248,8 @@ class NMPCRecord:
     """Angle between the current EE orientation and the target (rad)."""
     qp_iterations: int | None = field(default=None)
     """qpOASES iterations of the last QP, when available."""
+    qp_restarted: bool = False
+    """The hot-started QP failed and was solved again from a fresh (cold) qpOASES."""
 
 
 _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or None)
@@ -265,6 +288,85 @@ def _finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+    """Spherical interpolation from ``q0`` (t = 0) to ``q1`` (t = 1), shortest way."""
+    dot = float(q0 @ q1)
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = q0 + t * (q1 - q0)
+    else:
+        ang = math.acos(dot)
+        q = (math.sin((1 - t) * ang) * q0 + math.sin(t * ang) * q1) / math.sin(ang)
+    return q / np.linalg.norm(q)
+
+
+class _HoldReference:
+    """Goal-free teleoperation target: a latched EE pose advanced by the user twist.
+
+    The pose is latched (set to the measured EE pose) at the first call, when the
+    joystick mode changes and when the user starts moving; while the user moves it
+    is advanced by integrating the twist reference (base frame) over the control
+    period, and kept within ``max_lead_m`` / ``max_lead_rad`` of the measured pose.
+    """
+
+    def __init__(self, dt_s: float, max_lead_m: float, max_lead_rad: float):
+        self.dt_s, self.max_lead_m, self.max_lead_rad = dt_s, max_lead_m, max_lead_rad
+        self.reset()
+
+    def reset(self) -> None:
+        self.pose: np.ndarray | None = None
+        self.mode = -1
+        self.moving = False
+
+    def save(self) -> tuple:
+        return (None if self.pose is None else self.pose.copy(), self.mode, self.moving)
+
+    def load(self, saved: tuple) -> None:
+        pose, self.mode, self.moving = saved
+        self.pose = None if pose is None else pose.copy()
+
+    def __call__(self, ee_pos, ee_quat, twist, mode: int) -> np.ndarray:
+        ee_pos = np.asarray(ee_pos, dtype=float)
+        ee_quat = np.asarray(ee_quat, dtype=float) / np.linalg.norm(ee_quat)
+        moving = twist is not None and bool(np.any(np.abs(twist) > 1e-9))
+        if self.pose is None or mode != self.mode or (moving and not self.moving):
+            self.pose = np.concatenate([ee_pos, ee_quat])
+        self.mode, self.moving = mode, moving
+        if moving:
+            p, dt = self.pose[0:3], self.dt_s
+            p += dt * twist[0:3]
+            lead = p - ee_pos
+            dist = float(np.linalg.norm(lead))
+            if dist > self.max_lead_m:
+                p[:] = ee_pos + lead * (self.max_lead_m / dist)
+            w = twist[3:6]
+            ang = float(np.linalg.norm(w)) * dt
+            q = self.pose[3:7]
+            if ang > 0:
+                axis = w / np.linalg.norm(w)
+                dq = np.concatenate([[math.cos(ang / 2)], math.sin(ang / 2) * axis])
+                q[:] = _quat_mul(dq, q)  # base-frame angular velocity
+                q /= np.linalg.norm(q)
+            err = 2.0 * math.acos(min(abs(float(q @ ee_quat)), 1.0))
+            if err > self.max_lead_rad:
+                q[:] = _slerp(ee_quat, q, self.max_lead_rad / err)
+        return self.pose.copy()
+
+
 class NMPCExpert:
     """The thesis NMPC as a policy: ``solve`` for joint velocities, ``predict`` for SB3.
 
@@ -296,6 +398,10 @@ class NMPCExpert:
         self.joint_vel_low = lo
         self.joint_vel_high = hi
         self.finger_vel_limit = robot.finger_vel_high
+        self._joint_limited = np.asarray(robot.joint_limited, bool).copy()
+        self._hold = _HoldReference(
+            cfg.control_dt_s, cfg.teleop_max_lead_m, cfg.teleop_max_lead_rad
+        )
         spec = ocp.OcpSpec(
             model=cfg.model,
             horizon=cfg.horizon,
@@ -384,8 +490,15 @@ class NMPCExpert:
         self._dz = np.zeros(nz)
         self._w = np.zeros(nw)
         self._zeros_z = np.zeros(nz)
-        self._zeros_r = np.zeros(nr)
-        self._qp_dummy = [np.zeros(1), np.zeros(nr), np.zeros(nz)]
+        # CasADi's qpOASES interface cannot hot-start a QP without constraint rows (it
+        # re-initialises at every call, ~5x slower): keep one inactive dummy row then.
+        nr_qp = max(nr, 1)
+        if nr:
+            qp_a, qp_lba, qp_uba = self._A, self._lbA, self._ubA
+        else:
+            qp_a, qp_lba, qp_uba = np.zeros((nz, 1)), np.full(1, -1e20), np.full(1, 1e20)
+        self._zeros_r = np.zeros(nr_qp)
+        self._qp_dummy = [np.zeros(1), np.zeros(nr_qp), np.zeros(nz)]
 
         def bind(fn, args, res):
             buf, ev = fn.buffer()
@@ -417,35 +530,50 @@ class NMPCExpert:
             [self._qpos, self._X[0], self._g0, self._Ge, self._lbA0, self._ubA0, self._Ae],
             [self._g, self._lbA, self._ubA, self._e0, self._xmeas, self._pee, self._qee, self._Jt],
         )
-        opts = {
+        self._qp_opts = {
             "printLevel": "none",
             "error_on_fail": False,
             "sparse": False,
             "nWSR": self.config.qp_max_iterations,
             "enableRegularisation": True,
+            # Full linear-independence tests: without them the hot starts of this QP
+            # (many simple bounds and slack-coupled rows active together) end in
+            # "abnormal termination due to TQ factorisation" about once per 50 calls.
+            "enableFullLITests": True,
+            "hessian_type": "posdef",  # LM and slack terms make H positive definite
         }
+        self._qp_sparsity = {"h": ca.Sparsity.dense(nz, nz), "a": ca.Sparsity.dense(nr_qp, nz)}
+        self._qp_args = [
+            self._H,
+            self._g,
+            qp_a,
+            qp_lba,
+            qp_uba,
+            self._lbz,
+            self._ubz,
+            self._zeros_z,
+            self._zeros_z,
+            self._zeros_r,
+        ]
+        self._bind = bind
+        self._qp_buf = None
+        self._qp_restarts = 0
+        self._qp_restarted = False
+        self._new_qp_memory()
+
+    def _new_qp_memory(self) -> None:
+        """Replace the QP solver by a fresh qpOASES instance (next solve: cold init).
+
+        qpOASES hot-starts from its own memory; once a hot start fails, that memory
+        holds an unsolved QP and every later hot start fails too ("previous QP is not
+        solved"). CasADi recycles released memory objects, so a new buffer on the same
+        function could get the broken one back: a new ``conic`` is built (~0.6 ms).
+        """
+        self._qp_buf = self._qp_eval = None
         with _quiet_stdout():
-            self._qp = ca.conic(
-                "nmpc_qp",
-                "qpoases",
-                {"h": ca.Sparsity.dense(nz, nz), "a": ca.Sparsity.dense(nr, nz)},
-                opts,
-            )
-            self._qp_buf, self._qp_eval = bind(
-                self._qp,
-                [
-                    self._H,
-                    self._g,
-                    self._A,
-                    self._lbA,
-                    self._ubA,
-                    self._lbz,
-                    self._ubz,
-                    self._zeros_z,
-                    self._zeros_z,
-                    self._zeros_r,
-                ],
-                [self._dz, *self._qp_dummy],
+            self._qp = ca.conic("nmpc_qp", "qpoases", self._qp_sparsity, self._qp_opts)
+            self._qp_buf, self._qp_eval = self._bind(
+                self._qp, self._qp_args, [self._dz, *self._qp_dummy]
             )
         self._qp_first = True
 
@@ -491,9 +619,12 @@ class NMPCExpert:
         self._mode = name
 
     def reset(self) -> None:
-        """Forget the warm start: the next call starts cold."""
+        """Forget the warm start: the next call starts cold, with a fresh QP solver."""
         self._cold = True
         self._last_command[:] = 0.0
+        self._hold.reset()
+        if not self._qp_first:
+            self._new_qp_memory()
 
     # -- solving -------------------------------------------------------------------
     def _scaled_weights(self, weights: ModeWeights) -> np.ndarray:
@@ -539,8 +670,7 @@ class NMPCExpert:
         np.matmul(su, self._U, out=self._U_tmp)
         self._U[:] = self._U_tmp
 
-    def _feedback(self) -> bool:
-        self._fb_eval()
+    def _solve_qp(self) -> bool:
         if self._qp_first:
             with _quiet_stdout():
                 self._qp_eval()
@@ -549,6 +679,24 @@ class NMPCExpert:
             self._qp_eval()
         self._qp_flag = self._qp_buf.ret()
         return self._qp_flag == 0 and bool(np.isfinite(self._dz).all())
+
+    def _feedback(self) -> bool:
+        """Embed the measurement and solve the QP; on a failed hot start, retry once
+        from a fresh (cold) qpOASES instance, so a failure never persists."""
+        self._fb_eval()
+        self._qp_restarted = False
+        was_cold = self._qp_first
+        if self._solve_qp():
+            return True
+        self._new_qp_memory()  # never hot-start from a failed QP
+        if was_cold:
+            return False
+        self._qp_restarts += 1
+        self._qp_restarted = True
+        if self._solve_qp():
+            return True
+        self._new_qp_memory()
+        return False
 
     def _speed_filter(self, u: np.ndarray) -> None:
         """Scale ``u`` down (in place, direction kept) so that the EE speeds it gives
@@ -693,6 +841,7 @@ class NMPCExpert:
             mode=mode_name,
             pos_error_m=pos_err,
             ang_error_rad=ang_err,
+            qp_restarted=self._qp_restarted,
         )
 
     def _unreachable(self) -> bool:
@@ -711,12 +860,26 @@ class NMPCExpert:
 
     # -- SB3 protocol ----------------------------------------------------------------
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """Stable-Baselines3 protocol on ``JacoReach``-style dict observations.
+        """Stable-Baselines3 protocol on the ``jaco_env`` dict observations.
 
-        Reads ``observation["observation"][..., :6]`` (joint angles, ``STATE_LAYOUT``),
-        the EE position and ``observation["desired_goal"]`` (7,), approached along
-        the hand axis (``approach_reference``); optional keys ``twist_ref`` (6,)
-        and ``finger_vel_ref`` (1,) pass a user twist and finger velocity. Batches
+        Reads the joint angles and EE pose from ``observation["observation"]``
+        (``STATE_LAYOUT``) and, when present:
+
+        - ``desired_goal`` (7,): the target pose, approached along the hand axis
+          (``approach_reference``), as in ``JacoReach-v0``;
+        - ``user_command`` (16,, ``jaco_env.users.joystick.COMMAND_LAYOUT``, as in
+          ``JacoTeleop-v0`` / ``JacoSharedAutonomy-v0``): the twist is ``twist_ref``,
+          the finger velocity passes through, the joystick mode selects the weight
+          mode (``config.joystick_modes``: 1 position, 2 orientation, 3 fingers) and a
+          home request drives the joints home (joint space, ``home_gain_per_s``).
+          Without ``desired_goal`` (pure teleoperation) the target is a pose latched
+          when the user starts moving or changes mode, advanced by integrating the
+          twist reference (so position mode holds the orientation and orientation
+          mode holds the position, as in the thesis);
+        - ``twist_ref`` (6,) / ``finger_vel_ref`` (1,): optional overrides of the twist
+          and finger velocity.
+
+        Without ``user_command`` the current mode (``set_mode``) is used. Batches
         (leading dimension) are solved one by one, each with its own warm start.
 
         Returns:
@@ -724,17 +887,16 @@ class NMPCExpert:
             finger velocity; ``state`` is passed through.
         """
         if not isinstance(observation, dict):
-            raise TypeError("NMPCExpert.predict needs a dict observation with 'desired_goal'")
+            raise TypeError("NMPCExpert.predict needs a dict observation")
         robot = np.asarray(observation["observation"], dtype=float)
-        goal = np.asarray(observation["desired_goal"], dtype=float)
-        twist = observation.get("twist_ref")
-        finger = observation.get("finger_vel_ref")
-        qsl = STATE_LAYOUT["qpos"]
+        keys = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref")
+        extra = {k: observation.get(k) for k in keys}
+        if extra["desired_goal"] is None and extra["user_command"] is None:
+            raise KeyError("observation needs 'desired_goal' or 'user_command'")
         if robot.ndim == 1:
             if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
                 self.reset()
-            u = self.solve(robot[qsl], self.approach_reference(robot[15:18], goal), twist)
-            return self._action(u, finger), state
+            return self._predict_one(robot, **extra), state
         batch = robot.shape[0]
         starts = (
             np.zeros(batch, bool)
@@ -744,12 +906,64 @@ class NMPCExpert:
         out = np.zeros((batch, 7), dtype=np.float32)
         for i in range(batch):
             self._load_memory(i, reset=bool(starts[i]))
-            tw = None if twist is None else np.asarray(twist)[i]
-            fv = None if finger is None else np.asarray(finger)[i]
-            ref = self.approach_reference(robot[i, 15:18], goal[i])
-            out[i] = self._action(self.solve(robot[i, qsl], ref, tw), fv)
+            row = {k: None if v is None else np.asarray(v)[i] for k, v in extra.items()}
+            out[i] = self._predict_one(robot[i], **row)
             self._batch_memory[i] = self._save_memory()
         return out, state
+
+    def _predict_one(self, robot, desired_goal, user_command, twist_ref, finger_vel_ref):
+        qpos = robot[STATE_LAYOUT["qpos"]]
+        ee_pos, ee_quat = robot[STATE_LAYOUT["ee_pos"]], robot[STATE_LAYOUT["ee_quat"]]
+        twist = finger = mode = None
+        joystick_mode = 0
+        if user_command is not None:
+            cmd = _finite("user_command", user_command, (COMMAND_DIM,))
+            twist = cmd[COMMAND_LAYOUT["twist"]]
+            finger = cmd[COMMAND_LAYOUT["finger_vel"]]
+            onehot = cmd[COMMAND_LAYOUT["mode_one_hot"]]
+            if onehot.max() > 0.5:
+                joystick_mode = int(np.argmax(onehot)) + 1
+                mode = self.config.joystick_modes[joystick_mode - 1]
+            if cmd[COMMAND_LAYOUT["home_request"]][0] > 0.5:
+                return self._action(self._home_command(qpos), 0.0)
+        if twist_ref is not None:
+            twist = twist_ref
+        if finger_vel_ref is not None:
+            finger = finger_vel_ref
+        if desired_goal is not None:
+            target = self.approach_reference(ee_pos, desired_goal)
+        else:
+            tw = None if twist is None else _finite("twist", twist, (6,))
+            target = self._hold(ee_pos, ee_quat, tw, joystick_mode)
+        return self._action(self.solve(qpos, target, twist, mode=mode), finger)
+
+    def _home_command(self, qpos) -> np.ndarray:
+        """Joint-space homing on a joystick home request (the NMPC restarts cold after)."""
+        err = home_error(_finite("qpos", qpos, (6,)), self._joint_limited)
+        u = self.config.home_gain_per_s * err
+        hi = np.where(u >= 0, self.joint_vel_high, -self.joint_vel_low)
+        scale = float(np.max(np.abs(u) / hi))
+        if scale > 1.0:
+            u /= scale
+        u = np.clip(u, self.joint_vel_low, self.joint_vel_high)
+        self.reset()
+        self._last_command[:] = u
+        self.last_record = NMPCRecord(
+            status="homing",
+            success=True,
+            command=u.copy(),
+            states=self._X.copy(),
+            controls=self._U.copy(),
+            rti_iterations=0,
+            qp_status=0,
+            slack=dict.fromkeys(ocp.SLACK_GROUPS, 0.0),
+            preparation_s=0.0,
+            feedback_s=0.0,
+            mode="home",
+            pos_error_m=math.nan,
+            ang_error_rad=math.nan,
+        )
+        return u
 
     def approach_reference(self, ee_pos_m, target_pose) -> np.ndarray:
         """Grasp-approach reference pose (7,): the target moved back along its hand z
@@ -785,6 +999,7 @@ class NMPCExpert:
             self._d.copy(),
             self._cold,
             self._last_command.copy(),
+            self._hold.save(),
         )
 
     def _load_memory(self, index: int, reset: bool) -> None:
@@ -792,11 +1007,12 @@ class NMPCExpert:
         if mem is None:
             self.reset()
             return
-        x, u, dz, e0, gam, d, cold, last = mem
+        x, u, dz, e0, gam, d, cold, last, hold = mem
         self._X[:], self._U[:], self._dz[:], self._e0[:] = x, u, dz, e0
         self._Gam[:], self._d[:] = gam, d
         self._cold = cold
         self._last_command[:] = last
+        self._hold.load(hold)
 
 
 def config_fields() -> list[str]:

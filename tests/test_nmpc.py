@@ -200,24 +200,87 @@ def test_unreachable_targets_give_best_effort(experts, sim):
     assert robot.ee_pos[2] > 0.04  # the ground constraint held for the target below it
 
 
-def test_solver_failure_decelerates(experts, monkeypatch):
-    e = experts["kinematic"]
-    e.reset()
-    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
-    u_ok = e.solve(HOME_QPOS, target)
-    assert e.last_record.success
+def _break_qp(expert, monkeypatch):
+    """Make every QP of ``expert`` fail inside qpOASES (NaN constraint matrix)."""
+    prep = expert._prep_eval
 
     def broken():
-        e._dz[:] = np.nan
+        prep()
+        expert._A[:] = np.nan
+        expert._g0[:] = np.nan
 
-    monkeypatch.setattr(e, "_qp_eval", broken)
+    monkeypatch.setattr(expert, "_prep_eval", broken)
+
+
+def test_solver_failure_decelerates_and_recovers(experts, monkeypatch):
+    e = experts["jacobian"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    e.solve(HOME_QPOS, target)
+    u_ok = e.solve(HOME_QPOS, target)
+    assert e.last_record.success
+    monkeypatch.setattr(e, "_solve_qp", lambda: False)  # hot start and retry fail
     u_fail = e.solve(HOME_QPOS, target)
     rec = e.last_record
-    assert rec.status == "solver_failed" and not rec.success
+    assert rec.status == "solver_failed" and not rec.success and rec.qp_restarted
     assert np.allclose(u_fail, e.config.deceleration_factor * u_ok)
     monkeypatch.undo()
     e.solve(HOME_QPOS, target)  # recovers with a cold start
     assert e.last_record.success and e.last_record.rti_iterations == e.config.cold_start_iterations
+
+
+def test_qpoases_failure_does_not_persist(experts, monkeypatch):
+    """Regression: a failed qpOASES hot start left its memory unsolved and every later
+    hot start failed ("previous QP is not solved") until the process ended."""
+    e = experts["jacobian"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    e.solve(HOME_QPOS, target)
+    e.solve(HOME_QPOS, target)
+    _break_qp(e, monkeypatch)
+    e.solve(HOME_QPOS, target)  # a QP qpOASES cannot hot-start (NaN data)
+    assert e.last_record.qp_restarted
+    monkeypatch.undo()
+    for _ in range(5):
+        e.solve(HOME_QPOS, target)
+        assert e.last_record.success and e.last_record.qp_status == 0
+        assert not e.last_record.qp_restarted
+
+
+def test_failed_hot_start_is_retried_cold_in_the_same_call(experts):
+    """A failing hot start is solved again by a fresh qpOASES in the same call."""
+    e = experts["jacobian"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    e.solve(HOME_QPOS, target)
+
+    def broken_hot_start():
+        e._dz[:] = np.nan
+
+    e._qp_eval = broken_hot_start  # replaced by a real solver on the restart
+    restarts = e._qp_restarts
+    u = e.solve(HOME_QPOS, target)
+    rec = e.last_record
+    assert rec.success and rec.qp_restarted and rec.status != "solver_failed"
+    assert e._qp_restarts == restarts + 1 and np.all(np.isfinite(u))
+    e.solve(HOME_QPOS, target)
+    assert e.last_record.success and not e.last_record.qp_restarted
+
+
+def test_reset_gives_a_fresh_solver_over_many_episodes(experts):
+    """Regression: after ~18 episodes in one expert every QP failed forever."""
+    e = experts["jacobian"]
+    rng = np.random.default_rng(11)
+    failures = 0
+    for _episode in range(25):
+        e.reset()
+        q = HOME_QPOS + 0.05 * rng.standard_normal(6)
+        target = np.concatenate([rng.uniform([-0.3, -0.6, 0.08], [0.35, -0.3, 0.4]), [0, 1, 0, 0]])
+        for _ in range(20):
+            u = e.solve(q, target, mode="autonomous_fast")
+            failures += not e.last_record.success
+            q = q + 0.05 * u
+    assert failures == 0
 
 
 def test_record_contents(experts):
@@ -251,6 +314,107 @@ def test_predict_on_dict_observations_and_batches(experts, sim):
     assert actions.shape == (2, 7)
     assert np.allclose(actions[0], actions[1], atol=1e-9)
     assert np.allclose(actions[0], action, atol=1e-5)
+
+
+def _command(twist=(0.0,) * 6, mode=1, finger=0.0, home=False) -> np.ndarray:
+    from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+
+    cmd = np.zeros(COMMAND_DIM)
+    cmd[COMMAND_LAYOUT["twist"]] = twist
+    cmd[COMMAND_LAYOUT["finger_vel"]] = finger
+    cmd[COMMAND_LAYOUT["mode_one_hot"].start + mode - 1] = 1.0
+    cmd[COMMAND_LAYOUT["home_request"]] = float(home)
+    return cmd
+
+
+def _teleop_run(expert, sim, cmd, steps):
+    model, data, robot = sim
+    log = []
+    for _ in range(steps):
+        action, _ = expert.predict({"observation": robot.state_vector(), "user_command": cmd})
+        robot.command(action[:6])
+        mujoco.mj_step(model, data, nstep=CONTROL_SUBSTEPS)
+        log.append((robot.ee_pos, robot.ee_quat, robot.ee_twist, action))
+    return log
+
+
+@pytest.fixture(scope="module")
+def teleop_expert() -> NMPCExpert:
+    """Joystick mode 1 on the tuned preset (the thesis ``position`` weights let the
+    orientation drift up to ~9 degrees for a push along base y)."""
+    modes = ("position_fast", "orientation", "fingers")
+    return NMPCExpert(NMPCConfig(joystick_modes=modes))
+
+
+def test_predict_reads_the_joystick_command(teleop_expert, sim):
+    """Pure teleoperation: mode 1 tracks the linear twist and holds the orientation
+    (latched pose), mode 2 the angular twist holding the position, mode 3 fingers."""
+    e = teleop_expert
+    e.reset()
+    _, _, robot = sim
+    q0 = robot.ee_quat
+    lin = np.array([0.08, 0.0, -0.04])
+    log = _teleop_run(e, sim, _command([*lin, 0, 0, 0], mode=1, finger=0.3), 30)
+    assert e.last_record.mode == "position_fast"
+    assert np.allclose(log[-1][2][:3], lin, atol=0.01)
+    assert max(kin.quat_angle(q0, q) for _, q, *_ in log) < np.radians(3.0)
+    assert log[-1][3][6] == pytest.approx(min(0.3, e.finger_vel_limit))
+    p0 = robot.ee_pos
+    ang = np.array([0.0, 0.0, 0.3])
+    log = _teleop_run(e, sim, _command([0, 0, 0, *ang], mode=2), 30)
+    assert e.last_record.mode == "orientation"
+    assert np.allclose(log[-1][2][3:], ang, atol=0.03)
+    assert max(np.linalg.norm(p - p0) for p, *_ in log) < 0.02  # incl. braking from mode 1
+    p1, q1 = robot.ee_pos, robot.ee_quat
+    log = _teleop_run(e, sim, _command(mode=3, finger=-0.5), 10)
+    assert e.last_record.mode == "fingers" and log[-1][3][6] < 0
+    assert np.linalg.norm(robot.ee_pos - p1) < 0.005 and kin.quat_angle(q1, robot.ee_quat) < 0.03
+    # idle user: the latched pose holds
+    p2 = robot.ee_pos
+    _teleop_run(e, sim, _command(mode=1), 20)
+    assert np.linalg.norm(robot.ee_pos - p2) < 0.01
+
+
+def test_predict_home_request_and_goal(experts, sim):
+    from jaco_env.robot import home_error
+
+    e = experts["kinematic"]
+    e.reset()
+    robot = sim[2]
+    robot.set_state(HOME_QPOS + np.array([0.3, -0.2, 0.2, 0.1, -0.1, 0.2]))
+    err0 = np.abs(home_error(robot.qpos, robot.joint_limited)).max()
+    _teleop_run(e, sim, _command(mode=1, home=True), 20)
+    assert e.last_record.status == "homing"
+    assert np.abs(home_error(robot.qpos, robot.joint_limited)).max() < 0.5 * err0
+    # with desired_goal the goal is the target (approached along the hand axis)
+    goal = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    obs = {"observation": robot.state_vector(), "user_command": _command(mode=2)}
+    obs["desired_goal"] = goal
+    e.predict(obs)
+    ref = e.approach_reference(robot.ee_pos, goal)
+    assert np.allclose(e._P[0:7], ref) and e.last_record.mode == "orientation"
+    with pytest.raises(KeyError):
+        e.predict({"observation": robot.state_vector()})
+
+
+def test_predict_in_teleop_environments(experts):
+    gym = pytest.importorskip("gymnasium")
+    import jaco_env  # noqa: F401 - registers the environments
+
+    e = experts["jacobian"]
+    cases = (("JacoTeleop-v0", {"reveal_goal": False}), ("JacoSharedAutonomy-v0", {}))
+    for env_id, kwargs in cases:
+        env = gym.make(env_id, **kwargs)
+        obs, _ = env.reset(seed=1)
+        e.reset()
+        for _ in range(400):
+            action, _ = e.predict(obs)
+            assert env.action_space.contains(action)
+            obs, _, terminated, truncated, info = env.step(action)
+            assert e.last_record.success
+            if terminated or truncated:
+                break
+        assert info["is_success"], env_id
 
 
 def test_constraints_hold_under_random_twists_and_targets(experts, sim):

@@ -1,0 +1,244 @@
+"""Figures of the reaching benchmark (matplotlib, Agg backend, PNG).
+
+Thesis chapter 5 layout: 5-1 / 5-5 3-D EE trajectory with the occlusion cone, 5-2 EE
+error, 5-3 / 5-7 joint positions and velocities, 5-4 / 5-6 EE velocity against its
+reference, 5-8 feedback step time; plus belief and alpha over time for the assisted
+policies and intent-prediction accuracy against normalised time.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from benchmarks.metrics import INTENT_BINS, EpisodeTrace
+
+_AXES = ("x", "y", "z")
+
+
+def _time(trace: EpisodeTrace, n: int) -> np.ndarray:
+    return np.arange(n) * trace.dt_s
+
+
+def _cone(ax, apex: np.ndarray, base: np.ndarray, radius_m: float) -> None:
+    """Wireframe of the line-of-sight cone from ``apex`` to a disc at ``base``."""
+    axis = base - apex
+    length = float(np.linalg.norm(axis))
+    if length <= 0:
+        return
+    axis /= length
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    phi = np.linspace(0, 2 * np.pi, 25)
+    s = np.linspace(0, 1, 8)
+    pp, ss = np.meshgrid(phi, s)
+    pts = (
+        apex[:, None, None]
+        + (ss * length)[None] * axis[:, None, None]
+        + (ss * radius_m)[None]
+        * (np.cos(pp)[None] * e1[:, None, None] + np.sin(pp)[None] * e2[:, None, None])
+    )
+    ax.plot_wireframe(pts[0], pts[1], pts[2], color="tab:orange", alpha=0.3, linewidth=0.5)
+
+
+def fig_trajectory(trace: EpisodeTrace, path: Path, title: str, radius_m: float = 0.03) -> None:
+    """3-D EE trajectory, candidate goals and the occlusion cone (figs 5-1, 5-5)."""
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    p = trace.ee_pos
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], color="tab:blue", label="EE")
+    ax.scatter(*p[0], color="k", marker="o", label="start")
+    goal = trace.goals[trace.final_true_goal]
+    for i, g in enumerate(trace.goals):
+        ax.scatter(
+            *g[:3],
+            color="tab:green" if i == trace.final_true_goal else "tab:gray",
+            marker="*",
+            s=80,
+        )
+    _cone(ax, trace.camera_pos, goal[:3], radius_m)
+    ax.scatter(*trace.camera_pos, color="tab:orange", marker="^", label="camera")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_ee_error(trace: EpisodeTrace, path: Path, title: str) -> None:
+    """EE position error per axis and distance left to the goal (fig 5-2)."""
+    goal = trace.goals[trace.final_true_goal]
+    err = trace.ee_pos - goal[:3]
+    t = _time(trace, len(err))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+    for i in range(3):
+        a.plot(t, err[:, i] * 100, label=_AXES[i])
+    a.set_xlabel("time (s)")
+    a.set_ylabel("position error (cm)")
+    a.legend()
+    a.set_title("(a) EE position error")
+    b.plot(t, np.linalg.norm(err, axis=1) * 100)
+    b.axhline(1.0, color="gray", linestyle=":", label="1 cm")
+    b.set_yscale("log")
+    b.set_xlabel("time (s)")
+    b.set_ylabel("distance to goal (cm)")
+    b.legend()
+    b.set_title("(b) distance left")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_joints(trace: EpisodeTrace, path: Path, title: str) -> None:
+    """Joint positions and velocities (figs 5-3, 5-7)."""
+    t = _time(trace, len(trace.qpos))
+    tv = _time(trace, len(trace.qvel))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+    for j in range(6):
+        a.plot(t, trace.qpos[:, j], label=f"joint {j + 1}")
+        b.plot(tv, trace.qvel[:, j], label=f"joint {j + 1}")
+    a.set_xlabel("time (s)")
+    a.set_ylabel("position (rad)")
+    a.set_title("(a) joint positions")
+    b.set_xlabel("time (s)")
+    b.set_ylabel("velocity (rad/s)")
+    b.set_title("(b) joint velocities")
+    b.legend(fontsize=7, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_ee_velocity(trace: EpisodeTrace, path: Path, title: str) -> None:
+    """Measured EE linear velocity against the reference twist (figs 5-4, 5-6)."""
+    v = trace.ee_twist[:, :3]
+    ref = trace.reference_twist if trace.reference_twist is not None else trace.user_twist
+    t, tr = _time(trace, len(v)), _time(trace, len(ref))
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
+    for i, ax in enumerate(axes):
+        ax.plot(tr, ref[:, i], color="tab:red", label="reference")
+        ax.plot(t, v[:, i], color="tab:blue", label="measured")
+        ax.set_ylabel(f"v_{_AXES[i]} (m/s)")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_step_time(traces: dict[str, EpisodeTrace], path: Path) -> None:
+    """Controller time per step for several policies (fig 5-8)."""
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for name, tr in traces.items():
+        if tr.solve_time_s is None:
+            continue
+        ms = tr.solve_time_s * 1e3
+        ax.plot(_time(tr, len(ms)), ms, label=f"{name} (mean {ms.mean():.2f} ms)", linewidth=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("NMPC time per step (ms)")
+    ax.legend(fontsize=7)
+    ax.set_title("Feedback step time")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_belief_alpha(trace: EpisodeTrace, path: Path, title: str) -> None:
+    """Belief per goal (true goal bold) and alpha over time."""
+    if trace.belief is None:
+        return
+    t = _time(trace, len(trace.belief))
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for g in range(trace.belief.shape[1]):
+        true = g == trace.final_true_goal
+        a.plot(
+            t,
+            trace.belief[:, g],
+            linewidth=2.0 if true else 1.0,
+            label=f"goal {g}" + (" (true)" if true else ""),
+        )
+    a.set_ylabel("belief")
+    a.set_ylim(-0.02, 1.02)
+    a.legend(fontsize=7)
+    b.plot(t, trace.alpha, color="k")
+    b.set_ylabel("alpha (user's share)")
+    b.set_ylim(-0.02, 1.02)
+    b.set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_intent_accuracy(rows: list[dict], path: Path) -> None:
+    """Intent-prediction accuracy against normalised time, per policy (all users)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    x = (np.arange(INTENT_BINS) + 0.5) / INTENT_BINS
+    for pol in dict.fromkeys(r["policy"] for r in rows):
+        sel = [r for r in rows if r["policy"] == pol]
+        curve = np.array([[r[f"intent_acc_{b}"] for b in range(INTENT_BINS)] for r in sel])
+        if not np.isfinite(curve).any():
+            continue
+        ax.plot(x, np.nanmean(curve, axis=0) * 100, marker="o", label=pol)
+    ax.set_xlabel("normalised time t / T")
+    ax.set_ylabel("predicted goal = true goal (%)")
+    ax.set_ylim(0, 102)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_all(out: Path, traces: dict, rows: list[dict], user: str) -> list[Path]:
+    """Every figure the benchmark writes; ``traces`` maps (policy, user) -> trace."""
+    out = Path(out)
+    written: list[Path] = []
+
+    def go(fn, name, *a):
+        path = out / name
+        fn(*a[:1], path, *a[1:])
+        written.append(path)
+
+    auto, tele = traces.get(("autonomous", user)), traces.get(("teleop", user))
+    if auto is not None:
+        go(fig_trajectory, "fig5_1_trajectory_autonomous.png", auto, "Fig 5-1 autonomous reaching")
+        go(fig_ee_error, "fig5_2_ee_error_autonomous.png", auto, "Fig 5-2 EE error, autonomous")
+        go(fig_joints, "fig5_3_joints_autonomous.png", auto, "Fig 5-3 joints, autonomous")
+        go(
+            fig_ee_velocity,
+            "fig5_4_ee_velocity_autonomous.png",
+            auto,
+            "Fig 5-4 EE velocity, autonomous (reference = user twist, weakly tracked)",
+        )
+    if tele is not None:
+        go(fig_trajectory, "fig5_5_trajectory_teleop.png", tele, "Fig 5-5 teleoperated reaching")
+        go(
+            fig_ee_velocity,
+            "fig5_6_ee_velocity_teleop.png",
+            tele,
+            "Fig 5-6 EE reference (user) vs measured velocity, teleoperation",
+        )
+        go(fig_joints, "fig5_7_joints_teleop.png", tele, "Fig 5-7 joints, teleoperation")
+    timed = {p: tr for (p, u), tr in traces.items() if u == user}
+    if timed:
+        go(fig_step_time, "fig5_8_step_time.png", timed)
+    for (p, u), tr in sorted(traces.items()):
+        if tr.belief is not None:
+            name = f"belief_alpha_{p}_{u}.png".replace(":", "_").replace("+", "_")
+            go(fig_belief_alpha, name, tr, f"{p}, user {u}")
+    if rows:
+        go(fig_intent_accuracy, "intent_accuracy.png", rows)
+    return written
