@@ -2,7 +2,9 @@
 
 Times the RTI step (preparation, feedback, total as called from Python) for
 N in {10, 20, 40}, both model variants, constraints on and off, then runs the
-autonomous reaching experiment in ``JacoReach-v0`` (thesis and tuned weights).
+autonomous reaching experiment in ``JacoReach-v0`` (thesis and tuned weights) and the
+position-mode pushes (latency and orientation hold; thesis and tuned weights). Pin it
+to one core for timings (``taskset -c 0``); the load average is printed with the table.
 
     python -m benchmarks.nmpc_timing            # full run
     python -m benchmarks.nmpc_timing --quick    # N = 10 only, 10 reaching seeds
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +25,8 @@ from benchmarks._machine import machine_info, machine_line
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
 METHOD = (
-    "Gauss-Newton RTI, multiple shooting, RK4; CasADi-generated C (gcc, disk cache) for "
+    "Gauss-Newton RTI, multiple shooting, RK4; CasADi-generated C (gcc -O2 "
+    "-march=native, disk cache) for "
     "linearisation + O(N^2) condensing; dense qpOASES (full LI tests, fresh instance "
     "after reset or a failed hot start), hot-started; Function.buffer calls; "
     "'constraints off' keeps one inactive dummy row so qpOASES can hot-start"
@@ -141,6 +145,74 @@ def reach(mode: str, model: str, seeds: int, limit_s: float = 15.0) -> dict:
     }
 
 
+#: Start poses of the position-mode pushes (home and two well-conditioned poses).
+PUSH_POSES = {
+    "home": HOME,
+    "p2": np.array([4.905, 3.41, 1.208, 3.901, 1.544, 1.715]),
+    "p3": np.array([4.356, 3.333, 1.079, 3.747, 1.722, 1.145]),
+}
+
+
+def position_pushes(mode: str, speed: float = 0.08, steps: int = 20) -> dict:
+    """Joystick mode 1 pushes (``predict`` on ``user_command``, latched pose) along
+    +-x, +-y, +-z of the base from each ``PUSH_POSES`` entry, on MuJoCo at 20 Hz:
+    latency to 90 % of the speed and the largest orientation change in 1 s."""
+    import mujoco
+
+    from jaco_env import kinematics as kin
+    from jaco_env.robot import JacoRobot, load_model
+    from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+
+    expert = NMPCExpert(NMPCConfig(joystick_modes=(mode, "orientation", "fingers")))
+    model = load_model()
+    data = mujoco.MjData(model)
+    robot = JacoRobot(model, data)
+    cases = []
+    for pose, q0 in PUSH_POSES.items():
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                lin = np.zeros(3)
+                lin[axis] = sign * speed
+                cmd = np.zeros(COMMAND_DIM)
+                cmd[COMMAND_LAYOUT["twist"]] = [*lin, 0.0, 0.0, 0.0]
+                cmd[COMMAND_LAYOUT["mode_one_hot"].start] = 1.0
+                robot.set_state(q0)
+                expert.reset()
+                quat0 = robot.ee_quat
+                along, ang = [], []
+                for _ in range(steps):
+                    obs = {"observation": robot.state_vector(), "user_command": cmd}
+                    action, _ = expert.predict(obs)
+                    robot.command(action[:6])
+                    mujoco.mj_step(model, data, nstep=10)
+                    along.append(float(robot.ee_twist[:3] @ lin) / speed)
+                    ang.append(kin.quat_angle(quat0, robot.ee_quat))
+                a = np.asarray(along) / speed  # (v . lin) / speed^2: fraction of the push
+                hit = np.flatnonzero(a >= 0.9)
+                cases.append(
+                    {
+                        "case": f"{pose} {'+' if sign > 0 else '-'}{'xyz'[axis]}",
+                        "latency_s": float((hit[0] + 1) * 0.05) if hit.size else float("inf"),
+                        "speed_end_frac": float(a[-5:].mean()),
+                        "orientation_max_deg": float(np.degrees(max(ang))),
+                    }
+                )
+    lat = np.array([c["latency_s"] for c in cases])
+    ang = np.array([c["orientation_max_deg"] for c in cases])
+    worst = max(cases, key=lambda c: c["orientation_max_deg"])
+    return {
+        "mode": mode,
+        "speed_mps": speed,
+        "push_s": steps * 0.05,
+        "latency_max_s": float(lat.max()),
+        "latency_median_s": float(np.median(lat)),
+        "orientation_max_deg": float(ang.max()),
+        "worst_case": worst["case"],
+        "cases_within_150ms_2deg": int(np.sum((lat <= 0.15 + 1e-9) & (ang < 2.0))),
+        "cases": cases,
+    }
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only N = 10, 10 reaching seeds")
@@ -152,6 +224,8 @@ def main(argv: list[str] | None = None) -> dict:
     seeds = min(ns.seeds, 10) if ns.quick else ns.seeds
     print(f"method: {METHOD}")
     print(f"machine: {machine_line()}")
+    load0 = os.getloadavg()
+    print(f"load average at start: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
     rows = []
     header = (
         f"{'model':<10}{'N':>4} {'cons':<5}{'prep med/p99/max ms':>22}"
@@ -198,7 +272,27 @@ def main(argv: list[str] | None = None) -> dict:
             f"median {r['median_time_s']:.2f} s  max {r['max_time_s']:.2f} s  "
             f"violation steps {r['violation_steps']}"
         )
-    result = {"method": METHOD, "machine": machine_info(), "timing": rows, "reaching": reaching}
+    pushes = []
+    print("\nposition mode, 0.08 m/s pushes along +-x/y/z for 1 s from 3 poses (18 cases)")
+    for mode in ("position", "position_fast"):
+        r = position_pushes(mode)
+        pushes.append(r)
+        print(
+            f"{mode:<16} latency to 90 %: median {r['latency_median_s'] * 1e3:.0f} ms, "
+            f"max {r['latency_max_s'] * 1e3:.0f} ms (goal <= 150)  orientation max "
+            f"{r['orientation_max_deg']:.2f} deg ({r['worst_case']}; goal < 2)  "
+            f"cases meeting both {r['cases_within_150ms_2deg']}/{len(r['cases'])}"
+        )
+    load1 = os.getloadavg()
+    print(f"load average at end: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
+    result = {
+        "method": METHOD,
+        "machine": machine_info(),
+        "load_average": {"start": list(load0), "end": list(load1)},
+        "timing": rows,
+        "reaching": reaching,
+        "position_pushes": pushes,
+    }
     Path(ns.out).write_text(json.dumps(result, indent=2))
     print(f"wrote {ns.out}")
     return result

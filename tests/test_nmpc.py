@@ -340,8 +340,9 @@ def _teleop_run(expert, sim, cmd, steps):
 
 @pytest.fixture(scope="module")
 def teleop_expert() -> NMPCExpert:
-    """Joystick mode 1 on the tuned preset (the thesis ``position`` weights let the
-    orientation drift up to ~9 degrees for a push along base y)."""
+    """Joystick mode 1 on the tuned preset (with the thesis ``position`` weights a
+    push along base +y from home rotates the hand by up to ~9 degrees once the
+    thesis box of joint 2 comes within the horizon)."""
     modes = ("position_fast", "orientation", "fingers")
     return NMPCExpert(NMPCConfig(joystick_modes=modes))
 
@@ -473,6 +474,68 @@ def test_position_mode_tracks_user_twist(experts, sim, mode):
     limit_deg = 2.0 if mode == "position_fast" else 3.0
     assert max(kin.quat_angle(hold[3:], q) for _, q, *_ in log) < np.radians(limit_deg)
     assert np.allclose(along[5:], np.linalg.norm(twist[:3]), atol=0.01)
+
+
+#: Start poses of the push tests: home and two well-conditioned poses (0.08 m/s along
+#: any base axis needs < 40 % of the joint-velocity bounds there).
+PUSH_POSES = {
+    "home": HOME_QPOS,
+    "p2": np.array([4.905, 3.41, 1.208, 3.901, 1.544, 1.715]),
+    "p3": np.array([4.356, 3.333, 1.079, 3.747, 1.722, 1.145]),
+}
+
+
+def _push(expert, qpos, lin, steps=20):
+    """Joystick mode 1 push (predict, latched pose) from ``qpos``; per-step speed along
+    the push and orientation error from the start (rad)."""
+    model = load_model()
+    data = mujoco.MjData(model)
+    robot = JacoRobot(model, data)
+    robot.set_state(qpos)
+    expert.reset()
+    q0 = robot.ee_quat
+    cmd = _command([*lin, 0, 0, 0], mode=1)
+    v_dir = np.asarray(lin) / np.linalg.norm(lin)
+    along, ang = [], []
+    for _ in range(steps):
+        action, _ = expert.predict({"observation": robot.state_vector(), "user_command": cmd})
+        robot.command(action[:6])
+        mujoco.mj_step(model, data, nstep=CONTROL_SUBSTEPS)
+        along.append(float(robot.ee_twist[:3] @ v_dir))
+        ang.append(kin.quat_angle(q0, robot.ee_quat))
+    return np.array(along), np.array(ang)
+
+
+@pytest.mark.parametrize("pose", sorted(PUSH_POSES))
+def test_position_push_latency_and_orientation_hold(teleop_expert, pose):
+    """Pushes of 0.08 m/s along +-x, +-y, +-z for 1 s (``position_fast``): 90 % of the
+    speed within 150 ms and the orientation within 2 degrees. From home, +y runs into
+    the thesis box of joint 2 (2.50 rad) after ~0.13 m, so there the NMPC slows down
+    (speed not checked after the latency) instead of rotating the hand."""
+    speed = 0.08
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            lin = np.zeros(3)
+            lin[axis] = sign * speed
+            along, ang = _push(teleop_expert, PUSH_POSES[pose], lin)
+            label = f"{pose} {'+' if sign > 0 else '-'}{'xyz'[axis]}"
+            first = int(np.argmax(along >= 0.9 * speed))
+            assert along[first] >= 0.9 * speed, label
+            assert (first + 1) * 0.05 <= 0.15 + 1e-9, label
+            assert np.degrees(ang.max()) < 2.0, label
+            if not (pose == "home" and axis == 1 and sign > 0):
+                assert along[first:].min() >= 0.85 * speed, label
+
+
+def test_thesis_position_weights_hold_orientation_away_from_boxes(experts):
+    """The thesis ``position`` weights meet the 2-degree hold too, except where a joint
+    box blocks the push (then they rotate the hand: an angular speed of 0.2 rad/s
+    costs as much as a 1.1 cm/s speed error)."""
+    e = experts["jacobian"]
+    for pose in ("p2", "p3"):
+        for lin in np.vstack([np.eye(3), -np.eye(3)]) * 0.08:
+            along, ang = _push(e, PUSH_POSES[pose], lin, steps=12)
+            assert np.degrees(ang.max()) < 2.0 and along[2:].min() >= 0.9 * 0.08
 
 
 # -- code generation cache -----------------------------------------------------------------
