@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,47 @@ def spec_for(
     return spec
 
 
+def cpu_seconds(envs=None) -> float:
+    """CPU time (user + system, s) of this process and, on Linux, of the live
+    ``SubprocVecEnv`` workers of ``envs`` (read from ``/proc``; call before closing)."""
+    total = time.process_time()
+    for proc in getattr(envs, "processes", None) or []:
+        try:
+            with open(f"/proc/{proc.pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, ValueError, IndexError):
+            pass
+    return total
+
+
+def zero_init_residual(model, log_std: float | None = None) -> None:
+    """Make a fresh residual agent's correction exactly zero, so that it starts as pure
+    teleoperation (Schaff & Walter 2020 initialise the residual to zero too).
+
+    Zeroes the last layer of the action mean: ``actor.mu`` (SAC, TD3's ``mu`` is a
+    Sequential and is left alone) or ``policy.action_net`` (PPO, A2C). For SAC the
+    state-dependent log-std layer is zeroed too, its bias set to ``log_std`` (if
+    given), so the first exploratory corrections are small instead of the
+    ``tanh(N(0, 1))`` of a fresh actor.
+    """
+    import torch
+
+    with torch.no_grad():
+        actor = getattr(model, "actor", None)
+        if actor is not None and isinstance(getattr(actor, "mu", None), torch.nn.Linear):
+            actor.mu.weight.zero_()
+            actor.mu.bias.zero_()
+            if log_std is not None and isinstance(getattr(actor, "log_std", None), torch.nn.Linear):
+                actor.log_std.weight.zero_()
+                actor.log_std.bias.fill_(log_std)
+            return
+        net = getattr(model.policy, "action_net", None)
+        if isinstance(net, torch.nn.Linear):
+            net.weight.zero_()
+            net.bias.zero_()
+
+
 def configure_logger(model, run_dir: Path) -> None:
     """CSV (``progress.csv``) and stdout logs; TensorBoard too where installed."""
     formats = ["stdout", "csv"]
@@ -102,11 +144,17 @@ def finish(
     eval_episodes: int,
     seed: int,
     train_wall_s: float,
+    train_cpu_s: float | None = None,
 ) -> dict[str, Any]:
     """Save ``model.zip`` + ``model.json``, evaluate it through ``load_policy`` on the
     raw env beside the pure teleoperation baseline (same seeds), write
     ``results.json`` and print a summary."""
-    spec = {**spec, "train_wall_s": train_wall_s, "total_timesteps": int(model.num_timesteps)}
+    spec = {
+        **spec,
+        "train_wall_s": train_wall_s,
+        "train_cpu_s": train_cpu_s,
+        "total_timesteps": int(model.num_timesteps),
+    }
     path = run_dir / "model.zip"
     model.save(str(path))
     write_sidecar(path, spec)
@@ -119,6 +167,7 @@ def finish(
         "run_name": run_dir.name,
         "machine": machine_line(),
         "train_wall_s": train_wall_s,
+        "train_cpu_s": train_cpu_s,
         "total_timesteps": int(model.num_timesteps),
         "agent": agent,
         "teleop_baseline": teleop,
@@ -127,11 +176,20 @@ def finish(
     (run_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     print(f"Machine: {results['machine']}")
     print(
-        f"{run_dir.name}: {results['total_timesteps']} steps in {train_wall_s:.0f} s; success "
+        f"{run_dir.name}: {results['total_timesteps']} steps in {train_wall_s:.0f} s "
+        f"(CPU {train_cpu_s or float('nan'):.0f} s); success "
         f"{agent['success_rate']:.2f} (wrong goal {agent['wrong_goal_rate']:.2f}) vs teleop "
         f"{teleop['success_rate']:.2f} ({teleop['wrong_goal_rate']:.2f}), {eval_episodes} episodes"
     )
     return results
 
 
-__all__ = ["SidecarCheckpointCallback", "configure_logger", "finish", "make_envs", "spec_for"]
+__all__ = [
+    "SidecarCheckpointCallback",
+    "configure_logger",
+    "cpu_seconds",
+    "finish",
+    "make_envs",
+    "spec_for",
+    "zero_init_residual",
+]

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -43,6 +44,18 @@ from policies.imitation import (
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
 
+class GoalView:
+    """An expert acting on the oracle env's observation through the labelling view
+    (robot state and ``desired_goal`` only, as ``reveal_true_goal`` builds it)."""
+
+    def __init__(self, expert):
+        self.expert = expert
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        view = {k: observation[k] for k in ("observation", "desired_goal")}
+        return self.expert.predict(view, state, episode_start, deterministic)
+
+
 @dataclass(frozen=True)
 class Args:
     env_id: str = "JacoReach-v0"
@@ -55,9 +68,11 @@ class Args:
     """NMPC weight mode of the expert."""
     expert_rti_iterations: int = 1
     """RTI iterations of the expert per label, from a reset guess (stateless expert)."""
+    expert_soft_reset: bool = True
+    """Soft expert reset: keep the QP solver, last command = measured qvel (see StatelessExpert)."""
     initial_steps: int = 20_000
     """Expert-driven steps of the behaviour-cloning iteration."""
-    iterations: int = 4
+    iterations: int = 6
     """DAgger iterations after behaviour cloning (0: behaviour cloning only)."""
     steps_per_iteration: int = 10_000
     """Environment steps rolled out and relabelled per DAgger iteration."""
@@ -69,6 +84,14 @@ class Args:
     """Training epochs on the behaviour-cloning data."""
     epochs_per_iteration: int = 10
     """Training epochs on the aggregated data after each DAgger iteration."""
+    final_epochs: int = 20
+    """Extra training epochs on the final aggregated data."""
+    action_noise: float = 0.05
+    """DART noise on executed actions during collection (fraction of the action half range)."""
+    lr_final_fraction: float = 0.1
+    """Cosine decay of the learning rate within each training call to this fraction."""
+    fine_goal_scales: tuple[float, ...] = (0.02, 0.05)
+    """Also feed tanh(goal error / scale) features: position m, quaternion (0 0: off)."""
     batch_size: int = 256
     """Minibatch size."""
     learning_rate: float = 1e-3
@@ -99,7 +122,7 @@ def main(argv: list[str] | None = None) -> dict:
     nmpc = NMPCExpert(
         NMPCConfig(default_mode=args.expert_mode, cold_start_iterations=args.expert_rti_iterations)
     )
-    expert = StatelessExpert(nmpc)
+    expert = StatelessExpert(nmpc, soft_reset=args.expert_soft_reset)
     config = DAggerConfig(
         initial_steps=args.initial_steps,
         iterations=args.iterations,
@@ -109,9 +132,14 @@ def main(argv: list[str] | None = None) -> dict:
         initial_epochs=args.initial_epochs,
         epochs_per_iteration=args.epochs_per_iteration,
         eval_episodes=args.eval_episodes,
+        action_noise=args.action_noise,
+        final_epochs=args.final_epochs,
     )
     train = TrainConfig(
-        batch_size=args.batch_size, learning_rate=args.learning_rate, seed=args.seed
+        batch_size=args.batch_size,
+        learning_rate=args.learning_rate,
+        lr_final_fraction=args.lr_final_fraction,
+        seed=args.seed,
     )
     meta = {
         "env_id": args.env_id,
@@ -119,18 +147,29 @@ def main(argv: list[str] | None = None) -> dict:
         "algorithm": "BC" if args.iterations == 0 else "DAgger",
         "expert": (
             f"StatelessExpert(NMPCExpert(default_mode={args.expert_mode!r}, "
-            f"cold_start_iterations={args.expert_rti_iterations}))"
+            f"cold_start_iterations={args.expert_rti_iterations}), "
+            f"soft_reset={args.expert_soft_reset})"
         ),
         "privileged_expert": privileged,
         "run_name": name,
         "dagger": asdict(config),
     }
-    policy = MLPPolicy.for_env(env, hidden_sizes=args.hidden_sizes, meta=meta)
+    meta["command"] = "python -m benchmarks.train_dagger " + " ".join(
+        argv if argv else sys.argv[1:]
+    )
+    fine = tuple(args.fine_goal_scales) if any(args.fine_goal_scales) else None
+    policy = MLPPolicy.for_env(
+        env, hidden_sizes=args.hidden_sizes, meta=meta, fine_goal_scales=fine
+    )
     csv_path = run_dir / "progress.csv"
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
 
     def log(it: int, pol: MLPPolicy, record: dict) -> None:
-        record = {**record, "wall_s": time.perf_counter() - t_start}
+        record = {
+            **record,
+            "wall_s": time.perf_counter() - t_start,
+            "cpu_s": time.process_time() - c_start,
+        }
         new = not csv_path.exists()
         with csv_path.open("a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(record))
@@ -154,34 +193,52 @@ def main(argv: list[str] | None = None) -> dict:
         on_iteration=log,
     )
     train_wall_s = time.perf_counter() - t_start
+    train_cpu_s = time.process_time() - c_start
     policy.meta["samples"] = len(data)
     policy.meta["train_wall_s"] = train_wall_s
+    policy.meta["train_cpu_s"] = train_cpu_s
     data.save(run_dir / "dataset.npz")
 
     eval_seed = 100_000 + args.seed
     learner = evaluate(env, policy, args.final_eval_episodes, seed=eval_seed)
-    expert_env = gym.make(args.env_id, **{**env_kwargs, "reveal_goal": True}) if privileged else env
-    expert_eval = evaluate(expert_env, expert, args.final_eval_episodes, seed=eval_seed)
+    # The experts on the same seeds. Where the learner does not see the goal, they act
+    # on the oracle env (the same episodes with the goal revealed) through the view the
+    # labels came from: robot state and true goal only.
+    if privileged:
+        expert_env = gym.make(args.env_id, **{**env_kwargs, "reveal_goal": True})
+        view = GoalView
+    else:
+        expert_env, view = env, lambda policy: policy
+    n_eval = args.final_eval_episodes
+    expert_eval = evaluate(expert_env, view(expert), n_eval, seed=eval_seed)
     # The NMPC as deployed: warm-started from its previous solution, default RTI settings.
     warm = NMPCExpert(NMPCConfig(default_mode=args.expert_mode))
-    warm_eval = evaluate(expert_env, warm, args.final_eval_episodes, seed=eval_seed)
-    policy.meta["evaluation"] = {
+    warm_eval = evaluate(expert_env, view(warm), n_eval, seed=eval_seed)
+    evaluation = {
         "learner": learner,
         "expert": expert_eval,
         "expert_warm_started": warm_eval,
         "seed": eval_seed,
+        "episodes": n_eval,
+        # Targets of issue 6: against the expert as a user runs it (warm-started).
+        "success_ratio": learner["success_rate"] / max(warm_eval["success_rate"], 1e-9),
+        "success_ratio_vs_stateless": learner["success_rate"]
+        / max(expert_eval["success_rate"], 1e-9),
+        "speedup_per_step": warm_eval["predict_ms"] / max(learner["predict_ms"], 1e-9),
     }
+    if privileged:
+        # The oracle NMPC of the shared-autonomy benchmark: true goal and user command.
+        oracle = NMPCExpert(NMPCConfig(default_mode=args.expert_mode))
+        evaluation["oracle_nmpc_with_user"] = evaluate(expert_env, oracle, n_eval, seed=eval_seed)
+    policy.meta["evaluation"] = evaluation
     policy.save(run_dir / "policy.pt")
     results = {
         "run_name": name,
         "machine": machine_line(),
         "train_wall_s": train_wall_s,
+        "train_cpu_s": train_cpu_s,
         "samples": len(data),
-        "learner": learner,
-        "expert": expert_eval,
-        "expert_warm_started": warm_eval,
-        "success_ratio": learner["success_rate"] / max(expert_eval["success_rate"], 1e-9),
-        "speedup_per_step": expert_eval["predict_ms"] / max(learner["predict_ms"], 1e-9),
+        **evaluation,
         "history": history,
     }
     (run_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -192,11 +249,11 @@ def main(argv: list[str] | None = None) -> dict:
         shutil.copy(run_dir / "policy.json", target.with_suffix(".json"))
     print(f"Machine: {results['machine']}")
     print(
-        f"{args.env_id}: learner success {learner['success_rate']:.2f} vs expert "
-        f"{expert_eval['success_rate']:.2f} ({args.final_eval_episodes} episodes); predict "
-        f"{learner['predict_ms']:.3f} ms vs {expert_eval['predict_ms']:.3f} ms per step "
-        f"({results['speedup_per_step']:.1f}x); warm-started NMPC success "
-        f"{warm_eval['success_rate']:.2f}; training {train_wall_s:.0f} s; run {run_dir}"
+        f"{args.env_id}: learner success {learner['success_rate']:.2f} vs warm-started NMPC "
+        f"{warm_eval['success_rate']:.2f} (ratio {results['success_ratio']:.2f}) and stateless "
+        f"expert {expert_eval['success_rate']:.2f} ({n_eval} episodes); predict "
+        f"{learner['predict_ms']:.3f} ms vs {warm_eval['predict_ms']:.3f} ms per step "
+        f"({results['speedup_per_step']:.1f}x); training {train_wall_s:.0f} s; run {run_dir}"
     )
     return results
 

@@ -23,7 +23,15 @@ import torch
 from stable_baselines3 import PPO
 
 from benchmarks._args import make_run_dir, parse_args, run_name
-from benchmarks._sb3 import SidecarCheckpointCallback, configure_logger, finish, make_envs, spec_for
+from benchmarks._sb3 import (
+    SidecarCheckpointCallback,
+    configure_logger,
+    cpu_seconds,
+    finish,
+    make_envs,
+    spec_for,
+    zero_init_residual,
+)
 
 
 @dataclass(frozen=True)
@@ -36,7 +44,7 @@ class Args:
     """Seed of the envs, the networks and the sampling."""
     residual: bool = False
     """Learn a correction of the user's command instead of the whole action."""
-    residual_scale: float = 0.5
+    residual_scale: float = 0.25
     """Largest correction, as a fraction of the action half range (residual only)."""
     residual_penalty: float = 0.0
     """Reward penalty per step on the mean squared correction (residual only)."""
@@ -62,8 +70,8 @@ class Args:
     """PPO clipping parameter."""
     ent_coef: float = 0.0
     """Entropy bonus coefficient."""
-    log_std_init: float = -1.0
-    """Initial log standard deviation of the Gaussian policy (unit action scale)."""
+    log_std_init: float | None = None
+    """Initial log-std of the Gaussian policy, unit action scale (None: -1 plain, -2 residual)."""
     net_arch: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the policy and value networks."""
     checkpoint_freq: int = 20_000
@@ -83,6 +91,9 @@ def main(argv: list[str] | None = None) -> dict:
     wrap = (args.residual, args.residual_scale, args.residual_penalty)
     envs = make_envs(args.env_id, env_kwargs, *wrap, args.num_envs, args.seed, args.subprocess)
     spec = spec_for(args.env_id, env_kwargs, "PPO", *wrap, run_name=run_dir.name)
+    log_std_init = args.log_std_init
+    if log_std_init is None:
+        log_std_init = -2.0 if args.residual else -1.0
     model = PPO(
         "MlpPolicy",
         envs,
@@ -94,20 +105,22 @@ def main(argv: list[str] | None = None) -> dict:
         gae_lambda=args.gae_lambda,
         clip_range=args.clip_range,
         ent_coef=args.ent_coef,
-        policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": args.log_std_init},
+        policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": log_std_init},
         seed=args.seed,
         device="cpu",
     )
+    if args.residual:
+        zero_init_residual(model)
     configure_logger(model, run_dir)
     callback = SidecarCheckpointCallback(
         spec, max(args.checkpoint_freq // args.num_envs, 1), run_dir / "checkpoints"
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds(envs)
     model.learn(total_timesteps=args.total_timesteps, callback=callback)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds(envs) - c0
     envs.close()
     return finish(
-        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall
+        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall, cpu
     )
 
 

@@ -26,7 +26,15 @@ import torch
 from stable_baselines3 import SAC
 
 from benchmarks._args import make_run_dir, parse_args, run_name
-from benchmarks._sb3 import SidecarCheckpointCallback, configure_logger, finish, make_envs, spec_for
+from benchmarks._sb3 import (
+    SidecarCheckpointCallback,
+    configure_logger,
+    cpu_seconds,
+    finish,
+    make_envs,
+    spec_for,
+    zero_init_residual,
+)
 
 
 @dataclass(frozen=True)
@@ -39,8 +47,10 @@ class Args:
     """Seed of the envs, the networks and the exploration."""
     residual: bool = False
     """Learn a correction of the user's command instead of the whole action."""
-    residual_scale: float = 0.5
+    residual_scale: float = 0.25
     """Largest correction, as a fraction of the action half range (residual only)."""
+    residual_log_std_init: float = -3.0
+    """Initial log-std of the zero-initialised residual actor (pre-tanh; residual only)."""
     residual_penalty: float = 0.0
     """Reward penalty per step on the mean squared correction (residual only)."""
     total_timesteps: int = 50_000
@@ -53,8 +63,10 @@ class Args:
     """Adam learning rate."""
     buffer_size: int = 200_000
     """Replay buffer capacity (transitions)."""
-    learning_starts: int = 2_000
-    """Steps of random actions before learning starts."""
+    learning_starts: int | None = None
+    """Steps of uniform random actions before learning (None: 2000 plain, 0 residual)."""
+    ent_coef: str = "auto_0.1"
+    """SAC entropy coefficient: a float, or auto (tuned) with auto_<initial value>."""
     batch_size: int = 256
     """Minibatch size."""
     gamma: float = 0.99
@@ -82,30 +94,38 @@ def main(argv: list[str] | None = None) -> dict:
     wrap = (args.residual, args.residual_scale, args.residual_penalty)
     envs = make_envs(args.env_id, env_kwargs, *wrap, args.num_envs, args.seed, args.subprocess)
     spec = spec_for(args.env_id, env_kwargs, "SAC", *wrap, run_name=run_dir.name)
+    # Uniform random warm-up actions would be random corrections: a residual agent
+    # starts from its zero-initialised policy instead.
+    learning_starts = args.learning_starts
+    if learning_starts is None:
+        learning_starts = 0 if args.residual else 2_000
     model = SAC(
         "MlpPolicy",
         envs,
         learning_rate=args.learning_rate,
         buffer_size=args.buffer_size,
-        learning_starts=args.learning_starts,
+        learning_starts=learning_starts,
         batch_size=args.batch_size,
         gamma=args.gamma,
         tau=args.tau,
         gradient_steps=args.gradient_steps,
+        ent_coef=args.ent_coef if args.ent_coef.startswith("auto") else float(args.ent_coef),
         policy_kwargs={"net_arch": list(args.net_arch)},
         seed=args.seed,
         device="cpu",
     )
+    if args.residual:
+        zero_init_residual(model, log_std=args.residual_log_std_init)
     configure_logger(model, run_dir)
     callback = SidecarCheckpointCallback(
         spec, max(args.checkpoint_freq // args.num_envs, 1), run_dir / "checkpoints"
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds(envs)
     model.learn(total_timesteps=args.total_timesteps, callback=callback)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds(envs) - c0
     envs.close()
     return finish(
-        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall
+        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall, cpu
     )
 
 

@@ -25,8 +25,9 @@ kwargs, expert, seed, collection rate).
 Checkpoint format (``.pt``, :meth:`MLPPolicy.save`): a dict of tensors and plain
 Python values, loadable with ``torch.load(path, weights_only=True)``: ``format``,
 ``state_dict``, ``obs_shapes``, ``goal_features``, ``state_entries``,
-``feature_mean``/``feature_std``, ``action_low``/``action_high``, ``hidden_sizes``,
-``activation``, ``meta``.
+``fine_goal_scales`` (None in checkpoints older than the option), ``feature_mean``/
+``feature_std``, ``action_low``/``action_high``, ``hidden_sizes``, ``activation``,
+``meta``.
 """
 
 from __future__ import annotations
@@ -44,7 +45,14 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from policies.obs_features import flatten_dict_obs, goal_features, is_batch, state_columns
+from jaco_env.robot import STATE_LAYOUT
+from policies.obs_features import (
+    flatten_dict_obs,
+    goal_feature_scales,
+    goal_features,
+    is_batch,
+    state_columns,
+)
 
 CHECKPOINT_FORMAT = "jaco-mlp-policy-v1"
 #: Floor of the feature standard deviation: entries that barely vary in the data
@@ -137,7 +145,8 @@ def reveal_true_goal(obs: dict[str, np.ndarray], info: dict[str, Any]) -> dict[s
     ``desired_goal``, the form ``NMPCExpert.predict`` reads."""
     return {
         "observation": obs["observation"],
-        "desired_goal": obs["candidate_goals"][int(info["true_goal_index"])],
+        # candidate_goals is flat (7 n,): goal i at 7i:7i+7.
+        "desired_goal": np.reshape(obs["candidate_goals"], (-1, 7))[int(info["true_goal_index"])],
     }
 
 
@@ -151,13 +160,16 @@ def collect(
     seed: int | None = None,
     progress: bool = True,
     desc: str = "expert data",
+    action_noise: float = 0.0,
 ) -> ExpertDataset:
     """Roll out ``n_steps`` steps and label every visited state with the expert.
 
     At each step the expert acts with probability ``beta``, else ``learner`` (always
     the expert when ``learner`` is None). The expert is called at every step, so a
     stateful expert (warm-started NMPC) follows the visited trajectory; it is told
-    of episode starts through ``episode_start``.
+    of episode starts through ``episode_start``. With ``action_noise`` the executed
+    action gets Gaussian noise (DART, Laskey et al. 2017) while the label stays the
+    expert's clean action, so the data cover the states around the expert's path.
 
     Args:
         env: a Gymnasium env with Dict observations (``gym.make`` or unwrapped).
@@ -170,9 +182,12 @@ def collect(
         seed: seed of the first reset and of the mixing draws.
         progress: show a tqdm bar.
         desc: label of the bar.
+        action_noise: standard deviation of the executed-action noise, as a fraction
+            of the action half range (0: none); the result is clipped to the box.
 
     Returns:
-        The dataset; ``meta["steps_per_s"]`` is the collection rate.
+        The dataset; ``meta["steps_per_s"]`` is the collection rate (wall clock),
+        ``meta["steps_per_cpu_s"]`` the rate per second of this process's CPU time.
     """
     rng = np.random.default_rng(seed)
     obs, info = env.reset(seed=seed)
@@ -183,13 +198,19 @@ def collect(
     step_index = np.empty(n_steps, dtype=np.int64)
     expert_acted = np.empty(n_steps, dtype=bool)
     episode, step, start = 0, 0, np.ones(1, dtype=bool)
-    t0 = time.perf_counter()
+    low = np.asarray(env.action_space.low, dtype=np.float64)
+    high = np.asarray(env.action_space.high, dtype=np.float64)
+    noise_std = float(action_noise) * 0.5 * (high - low)
+    t0, c0 = time.perf_counter(), time.process_time()
     with tqdm(total=n_steps, desc=desc, disable=not progress, mininterval=0.5) as bar:
         for i in range(n_steps):
             expert_obs = obs if expert_obs_fn is None else expert_obs_fn(obs, info)
             label, _ = expert.predict(expert_obs, episode_start=start, deterministic=True)
             use_expert = learner is None or rng.random() < beta
             action = label if use_expert else learner.predict(obs, deterministic=True)[0]
+            if action_noise > 0.0:
+                action = np.clip(action + noise_std * rng.standard_normal(7), low, high)
+                action = action.astype(np.float32)
             for k in keys:
                 buf[k][i] = obs[k]
             actions[i] = label
@@ -201,7 +222,7 @@ def collect(
                 obs, info = env.reset()
                 episode, step, start = episode + 1, 0, np.ones(1, dtype=bool)
             bar.update(1)
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     spec = getattr(env, "spec", None)
     meta = {
         "env_id": spec.id if spec is not None else type(env.unwrapped).__name__,
@@ -209,8 +230,10 @@ def collect(
         "expert": type(expert).__name__,
         "seed": seed,
         "beta": beta,
+        "action_noise": float(action_noise),
         "n_steps": n_steps,
         "steps_per_s": n_steps / elapsed,
+        "steps_per_cpu_s": n_steps / max(cpu, 1e-9),
     }
     return ExpertDataset(buf, actions, episode_index, step_index, expert_acted, meta)
 
@@ -231,7 +254,8 @@ class MLPPolicy:
 
     Features are the flattened observation entries (``obs_shapes`` order; of the
     robot state only ``state_entries``, ``jaco_env.robot.STATE_LAYOUT`` names) followed,
-    if ``use_goal_features``, by :func:`policies.obs_features.goal_features`; they are
+    if ``use_goal_features``, by :func:`policies.obs_features.goal_features` (and,
+    with ``fine_goal_scales``, their squashed versions); they are
     standardised with ``feature_mean``/``feature_std`` (fitted on the first dataset).
     The network's tanh output in [-1, 1] maps affinely onto ``[action_low,
     action_high]``.
@@ -244,6 +268,8 @@ class MLPPolicy:
         activation: ``"relu"``, ``"tanh"`` or ``"elu"``.
         use_goal_features: append goal-relative features.
         state_entries: robot-state entries fed to the network.
+        fine_goal_scales: ``(position m, quaternion error)``: also append the squashed
+            goal errors ``tanh(error / scale)`` (near-goal resolution); None: not.
         meta: provenance stored in the checkpoint (env id and kwargs, training).
     """
 
@@ -257,6 +283,7 @@ class MLPPolicy:
         use_goal_features: bool = True,
         state_entries: tuple[str, ...] = DEFAULT_STATE_ENTRIES,
         meta: dict[str, Any] | None = None,
+        fine_goal_scales: tuple[float, float] | None = None,
     ):
         if activation not in _ACTIVATIONS:
             raise ValueError(
@@ -269,7 +296,18 @@ class MLPPolicy:
         self.activation = activation
         self.use_goal_features = bool(use_goal_features)
         self.state_entries = tuple(state_entries)
+        self.fine_goal_scales = (
+            None if fine_goal_scales is None else tuple(float(x) for x in fine_goal_scales)
+        )
+        if self.fine_goal_scales is not None and len(self.fine_goal_scales) != 2:
+            raise ValueError("fine_goal_scales needs (position scale, quaternion scale)")
         self._columns = {"observation": state_columns(self.state_entries)}
+        self._keys = tuple(self.obs_shapes)
+        self._fine_divisors = (
+            None
+            if self.fine_goal_scales is None
+            else goal_feature_scales(self.obs_shapes, self.fine_goal_scales, self._keys)
+        )
         self.meta = dict(meta or {})
         zero = {k: np.zeros(s) for k, s in self.obs_shapes.items()}
         n_features = self.raw_features(zero).shape[-1]
@@ -286,7 +324,11 @@ class MLPPolicy:
         flat = flatten_dict_obs(obs, self.obs_shapes, self._columns)
         if not self.use_goal_features:
             return flat
-        return np.concatenate([flat, goal_features(obs, batch, tuple(self.obs_shapes))], axis=-1)
+        raw = goal_features(obs, batch, self._keys)
+        parts = [flat, raw]
+        if self._fine_divisors is not None:
+            parts.append(np.tanh(raw / self._fine_divisors))
+        return np.concatenate(parts, axis=-1)
 
     def fit_normaliser(self, obs: Mapping[str, np.ndarray]) -> None:
         """Set the feature mean and standard deviation from a batch of observations."""
@@ -297,7 +339,7 @@ class MLPPolicy:
     def normalised_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Standardised features, as the network sees them."""
         z = (self.raw_features(obs) - self.feature_mean) / self.feature_std
-        return np.clip(z, -FEATURE_CLIP, FEATURE_CLIP)
+        return np.minimum(np.maximum(z, -FEATURE_CLIP), FEATURE_CLIP)
 
     def to_unit(self, actions: np.ndarray) -> np.ndarray:
         """Env actions -> [-1, 1] (the network's output range), clipped."""
@@ -352,6 +394,9 @@ class MLPPolicy:
                 "obs_shapes": {k: list(s) for k, s in self.obs_shapes.items()},
                 "goal_features": self.use_goal_features,
                 "state_entries": list(self.state_entries),
+                "fine_goal_scales": (
+                    None if self.fine_goal_scales is None else list(self.fine_goal_scales)
+                ),
                 "feature_mean": torch.as_tensor(self.feature_mean),
                 "feature_std": torch.as_tensor(self.feature_std),
                 "action_low": self.action_low.tolist(),
@@ -382,6 +427,7 @@ class MLPPolicy:
             use_goal_features=ckpt["goal_features"],
             state_entries=tuple(ckpt["state_entries"]),
             meta=ckpt["meta"],
+            fine_goal_scales=ckpt.get("fine_goal_scales"),
         )
         policy.net.load_state_dict(ckpt["state_dict"])
         policy.feature_mean = ckpt["feature_mean"].numpy()
@@ -414,6 +460,8 @@ class TrainConfig:
     """Adam learning rate."""
     weight_decay: float = 0.0
     """Adam weight decay (L2)."""
+    lr_final_fraction: float = 1.0
+    """Learning rate at the last epoch over the initial one (cosine decay; 1: constant)."""
     seed: int = 0
     """Seed of the minibatch shuffling (and of the initial weights via ``dagger``)."""
 
@@ -436,7 +484,13 @@ def train_policy(
     n = x.shape[0]
     losses = []
     policy.net.train()
-    for _ in tqdm(range(config.epochs), desc="train", disable=not progress, mininterval=0.5):
+    for epoch in tqdm(range(config.epochs), desc="train", disable=not progress, mininterval=0.5):
+        frac = epoch / max(config.epochs - 1, 1)
+        scale = config.lr_final_fraction + (1.0 - config.lr_final_fraction) * 0.5 * (
+            1.0 + math.cos(math.pi * frac)
+        )
+        for group in opt.param_groups:
+            group["lr"] = config.learning_rate * scale
         perm = torch.randperm(n, generator=gen)
         total = 0.0
         for start in range(0, n, config.batch_size):
@@ -516,6 +570,10 @@ class DAggerConfig:
     """Training epochs on the aggregated dataset after each DAgger iteration."""
     eval_episodes: int = 0
     """Evaluation episodes after each iteration (0: none)."""
+    action_noise: float = 0.0
+    """DART noise on the executed actions of every rollout (fraction of the half range)."""
+    final_epochs: int = 0
+    """Extra epochs on the final aggregated dataset after the last iteration (0: none)."""
 
 
 def dagger(
@@ -564,6 +622,7 @@ def dagger(
             seed=seed + 1000 * it,
             progress=progress,
             desc=f"dagger {it} rollout",
+            action_noise=config.action_noise,
         )
         if data is None:
             data = new
@@ -571,6 +630,8 @@ def dagger(
         else:
             data = data.concat(new)
         epochs = config.initial_epochs if it == 0 else config.epochs_per_iteration
+        if it == config.iterations:
+            epochs += config.final_epochs
         t0 = time.perf_counter()
         losses = train_policy(policy, data, TrainConfig(**{**asdict(train), "epochs": epochs}))
         record = {
@@ -579,6 +640,7 @@ def dagger(
             "samples": len(data),
             "loss": losses[-1] if losses else math.nan,
             "collect_steps_per_s": new.meta["steps_per_s"],
+            "collect_steps_per_cpu_s": new.meta["steps_per_cpu_s"],
             "train_s": time.perf_counter() - t0,
         }
         if config.eval_episodes:
@@ -603,19 +665,51 @@ class StatelessExpert:
     the reset guess (``NMPCConfig(cold_start_iterations=1)``), the NMPC gives labels an
     MLP can represent, and reaches the goal as reliably as the warm-started one.
 
+    Speed: ``NMPCExpert.reset()`` also replaces its qpOASES instance, whose next QP
+    then starts from scratch (measured: 3.2 ms a label against 0.9 ms with the soft
+    reset, before the NMPC's C condensing; 0.26 ms after it). For an NMPC the
+    default ``soft_reset`` forgets only what makes the label depend on the past (the
+    RTI guess, via its cold-start flag, the last command and the teleoperation hold
+    pose) and keeps the QP solver, which then hot-starts from the previous active
+    set; the QP is strictly convex, so the label is the same (checked in the tests
+    without the acceleration limit). The last command, which the NMPC's
+    joint-acceleration limit (``joint_accel_limit_radps2``, on by default) refers to,
+    is set to the measured joint velocities, the state-consistent value; after a
+    full ``reset()`` it is zero, which caps every label at ``a_max * dt`` (0.2 rad/s)
+    from standstill. Any other expert (or an NMPC without those attributes) gets
+    ``reset()``.
+
     Args:
         expert: SB3-``predict`` policy with a ``reset()`` method.
+        soft_reset: keep the NMPC's QP solver between calls (see above).
     """
 
-    def __init__(self, expert):
+    _SOFT_ATTRS = ("_cold", "_last_command", "_hold")
+
+    def __init__(self, expert, soft_reset: bool = True):
         self.expert = expert
+        self.soft_reset = bool(soft_reset) and all(hasattr(expert, a) for a in self._SOFT_ATTRS)
+
+    def _reset(self, robot: np.ndarray | None) -> None:
+        if not self.soft_reset:
+            self.expert.reset()
+            return
+        self.expert._cold = True
+        qvel = None if robot is None else robot[STATE_LAYOUT["qvel"]]
+        self.expert._last_command[:] = 0.0 if qvel is None else qvel
+        self.expert._hold.reset()
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """The expert's action after a reset (one observation or a batch)."""
-        self.expert.reset()
-        if isinstance(observation, dict) and np.ndim(observation["observation"]) > 1:
-            episode_start = np.ones(np.shape(observation["observation"])[0], dtype=bool)
-        return self.expert.predict(observation, state, episode_start, deterministic)
+        robot = observation.get("observation") if isinstance(observation, dict) else None
+        if robot is not None and np.ndim(robot) > 1:
+            out = [
+                self.predict({k: v[i] for k, v in observation.items()})[0]
+                for i in range(np.shape(robot)[0])
+            ]
+            return np.stack(out).astype(np.float32), state
+        self._reset(None if robot is None else np.asarray(robot, dtype=np.float64))
+        return self.expert.predict(observation, state, None, deterministic)
 
 
 class JointPController:

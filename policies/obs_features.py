@@ -10,11 +10,15 @@ adapters (``policies.residual``, ``policies.learned``):
   the goal poses of the observation (``desired_goal`` and/or ``candidate_goals``):
   per goal the position error (goal - EE, m, base frame) and the thesis quaternion
   error (eq. 3.4, same hemisphere). They make reaching nearly linear in the features,
-  which a small MLP learns from far fewer samples than raw poses.
+  which a small MLP learns from far fewer samples than raw poses. With ``scales``
+  the same errors are squashed, ``tanh(error / scale)``: "fine" features that
+  resolve the last millimetres and degrees (standardised raw errors span the whole
+  workspace, so near the goal they differ from zero by a few hundredths).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -72,25 +76,41 @@ def state_columns(entries: Sequence[str]) -> np.ndarray:
 def quat_error_batch(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Thesis quaternion error ``w1 v2 - w2 v1 - v1 x v2`` on (..., 4) arrays (w first),
     with ``q`` flipped to the hemisphere of ``q_ref`` so that it is sign-invariant."""
+    q_ref, q = np.broadcast_arrays(q_ref, q)
     sign = np.where(np.sum(q_ref * q, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
     q = q * sign
     w1, v1 = q_ref[..., :1], q_ref[..., 1:]
     w2, v2 = q[..., :1], q[..., 1:]
-    return w1 * v2 - w2 * v1 - np.cross(v1, v2)
+    # v1 x v2 written out: np.cross costs ~20 us a call, most of a learner's step.
+    a1, a2, a3 = v1[..., 0], v1[..., 1], v1[..., 2]
+    b1, b2, b3 = v2[..., 0], v2[..., 1], v2[..., 2]
+    cross = np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
+    return w1 * v2 - w2 * v1 - cross
 
 
 def goal_features(
-    obs: Mapping[str, np.ndarray], batch: bool, keys: Sequence[str] = GOAL_KEYS
+    obs: Mapping[str, np.ndarray],
+    batch: bool,
+    keys: Sequence[str] = GOAL_KEYS,
+    scales: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """Goal-relative features (see the module docstring) of one observation or a batch,
     for the goal keys among ``keys`` present in ``obs``.
+
+    Args:
+        obs: Dict observation (or batch).
+        batch: whether ``obs`` has a leading batch dimension.
+        keys: goal keys to use, in this order.
+        scales: ``(position m, quaternion error)``: return ``tanh(error / scale)``
+            instead of the raw errors (None: raw).
 
     Returns:
         (F,) or (B, F) float64, 6 entries per goal pose (position error, quaternion
         error); empty when the observation has no goal key.
     """
+    if not batch:
+        return _goal_features_one(obs, keys, scales)
     state = np.asarray(obs["observation"], dtype=np.float64)
-    state = state if batch else state[None]
     ee_pos = state[:, None, _EE_POS]
     ee_quat = state[:, None, _EE_QUAT]
     parts = []
@@ -98,15 +118,69 @@ def goal_features(
         if key not in GOAL_KEYS or key not in obs:
             continue
         goals = np.asarray(obs[key], dtype=np.float64).reshape(state.shape[0], -1, 7)
-        parts.append((goals[..., :3] - ee_pos).reshape(state.shape[0], -1))
-        parts.append(quat_error_batch(goals[..., 3:7], ee_quat).reshape(state.shape[0], -1))
-    out = np.concatenate(parts, axis=1) if parts else np.zeros((state.shape[0], 0))
-    return out if batch else out[0]
+        pos = (goals[..., :3] - ee_pos).reshape(state.shape[0], -1)
+        rot = quat_error_batch(goals[..., 3:7], ee_quat).reshape(state.shape[0], -1)
+        if scales is not None:
+            pos, rot = np.tanh(pos / scales[0]), np.tanh(rot / scales[1])
+        parts += [pos, rot]
+    return np.concatenate(parts, axis=1) if parts else np.zeros((state.shape[0], 0))
+
+
+def _goal_features_one(
+    obs: Mapping[str, np.ndarray], keys: Sequence[str], scales: tuple[float, float] | None
+) -> np.ndarray:
+    """:func:`goal_features` of one observation in plain floats (a few microseconds
+    where the vectorised path's small numpy calls cost tens: a learner's step)."""
+    state = np.asarray(obs["observation"], dtype=np.float64)
+    ex, ey, ez = state[_EE_POS].tolist()
+    qw, qx, qy, qz = state[_EE_QUAT].tolist()
+    out: list[float] = []
+    for key in keys:
+        if key not in GOAL_KEYS or key not in obs:
+            continue
+        goals = np.asarray(obs[key], dtype=np.float64).reshape(-1, 7).tolist()
+        pos: list[float] = []
+        rot: list[float] = []
+        for gx, gy, gz, w1, x1, y1, z1 in goals:
+            pos += [gx - ex, gy - ey, gz - ez]
+            s = -1.0 if w1 * qw + x1 * qx + y1 * qy + z1 * qz < 0.0 else 1.0
+            w2, x2, y2, z2 = s * qw, s * qx, s * qy, s * qz
+            rot += [
+                w1 * x2 - w2 * x1 - (y1 * z2 - z1 * y2),
+                w1 * y2 - w2 * y1 - (z1 * x2 - x1 * z2),
+                w1 * z2 - w2 * z1 - (x1 * y2 - y1 * x2),
+            ]
+        out += (
+            pos + rot
+            if scales is None
+            else [
+                *(math.tanh(v / scales[0]) for v in pos),
+                *(math.tanh(v / scales[1]) for v in rot),
+            ]
+        )
+    return np.array(out, dtype=np.float64)
+
+
+def goal_feature_scales(
+    shapes: Mapping[str, Sequence[int]], scales: tuple[float, float], keys: Sequence[str]
+) -> np.ndarray:
+    """Per-entry divisors matching :func:`goal_features`' layout for observation entry
+    shapes ``shapes``: ``scales[0]`` on position errors, ``scales[1]`` on quaternion
+    errors (so ``tanh(goal_features(obs) / goal_feature_scales(...))`` equals
+    ``goal_features(obs, scales=scales)``)."""
+    parts = []
+    for key in keys:
+        if key not in GOAL_KEYS or key not in shapes:
+            continue
+        n = int(np.prod(shapes[key])) // 7
+        parts += [np.full(3 * n, float(scales[0])), np.full(3 * n, float(scales[1]))]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 __all__ = [
     "GOAL_KEYS",
     "flatten_dict_obs",
+    "goal_feature_scales",
     "goal_features",
     "is_batch",
     "quat_error_batch",

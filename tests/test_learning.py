@@ -13,16 +13,19 @@ import torch
 from gymnasium.wrappers import FlattenObservation, RescaleAction
 
 import jaco_env  # noqa: F401
+from jaco_env.robot import STATE_LAYOUT
 from policies.imitation import (
     DAggerConfig,
     ExpertDataset,
     JointPController,
     MLPPolicy,
+    StatelessExpert,
     TrainConfig,
     collect,
     dagger,
     evaluate,
     reveal_true_goal,
+    train_policy,
 )
 from policies.learned import SHIPPED_CHECKPOINTS, load_policy, shipped_checkpoint
 from policies.obs_features import flatten_dict_obs, quat_error_batch
@@ -128,13 +131,53 @@ def test_bc_dagger_smoke_and_checkpoint_roundtrip(tmp_path, reach, p_expert):
     np.testing.assert_array_equal(loaded.predict(obs)[0], single)
 
 
+def test_fine_goal_features_and_roundtrip(tmp_path, reach, p_expert):
+    plain = MLPPolicy.for_env(reach)
+    fine = MLPPolicy.for_env(reach, fine_goal_scales=(0.02, 0.05))
+    obs, _ = reach.reset(seed=3)
+    extra = fine.raw_features(obs)[plain.raw_features(obs).size :]
+    assert extra.shape == (6,) and np.all(np.abs(extra) <= 1.0)
+    ee_pos = obs["observation"][STATE_LAYOUT["ee_pos"]]
+    np.testing.assert_allclose(extra[:3], np.tanh((obs["desired_goal"][:3] - ee_pos) / 0.02))
+    data = collect(reach, p_expert, 300, seed=0, progress=False, action_noise=0.1)
+    assert data.meta["action_noise"] == 0.1 and data.meta["steps_per_cpu_s"] > 0
+    fine.fit_normaliser(data.obs)
+    train_policy(fine, data, TrainConfig(epochs=2, lr_final_fraction=0.1))
+    loaded = MLPPolicy.load(fine.save(tmp_path / "f.pt"))
+    assert loaded.fine_goal_scales == (0.02, 0.05)
+    np.testing.assert_array_equal(loaded.predict(obs)[0], fine.predict(obs)[0])
+
+
+def test_stateless_soft_reset_labels_equal_full_reset(reach):
+    from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+    def make(soft, accel=None):
+        cfg = NMPCConfig(
+            default_mode="autonomous_fast", cold_start_iterations=1, joint_accel_limit_radps2=accel
+        )
+        return StatelessExpert(NMPCExpert(cfg), soft_reset=soft)
+
+    # Without a joint-acceleration limit the last command does not enter the QP:
+    # keeping the QP solver (soft reset) gives the labels of a full reset.
+    soft, full = make(True), make(False)
+    assert soft.soft_reset and not full.soft_reset
+    rng = np.random.default_rng(0)
+    obs, _ = reach.reset(seed=4)
+    for _ in range(40):
+        a, _ = soft.predict(obs)
+        np.testing.assert_allclose(a, full.predict(obs)[0], atol=1e-5)
+        obs, *_ = reach.step(a + rng.normal(0.0, 0.2, 7).astype(np.float32))
+    np.testing.assert_allclose(soft.predict(_batch(obs, 2))[0][1], soft.predict(obs)[0], atol=1e-6)
+
+
 def test_reveal_true_goal():
     env = gym.make(SHARED)
     obs, info = env.reset(seed=0)
     view = reveal_true_goal(obs, info)
     np.testing.assert_array_equal(
-        view["desired_goal"], obs["candidate_goals"][info["true_goal_index"]]
+        view["desired_goal"], obs["candidate_goals"].reshape(-1, 7)[info["true_goal_index"]]
     )
+    assert view["desired_goal"].shape == (7,)
     policy = MLPPolicy.for_env(env)  # the learner never sees the true goal
     assert "desired_goal" not in policy.obs_shapes
     assert policy.predict(obs)[0].shape == (7,)
@@ -154,6 +197,20 @@ def test_residual_zero_correction_is_teleop():
     )
     _, _, _, _, info = env.step(np.ones(7))
     assert "reward_residual" in info
+
+
+@pytest.mark.parametrize("algo", ["SAC", "PPO"])
+def test_zero_init_residual_agent_is_teleop(algo):
+    import stable_baselines3
+
+    from benchmarks._sb3 import zero_init_residual
+
+    env = make_sb3_env(SHARED, residual=True)
+    model = getattr(stable_baselines3, algo)("MlpPolicy", env, seed=0, device="cpu")
+    zero_init_residual(model, log_std=-3.0)
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(action, 0.0, atol=1e-7)
 
 
 def test_plain_map_equals_rescale_action():
