@@ -73,7 +73,13 @@ class EpisodeTrace:
     reference_twist: np.ndarray | None = None
     """Reference twist the controller followed (T, 6), or None (then the user's)."""
     solve_time_s: np.ndarray | None = None
-    """Controller time per step (T,), s, or None."""
+    """NMPC time per step (T,), s: RTI preparation + feedback of every solve of the
+    step, or None (no NMPC)."""
+    feedback_time_s: np.ndarray | None = None
+    """NMPC feedback (QP) time per step (T,), s, every solve of the step, or None."""
+    policy_time_s: np.ndarray | None = None
+    """Wall time of the policy's ``predict`` per step (T,), s (parsing, intent, the
+    arbitration and every solve), or None."""
     extras: dict = field(default_factory=dict)
     """Anything else (not used by the metrics)."""
 
@@ -241,6 +247,11 @@ def episode_metrics(trace: EpisodeTrace, occlusion_radius_m: float = 0.03) -> di
         m["solver_time_max_ms"] = float(np.max(trace.solve_time_s) * 1e3)
     else:
         m["solver_time_mean_ms"] = m["solver_time_max_ms"] = nan
+    timed = (("feedback_time", trace.feedback_time_s), ("policy_time", trace.policy_time_s))
+    for key, arr in timed:
+        ok = arr is not None and T
+        m[f"{key}_mean_ms"] = float(np.mean(arr) * 1e3) if ok else nan
+        m[f"{key}_max_ms"] = float(np.max(arr) * 1e3) if ok else nan
     return m
 
 

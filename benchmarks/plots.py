@@ -140,15 +140,17 @@ def fig_ee_velocity(trace: EpisodeTrace, path: Path, title: str) -> None:
 
 
 def fig_step_time(traces: dict[str, EpisodeTrace], path: Path) -> None:
-    """Controller time per step for several policies (fig 5-8)."""
+    """NMPC feedback time per step for several policies (fig 5-8; all solves of a step
+    summed, so policy blending shows two)."""
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for name, tr in traces.items():
-        if tr.solve_time_s is None:
+        arr = tr.feedback_time_s if tr.feedback_time_s is not None else tr.solve_time_s
+        if arr is None:
             continue
-        ms = tr.solve_time_s * 1e3
+        ms = arr * 1e3
         ax.plot(_time(tr, len(ms)), ms, label=f"{name} (mean {ms.mean():.2f} ms)", linewidth=0.8)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("NMPC time per step (ms)")
+    ax.set_ylabel("NMPC feedback time per step (ms)")
     ax.legend(fontsize=7)
     ax.set_title("Feedback step time")
     fig.tight_layout()

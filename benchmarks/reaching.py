@@ -40,6 +40,9 @@ POLICIES = {
     "hindsight": "HOP-style additive assistance: user twist + belief-weighted twist",
     "cost_blend": "alpha (confidence ramp) interpolates the NMPC weights",
 }
+#: Episodes per policy x user of the default run and of ``--quick``.
+DEFAULT_EPISODES = 16
+QUICK_EPISODES = 2
 #: The assisted policies (the candidates for "best arbitration").
 ARBITRATIONS = ("fixed", "ramp", "predict_then_act", "hindsight", "cost_blend")
 #: Metrics shown in the report's tables.
@@ -54,19 +57,34 @@ TABLE_METRICS = (
     ("path_efficiency", "path eff", 1.0, ""),
     ("occlusion_share", "LOS blocked", 100.0, "%"),
     ("violation_steps", "viol. steps", 1.0, ""),
-    ("solver_time_mean_ms", "solve", 1.0, "ms"),
+    ("policy_time_mean_ms", "policy step", 1.0, "ms"),
+    ("solver_time_mean_ms", "NMPC RTI", 1.0, "ms"),
+    ("feedback_time_mean_ms", "NMPC fb", 1.0, "ms"),
 )
+#: NMPC weight modes of joystick modes 1, 2, 3 for the user's side (see METHOD).
+TELEOP_MODES = ("position_fast", "orientation", "fingers")
 METHOD = (
     "JacoSharedAutonomy-v0, 3 candidate objects, hidden goal, control at 20 Hz; "
     "episode ends on the user's goal (success: 2 cm, 10 deg), another candidate "
     "(wrong goal) or the step limit (timeout). Same seeds for every policy (paired "
     "scenes and goals). NMPC: thesis formulation, N = 10, Ts = 0.1 s, one RTI per step; "
     "robot side: 'autonomous_fast' weights toward a pre-grasp funnel; teleoperation: "
-    "thesis position/orientation weights on the user's twist with a goal-free hold "
-    "pose. Intent: max-ent Bayesian predictor (beta = 30/s, costs in seconds at "
-    "joystick speed, belief clipped at 0.99). CIs: 95 % percentile bootstrap of the "
-    "mean (2000 resamples); time to goal over successful episodes only."
+    "the user's twist tracked with the 'position_fast' preset in mode 1 (it holds the "
+    "orientation within 2 deg; the thesis position weights drift up to 9 deg near the "
+    "joint-2 box) and the thesis 'orientation' weights in mode 2, goal-free hold "
+    "pose; in a policy blend (alpha < 1) the user's half tracks the user's twist with "
+    "no pose hold. Intent: max-ent Bayesian predictor (costs in seconds at joystick "
+    "speed, belief clipped at 0.99; beta = 30/s, 8/s for hindsight, tuned on held-out "
+    "seeds 1000-1024, never on the benchmark seeds). CIs: 95 % percentile bootstrap of "
+    "the mean (2000 resamples); time to goal over successful episodes only. Timing "
+    "columns: 'policy step' is the wall time of one predict() call (parsing, intent, "
+    "arbitration, every NMPC call); 'NMPC RTI' is preparation + feedback of every NMPC "
+    "call of the step (policy blending solves two NMPCs per step); 'NMPC fb' is the "
+    "feedback (QP) part only, the latency after the state is measured."
 )
+#: Rationality beta (1/s) of the goal predictor per arbitration where it differs from
+#: the PredictorConfig default, tuned on held-out seeds 1000-1024 (not the benchmark's).
+PREDICTOR_BETA = {"hindsight": 8.0}
 
 
 @dataclass
@@ -76,7 +94,7 @@ class Args:
     quick: bool = False
     """About a minute: 2 episodes per policy x user."""
     episodes: int | None = None
-    """Episodes per policy x user (default 14, --quick 2)."""
+    """Episodes per policy x user (default DEFAULT_EPISODES, --quick 2)."""
     seed: int = 0
     """First seed; episode i uses seed + i for every policy."""
     users: tuple[str, ...] = ()
@@ -84,8 +102,9 @@ class Args:
     policies: tuple[str, ...] = ()
     """Built-in policies to run (default: all of POLICIES)."""
     policy: tuple[str, ...] = ()
-    """Learned policy checkpoints (SB3 .zip or DAgger .pt), loaded through
-    policies.learned.load_policy; repeatable."""
+    """Learned policy checkpoints (SB3 .zip, DAgger .pt or a shipped name), loaded
+    through policies.learned.load_policy; repeatable. Default: the shipped
+    ``dagger_reach`` (unless ``--no-learned``)."""
     max_steps: int = 400
     """Step limit of an episode (20 s at 20 Hz)."""
     workers: int = 0
@@ -111,8 +130,10 @@ def parse_args(argv: list[str] | None = None) -> Args:
         action="append",
         default=[],
         metavar="PATH",
-        help="learned checkpoint (.zip/.pt) via policies.learned.load_policy; repeatable",
+        help="learned checkpoint (.zip/.pt or a shipped name) via "
+        "policies.learned.load_policy; repeatable (default: the shipped dagger_reach)",
     )
+    p.add_argument("--no-learned", action="store_true", help="do not add the shipped dagger_reach")
     p.add_argument("--max-steps", type=int, default=400, help="step limit of an episode")
     p.add_argument("--workers", type=int, default=0, help="processes (0: one per core)")
     p.add_argument("--out", default="results/reaching", help="output directory")
@@ -123,13 +144,18 @@ def parse_args(argv: list[str] | None = None) -> Args:
     bad = [x for x in a.policies if x not in POLICIES]
     if bad:
         p.error(f"unknown policy {bad[0]!r}; choose from {', '.join(POLICIES)}")
+    learned = tuple(a.policy)
+    if not learned and not a.no_learned:
+        from policies.learned import SHIPPED_CHECKPOINTS, shipped_checkpoint
+
+        learned = tuple(n for n in SHIPPED_CHECKPOINTS if shipped_checkpoint(n).exists())
     return Args(
         quick=a.quick,
         episodes=a.episodes,
         seed=a.seed,
         users=tuple(a.users) or USER_MODELS,
         policies=tuple(a.policies) or tuple(POLICIES),
-        policy=tuple(a.policy),
+        policy=learned,
         max_steps=a.max_steps,
         workers=a.workers,
         out=a.out,
@@ -143,7 +169,13 @@ _CACHE: dict = {}
 
 
 def _learned_name(path: str) -> str:
-    return "learned:" + Path(path).stem
+    """Table name of a learned policy: the file stem, or the run directory for the
+    generic stems training scripts write (``runs/<run>/model.zip``)."""
+    p = Path(path)
+    stem = p.stem
+    if stem in ("model", "policy", "best_model") and p.parent.name:
+        stem = p.parent.name
+    return "learned:" + stem
 
 
 class LearnedAdapter:
@@ -172,13 +204,13 @@ class LearnedAdapter:
 def _make_policy(name: str, paths: dict[str, str]):
     """Build a policy by benchmark name (one NMPC per policy)."""
     from policies import blending as bl
-    from policies.nmpc_expert import NMPCExpert
+    from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
     if name in paths:
         from policies.learned import load_policy
 
         return LearnedAdapter(load_policy(paths[name]))
-    expert = NMPCExpert()
+    expert = NMPCExpert(NMPCConfig(joystick_modes=TELEOP_MODES))
     if name == "autonomous":
         return bl.AutonomousPolicy(expert)
     if name == "teleop":
@@ -190,7 +222,10 @@ def _make_policy(name: str, paths: dict[str, str]):
         "hindsight": bl.HindsightAssist(),
         "cost_blend": bl.CostBlending(),
     }[name]
-    return bl.SharedAutonomyPolicy(expert, arbitration)
+    predictor = None
+    if name in PREDICTOR_BETA:
+        predictor = bl.GoalPredictor(bl.PredictorConfig(rationality_per_s=PREDICTOR_BETA[name]))
+    return bl.SharedAutonomyPolicy(expert, arbitration, predictor)
 
 
 def _get(kind: str, key, factory):
@@ -219,7 +254,7 @@ def run_episode(policy_name: str, user: str, seed: int, max_steps: int, paths: d
     base = env.unwrapped
     obs, info = env.reset(seed=seed)
     rows: dict[str, list] = {k: [] for k in ("qpos", "twist_user", "axes", "mode", "switch")}
-    rows.update({k: [] for k in ("action", "goal", "t_solve", "viol")})
+    rows.update({k: [] for k in ("action", "goal", "t_solve", "t_fb", "t_policy", "viol")})
     ee_pos, ee_quat, ee_twist, qvel = [], [], [], []
     start = True
     switch_prev = info["user_switch_time_s"]
@@ -233,8 +268,10 @@ def run_episode(policy_name: str, user: str, seed: int, max_steps: int, paths: d
         wall = time.perf_counter() - t0
         start = False
         t_solve = getattr(policy, "last_solve_time_s", None)
+        t_fb = getattr(policy, "last_feedback_time_s", None)
         if isinstance(policy, SharedAutonomyPolicy):
             t_solve = policy.history[-1].solve_time_s
+            t_fb = policy.history[-1].feedback_time_s
         rows["qpos"].append(state[L["qpos"]].copy())
         ee_pos.append(state[L["ee_pos"]].copy())
         ee_quat.append(state[L["ee_quat"]].copy())
@@ -245,7 +282,9 @@ def run_episode(policy_name: str, user: str, seed: int, max_steps: int, paths: d
         rows["mode"].append(int(np.argmax(cmd[C["mode_one_hot"]])) + 1)
         rows["action"].append(np.asarray(action, dtype=float).reshape(-1)[:7])
         rows["goal"].append(info["true_goal_index"])
-        rows["t_solve"].append(wall if t_solve is None else t_solve)
+        rows["t_solve"].append(t_solve)
+        rows["t_fb"].append(t_fb)
+        rows["t_policy"].append(wall)
         obs, _, terminated, truncated, info = env.step(action)
         rows["switch"].append(info["user_switch_time_s"] > switch_prev + 1e-12)
         switch_prev = info["user_switch_time_s"]
@@ -287,9 +326,16 @@ def run_episode(policy_name: str, user: str, seed: int, max_steps: int, paths: d
             if sa is None
             else np.array([h.reference_twist for h in sa.history])
         ),
-        solve_time_s=np.array(rows["t_solve"], dtype=float),
+        solve_time_s=_times(rows["t_solve"]),
+        feedback_time_s=_times(rows["t_fb"]),
+        policy_time_s=np.array(rows["t_policy"], dtype=float),
     )
     return episode_metrics(trace), trace
+
+
+def _times(values: list) -> np.ndarray | None:
+    """Per-step times as an array, or None for a policy without an NMPC."""
+    return None if not values or values[0] is None else np.array(values, dtype=float)
 
 
 def _task(job):
@@ -314,25 +360,91 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
-def best_arbitration(summary: dict, user: str, candidates) -> str | None:
-    """The assisted policy with the highest success among those with wrong-goal rate
-    <= 5 % (any, if none qualifies), ties broken by shorter time to goal."""
+def _targets_for(summary: dict, user: str, policy: str, limit_s: float) -> list[dict]:
+    """The issue's per-user targets of one assisted policy against teleoperation. When
+    teleoperation never succeeds its time to goal is censored at the episode limit
+    ``limit_s``, so the time gain is a lower bound."""
+    s, t = summary[policy][user], summary["teleop"][user]
+    succ, succ_t = s["success"]["mean"], t["success"]["mean"]
+    time_b, time_t = s["time_to_goal_s"]["mean"], t["time_to_goal_s"]["mean"]
+    if time_t != time_t:  # teleop never reached the goal: censored at the limit
+        time_t = limit_s
+    eff_b, eff_t = s["user_effort_s"]["mean"], t["user_effort_s"]["mean"]
+    wrong = s["wrong_goal"]["mean"]
+    time_gain = 1.0 - time_b / time_t if time_t and time_t == time_t else math.nan
+    eff_gain = 1.0 - eff_b / eff_t if eff_t else math.nan
+    rows = [
+        (
+            "beats teleop on success",
+            succ - succ_t,
+            0.0,
+            succ > succ_t or (succ == succ_t == 1.0),
+            f"{100 * (succ_t - succ):.1f} points below teleop",
+        ),
+        (
+            "beats teleop on time to goal",
+            time_gain,
+            0.0,
+            time_gain > 0,
+            f"{-100 * time_gain:.1f} % slower",
+        ),
+        (
+            "wrong goal <= 5 %",
+            wrong,
+            0.05,
+            wrong <= 0.05,
+            f"{100 * (wrong - 0.05):.1f} points over",
+        ),
+        ("success >= 95 %", succ, 0.95, succ >= 0.95, f"{100 * (0.95 - succ):.1f} points short"),
+        (
+            "time to goal >= 40 % shorter",
+            time_gain,
+            0.4,
+            time_gain >= 0.4,
+            f"{100 * (0.4 - time_gain):.1f} points short ({100 * time_gain:.1f} %)",
+        ),
+        (
+            "user effort >= 50 % lower",
+            eff_gain,
+            0.5,
+            eff_gain >= 0.5,
+            f"{100 * (0.5 - eff_gain):.1f} points short ({100 * eff_gain:.1f} %)",
+        ),
+    ]
+    return [
+        {
+            "user": user,
+            "policy": policy,
+            "target": target,
+            "value": value,
+            "threshold": threshold,
+            "met": bool(met),
+            "miss": "" if met else miss,
+        }
+        for target, value, threshold, met, miss in rows
+    ]
+
+
+def best_arbitration(summary: dict, user: str, candidates, limit_s: float = math.inf) -> str | None:
+    """The assisted policy meeting the most of the issue's targets for ``user``; ties
+    broken by higher success, then shorter time to goal. The rule is fixed before the
+    results are seen and printed in the report."""
     cands = [c for c in candidates if c in summary and user in summary[c]]
-    if not cands:
+    if not cands or "teleop" not in summary:
         return None
 
     def key(c):
         s = summary[c][user]
         t = s["time_to_goal_s"]["mean"]
-        return (s["wrong_goal"]["mean"] <= 0.05, s["success"]["mean"], -(t if t == t else 1e9))
+        n_met = sum(row["met"] for row in _targets_for(summary, user, c, limit_s))
+        return (n_met, s["success"]["mean"], -(t if t == t else 1e9))
 
     return max(cands, key=key)
 
 
 def check_targets(summary: dict, users, candidates, limit_s: float = math.inf) -> list[dict]:
-    """Every target of the issue: value, threshold, met, and the margin. When
-    teleoperation never succeeds its time to goal is censored at the episode limit
-    ``limit_s``, so the time gain is a lower bound."""
+    """Every target of the issue: value, threshold, met, and the margin; per user for
+    the best arbitration (:func:`best_arbitration`)."""
     checks: list[dict] = []
     if "autonomous" in summary:
         med = [summary["autonomous"][u]["time_to_goal_s"]["median"] for u in users]
@@ -352,68 +464,9 @@ def check_targets(summary: dict, users, candidates, limit_s: float = math.inf) -
     if "teleop" not in summary:
         return checks
     for user in users:
-        best = best_arbitration(summary, user, candidates)
-        if best is None:
-            continue
-        s, t = summary[best][user], summary["teleop"][user]
-        succ, succ_t = s["success"]["mean"], t["success"]["mean"]
-        time_b, time_t = s["time_to_goal_s"]["mean"], t["time_to_goal_s"]["mean"]
-        if time_t != time_t:  # teleop never reached the goal: censored at the limit
-            time_t = limit_s
-        eff_b, eff_t = s["user_effort_s"]["mean"], t["user_effort_s"]["mean"]
-        wrong = s["wrong_goal"]["mean"]
-        time_gain = 1.0 - time_b / time_t if time_t and time_t == time_t else math.nan
-        eff_gain = 1.0 - eff_b / eff_t if eff_t else math.nan
-
-        def add(target, value, threshold, met, miss, user=user, best=best):
-            checks.append(
-                {
-                    "user": user,
-                    "policy": best,
-                    "target": target,
-                    "value": value,
-                    "threshold": threshold,
-                    "met": bool(met),
-                    "miss": "" if met else miss,
-                }
-            )
-
-        add(
-            "beats teleop on success",
-            succ - succ_t,
-            0.0,
-            succ > succ_t or (succ == succ_t == 1.0),
-            f"{100 * (succ_t - succ):.1f} points below teleop",
-        )
-        add(
-            "beats teleop on time to goal",
-            time_gain,
-            0.0,
-            time_gain > 0,
-            f"{-100 * time_gain:.1f} % slower",
-        )
-        add(
-            "wrong goal <= 5 %",
-            wrong,
-            0.05,
-            wrong <= 0.05,
-            f"{100 * (wrong - 0.05):.1f} points over",
-        )
-        add("success >= 95 %", succ, 0.95, succ >= 0.95, f"{100 * (0.95 - succ):.1f} points short")
-        add(
-            "time to goal >= 40 % shorter",
-            time_gain,
-            0.4,
-            time_gain >= 0.4,
-            f"{100 * (0.4 - time_gain):.1f} points short ({100 * time_gain:.1f} %)",
-        )
-        add(
-            "user effort >= 50 % lower",
-            eff_gain,
-            0.5,
-            eff_gain >= 0.5,
-            f"{100 * (0.5 - eff_gain):.1f} points short ({100 * eff_gain:.1f} %)",
-        )
+        best = best_arbitration(summary, user, candidates, limit_s)
+        if best is not None:
+            checks.extend(_targets_for(summary, user, best, limit_s))
     return checks
 
 
@@ -424,6 +477,39 @@ def _fmt(stat: dict, scale: float) -> str:
     lo, hi = stat["lo"] * scale, stat["hi"] * scale
     digits = 0 if scale == 100.0 else (2 if abs(m * scale) < 10 else 1)
     return f"{m * scale:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def headline_table(summary: dict, checks: list[dict]) -> list[str]:
+    """Markdown lines: per user, teleoperation against the best arbitration (the
+    policy the target checks chose for that user)."""
+    best_of = {c["user"]: c["policy"] for c in checks if c["user"] != "all"}
+    if "teleop" not in summary:
+        return []
+    lines = [
+        "## Headline: teleoperation vs the best arbitration",
+        "",
+        "| user | best | success (%) teleop -> best | time to goal (s) | effort (s) "
+        "| wrong goal (%) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for user, t in summary["teleop"].items():
+        best = best_of.get(user)
+        if best is None:
+            continue
+        b = summary[best][user]
+
+        def pair(key, scale=1.0, digits=1, t=t, b=b):
+            x, y = t[key]["mean"] * scale, b[key]["mean"] * scale
+            fx = "-" if x != x else f"{x:.{digits}f}"
+            fy = "-" if y != y else f"{y:.{digits}f}"
+            return f"{fx} -> {fy}"
+
+        lines.append(
+            f"| {user} | {best} | {pair('success', 100, 0)} | {pair('time_to_goal_s')} | "
+            f"{pair('user_effort_s', 1.0, 2)} | {pair('wrong_goal', 100, 0)} |"
+        )
+    lines += ["", "Time to goal: mean over successful episodes only.", ""]
+    return lines
 
 
 def write_report(path: Path, summary: dict, checks: list[dict], meta: dict) -> None:
@@ -447,7 +533,15 @@ def write_report(path: Path, summary: dict, checks: list[dict], meta: dict) -> N
     ]
     for name in summary:
         lines.append(f"| {name} | {POLICIES.get(name, 'learned policy (' + name + ')')} |")
-    lines += ["", "## Targets", "", "| user | policy | target | value | met | missed by |"]
+    lines += [
+        "",
+        "## Targets",
+        "",
+        "Per user, the targets are checked for the best arbitration: the one meeting the "
+        "most targets, ties broken by success, then time to goal.",
+        "",
+        "| user | policy | target | value | met | missed by |",
+    ]
     lines.append("|---|---|---|---|---|---|")
     for c in checks:
         v = c["value"]
@@ -458,6 +552,7 @@ def write_report(path: Path, summary: dict, checks: list[dict], meta: dict) -> N
         )
     n_met = sum(c["met"] for c in checks)
     lines += ["", f"{n_met} of {len(checks)} targets met.", ""]
+    lines += headline_table(summary, checks)
     users = list(dict.fromkeys(u for pol in summary.values() for u in pol))
     header = "| policy | " + " | ".join(
         f"{label}" + (f" ({unit})" if unit else "") for _, label, _, unit in TABLE_METRICS
@@ -488,7 +583,9 @@ def main(argv: list[str] | None = None) -> dict:
     import sys
 
     args = parse_args(argv)
-    episodes = args.episodes if args.episodes is not None else (2 if args.quick else 14)
+    episodes = args.episodes
+    if episodes is None:
+        episodes = QUICK_EPISODES if args.quick else DEFAULT_EPISODES
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {_learned_name(p): str(p) for p in args.policy}
@@ -542,6 +639,7 @@ def main(argv: list[str] | None = None) -> dict:
         "seeds": f"{seeds[0]}..{seeds[-1]}",
         "workers": workers,
         "wall_s": wall,
+        "candidates": candidates,
     }
     doc = {
         "method": METHOD,

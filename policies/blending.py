@@ -24,13 +24,17 @@ Arbitration variants, each a small class:
 
 Policy blending (the first three) blends two constraint-satisfying joint-velocity
 commands; the box and speed constraints are convex, so the blend satisfies them, but
-the ground and occlusion constraints are not guaranteed for the blend.
+the ground and occlusion constraints are not guaranteed for the blend. While
+``alpha < 1`` the user's half ``X_human`` is the user's twist tracked by the
+teleoperation NMPC with its hold pose re-latched at the current pose every step: a
+pose held since the last mode switch would pull against the robot's half and stall
+the blend short of the goal (the same for the pose reference of cost blending). A
+half with zero share is not solved.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 
@@ -131,9 +135,35 @@ def _is_start(episode_start) -> bool:
 
 
 def _hand_z(quat: np.ndarray) -> np.ndarray:
-    """Third column (approach axis) of the rotation of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = quat
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    """Third column (approach axis) of the rotation of unit quaternion(s) (..., 4),
+    (w, x, y, z); returns (..., 3)."""
+    quat = np.asarray(quat, dtype=float)
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
+
+
+def rotation_errors(q_goals: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (n, 3), rad, base frame, that turn ``q`` into each of
+    ``q_goals`` (n, 4): vectorised :func:`jaco_env.kinematics.rotation_error` (same
+    shortest-way-round convention), one numpy pass instead of a loop over goals."""
+    qg = np.asarray(q_goals, dtype=float).reshape(-1, 4)
+    w1, x1, y1, z1 = np.asarray(q, dtype=float)
+    x1, y1, z1 = -x1, -y1, -z1  # conjugate of q
+    w0, x0, y0, z0 = qg.T
+    w = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
+    v = np.empty((len(qg), 3))
+    v[:, 0] = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
+    v[:, 1] = w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1
+    v[:, 2] = w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1
+    neg = w < 0.0
+    w = np.abs(w)
+    v[neg] *= -1.0
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    angle = 2.0 * np.arctan2(s, w)
+    scale = np.full_like(s, 2.0)
+    big = s > 1e-12
+    scale[big] = angle[big] / s[big]
+    return v * scale[:, None]
 
 
 # -- intent inference ------------------------------------------------------------------
@@ -231,7 +261,7 @@ class GoalPredictor:
         e_pos = goals[:, :3] - ee_pos
         d_now = np.linalg.norm(e_pos, axis=1)
         d_next = np.linalg.norm(e_pos - twist[:3] * dt_s, axis=1)
-        e_rot = np.array([rotation_error(g[3:7], ee_quat) for g in goals])
+        e_rot = np.array([rotation_error(g[3:7], ee_quat) for g in goals])  # n is small
         a_now = np.linalg.norm(e_rot, axis=1)
         a_next = np.linalg.norm(e_rot - twist[3:6] * dt_s, axis=1)
         dv = (d_next - d_now) / cfg.linear_speed_mps + (a_next - a_now) / cfg.angular_speed_radps
@@ -292,20 +322,44 @@ def approach_target(
     lateral_tolerance, angle / angle_tolerance))``: it slides onto the grasp as the
     hand lines up with the approach axis and the grasp orientation.
     """
-    goal = np.asarray(goal, dtype=float)
-    z_goal = _hand_z(goal[3:7])
-    e = np.asarray(ee_pos, dtype=float) - goal[:3]
-    lateral = float(np.linalg.norm(e - (e @ z_goal) * z_goal))
-    angle = float(quat_angle(np.asarray(ee_quat, dtype=float), goal[3:7]))
-    scale = min(1.0, max(lateral / config.lateral_tolerance_m, angle / config.angle_tolerance_rad))
-    target = goal.copy()
-    target[:3] = goal[:3] - config.distance_m * scale * z_goal
-    return target
+    return approach_targets(ee_pos, ee_quat, np.asarray(goal, dtype=float)[None], config)[0]
+
+
+def approach_targets(
+    ee_pos: np.ndarray, ee_quat: np.ndarray, goals: np.ndarray, config: ApproachConfig
+) -> np.ndarray:
+    """:func:`approach_target` for every grasp pose of ``goals`` (n, 7) at once (n, 7)."""
+    goals = np.asarray(goals, dtype=float).reshape(-1, 7)
+    z_goal = _hand_z(goals[:, 3:7])
+    e = np.asarray(ee_pos, dtype=float) - goals[:, :3]
+    along = np.sum(e * z_goal, axis=1, keepdims=True)
+    lateral = np.linalg.norm(e - along * z_goal, axis=1)
+    angle = quat_angle(goals[:, 3:7], np.broadcast_to(np.asarray(ee_quat, float), (len(goals), 4)))
+    scale = np.minimum(
+        1.0, np.maximum(lateral / config.lateral_tolerance_m, angle / config.angle_tolerance_rad)
+    )
+    targets = goals.copy()
+    targets[:, :3] = goals[:, :3] - config.distance_m * scale[:, None] * z_goal
+    return targets
+
+
+def _clip_rows(v: np.ndarray, max_norm: float) -> np.ndarray:
+    """:func:`clip_norm` applied to every row of ``v`` (n, d)."""
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, max_norm / np.maximum(n, 1e-300))
 
 
 def _solve_time_s(expert: NMPCExpert) -> float:
+    """Time of the expert's last call: RTI preparation + feedback (s)."""
     rec = expert.last_record
     return 0.0 if rec is None else rec.preparation_s + rec.feedback_s
+
+
+def _feedback_time_s(expert: NMPCExpert) -> float:
+    """Feedback (QP) part of the expert's last call (s): the latency after the state
+    is measured, the number the thesis reports as the RTI step time."""
+    rec = expert.last_record
+    return 0.0 if rec is None else rec.feedback_s
 
 
 class _Homing:
@@ -352,23 +406,19 @@ class HoldPose:
 class NMPCTeleopPolicy:
     """Pure teleoperation: the NMPC tracks the user's twist in the user's mode.
 
-    Mode 1 uses the thesis ``position`` weights, mode 2 ``orientation``, mode 3
-    ``fingers`` (arm held still); the pose reference is the goal-free
-    :class:`HoldPose`. On a home request the arm goes home in joint space, as in
+    Joystick modes 1, 2, 3 use the weight modes ``expert.config.joystick_modes``
+    (thesis ``position``, ``orientation``, ``fingers`` by default); the pose reference
+    is the goal-free :class:`HoldPose`. On a home request the arm goes home in joint space, as in
     :class:`policies.teleop.TeleopPolicy`.
 
     Args:
         expert: the NMPC this policy owns (its warm start follows this policy's calls).
     """
 
-    MODES: ClassVar[dict[Mode, str]] = {
-        Mode.POSITION: "position",
-        Mode.ORIENTATION: "orientation",
-        Mode.FINGERS: "fingers",
-    }
-
     def __init__(self, expert: NMPCExpert):
         self.expert = expert
+        #: Joystick mode -> NMPC weight mode, from ``expert.config.joystick_modes``.
+        self.modes = dict(zip(Mode, expert.config.joystick_modes, strict=True))
         self.hold_pose = HoldPose()
         self._homing = _Homing()
         self.reset()
@@ -377,16 +427,17 @@ class NMPCTeleopPolicy:
         """Start an episode: cold NMPC, no latched pose."""
         self.expert.reset()
         self.hold_pose.reset()
-        self.last_solve_time_s = 0.0
+        self.last_solve_time_s = self.last_feedback_time_s = 0.0
 
     def joint_velocities(self, obs: ParsedObservation) -> np.ndarray:
         """Joint velocities (6,), rad/s, for one parsed observation."""
-        self.last_solve_time_s = 0.0
+        self.last_solve_time_s = self.last_feedback_time_s = 0.0
         if obs.home:
             self.expert.reset()
             return self._homing.command(obs.qpos)
-        u = self.expert.solve(obs.qpos, self.hold_pose(obs), obs.twist, mode=self.MODES[obs.mode])
+        u = self.expert.solve(obs.qpos, self.hold_pose(obs), obs.twist, mode=self.modes[obs.mode])
         self.last_solve_time_s = _solve_time_s(self.expert)
+        self.last_feedback_time_s = _feedback_time_s(self.expert)
         return u
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -422,7 +473,7 @@ class AutonomousPolicy:
         self.approach = approach or ApproachConfig()
         self.robot_mode = robot_mode
         self._homing = _Homing()
-        self.last_solve_time_s = 0.0
+        self.last_solve_time_s = self.last_feedback_time_s = 0.0
 
     def reset(self) -> None:
         """Start an episode (cold NMPC)."""
@@ -436,6 +487,7 @@ class AutonomousPolicy:
         """Joint velocities (6,), rad/s, of the reach toward ``goal`` (7,)."""
         u = self.expert.solve(obs.qpos, self.target(obs, goal), obs.twist, mode=self.robot_mode)
         self.last_solve_time_s = _solve_time_s(self.expert)
+        self.last_feedback_time_s = _feedback_time_s(self.expert)
         return u
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -449,7 +501,7 @@ class AutonomousPolicy:
             )
         if obs.home:
             self.expert.reset()
-            self.last_solve_time_s = 0.0
+            self.last_solve_time_s = self.last_feedback_time_s = 0.0
             return np.append(self._homing.command(obs.qpos), 0.0).astype(np.float32), state
         u = self.joint_velocities(obs, obs.desired_goal)
         return np.append(u, 0.0).astype(np.float32), state
@@ -609,16 +661,14 @@ class HindsightAssist(Arbitration):
 
     def assistance(self, obs: ParsedObservation, belief, approach: ApproachConfig):
         """Belief-weighted assistance twist (6,), [m/s; rad/s]."""
-        out = np.zeros(6)
-        for b, goal in zip(belief, obs.goals, strict=True):
-            tgt = approach_target(obs.ee_pos, obs.ee_quat, goal, approach)
-            v = clip_norm(self.position_gain_per_s * (tgt[:3] - obs.ee_pos), TWIST_SCALE[0])
-            w = clip_norm(
-                self.orientation_gain_per_s * rotation_error(tgt[3:7], obs.ee_quat),
-                TWIST_SCALE[3],
-            )
-            out += b * np.concatenate([v, w])
-        return self.gain * out
+        tgt = approach_targets(obs.ee_pos, obs.ee_quat, obs.goals, approach)
+        v = _clip_rows(self.position_gain_per_s * (tgt[:, :3] - obs.ee_pos), TWIST_SCALE[0])
+        w = _clip_rows(
+            self.orientation_gain_per_s * rotation_errors(tgt[:, 3:7], obs.ee_quat),
+            TWIST_SCALE[3],
+        )
+        b = np.asarray(belief, dtype=float)
+        return self.gain * np.concatenate([b @ v, b @ w])
 
 
 # -- the shared-autonomy policy -------------------------------------------------------
@@ -638,9 +688,11 @@ class StepRecord:
     """Reference twist (6,) the command follows: the user's for teleoperation, the
     blended / assisted one otherwise ([m/s; rad/s])."""
     solve_time_s: float
-    """NMPC time spent in this step, all solves (s)."""
+    """NMPC time spent in this step, all solves, preparation + feedback (s)."""
     solver_status: str
     """Status of the main NMPC solve (``NMPCRecord.status``; ``homing`` when homing)."""
+    feedback_time_s: float = 0.0
+    """Feedback (QP) part of ``solve_time_s`` (s), all solves of the step."""
 
 
 class SharedAutonomyPolicy:
@@ -708,13 +760,19 @@ class SharedAutonomyPolicy:
         goal = obs.goals[goal_index]
         if obs.home:
             u, alpha, ref, t_s, status = self._home(obs)
+            t_fb = 0.0
         elif self.arbitration.blend == "policy":
             u, alpha, ref, t_s, status = self._policy_blend(obs, belief, goal)
+            t_fb = self.teleop.last_feedback_time_s + self.robot.last_feedback_time_s
         elif self.arbitration.blend == "cost":
             u, alpha, ref, t_s, status = self._cost_blend(obs, belief, goal)
+            t_fb = _feedback_time_s(self.expert)
         else:
             u, alpha, ref, t_s, status = self._additive(obs, belief)
-        self.history.append(StepRecord(belief.copy(), float(alpha), goal_index, ref, t_s, status))
+            t_fb = _feedback_time_s(self.expert)
+        self.history.append(
+            StepRecord(belief.copy(), float(alpha), goal_index, ref, t_s, status, t_fb)
+        )
         return np.append(u, obs.finger_vel).astype(np.float32), state
 
     # -- the variants ----------------------------------------------------------------
@@ -726,19 +784,41 @@ class SharedAutonomyPolicy:
 
     def _policy_blend(self, obs, belief, goal):
         alpha = float(self.arbitration.alpha(belief))
-        u_user = self.teleop.joint_velocities(obs)
-        u_robot = self.robot.joint_velocities(obs, goal)
+        if alpha < 1.0:
+            # Blending: X_human is the user's twist, not a pose servo. Re-latch the
+            # hold pose at the current pose, so the user's NMPC has no restoring term
+            # toward a stale pose that would cancel the robot's half of the blend.
+            self.teleop.hold_pose.reset()
+        # A side with zero share is not solved (its result would be multiplied by 0);
+        # its NMPC is reset so it starts cold, not from a stale guess, when its share
+        # returns. alpha = 1 is then exactly the teleoperation baseline.
+        zero = np.zeros(6)
+        if alpha > 0.0:
+            u_user = self.teleop.joint_velocities(obs)
+            status = self.teleop.expert.last_record.status
+        else:
+            u_user = zero
+            self.teleop.reset()
+        if alpha < 1.0:
+            u_robot = self.robot.joint_velocities(obs, goal)
+            status = self.expert.last_record.status
+        else:
+            u_robot = zero
+            self.robot.reset()
+            self.robot.last_solve_time_s = self.robot.last_feedback_time_s = 0.0
         u = (1.0 - alpha) * u_robot + alpha * u_user
         ref = (1.0 - alpha) * (jacobian(obs.qpos) @ u_robot) + alpha * obs.twist
         t_s = self.teleop.last_solve_time_s + self.robot.last_solve_time_s
-        return u, alpha, ref, t_s, self.expert.last_record.status
+        return u, alpha, ref, t_s, status
 
     def _cost_blend(self, obs, belief, goal):
         alpha = float(self.arbitration.alpha(belief))
-        user_mode = NMPCTeleopPolicy.MODES[obs.mode]
+        user_mode = self.expert.config.joystick_modes[int(obs.mode) - 1]
         weights = interpolate_weights(
             self.expert.modes[self.robot.robot_mode], self.expert.modes[user_mode], alpha
         )
+        if alpha < 1.0:
+            self._hold.reset()  # no pull toward a stale pose while assisting (see above)
         hold = self._hold(obs)
         robot_target = self.robot.target(obs, goal)
         target = _lerp_pose(robot_target, hold, alpha)

@@ -197,3 +197,50 @@ def test_hindsight_assists_toward_the_goal():
     d1 = np.linalg.norm(parse_observation(obs).ee_pos - start)
     assert d1 < d0
     assert all(0.0 <= h.alpha <= 1.0 for h in policy.history)
+
+
+@pytest.mark.parametrize(
+    "make_arb",
+    [
+        lambda: FixedAlpha(0.5),
+        lambda: ConfidenceRamp(),
+        lambda: PredictThenAct(),
+        lambda: CostBlending(),
+    ],
+    ids=["fixed", "ramp", "predict_then_act", "cost_blend"],
+)
+def test_blending_reaches_the_goal_without_stalling(config, make_arb):
+    """Regression: the teleoperation half of a policy blend used to servo to a pose
+    latched at the last mode switch, which cancelled the robot's half and stalled
+    the arm short of the goal until the step limit. With the goal-directed user every
+    blend must reach the true goal well within the 20 s limit."""
+    env = gym.make("JacoSharedAutonomy-v0", user="goal_directed", max_episode_steps=300)
+    policy = SharedAutonomyPolicy(NMPCExpert(config), make_arb())
+    for seed in (0, 1, 2):
+        obs, info = env.reset(seed=seed)
+        for k in range(300):
+            a, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+            obs, _, term, trunc, info = env.step(a)
+            if term or trunc:
+                break
+        assert info["is_success"], f"seed {seed}: no success after {k + 1} steps"
+        assert k + 1 < 240, f"seed {seed}: {k + 1} steps (12 s) is teleoperation speed"
+
+
+def test_vectorised_geometry_matches_the_scalar_one():
+    from jaco_env.kinematics import rotation_error
+    from policies.blending import ApproachConfig, approach_target, approach_targets, rotation_errors
+
+    rng = np.random.default_rng(0)
+    goals = rng.normal(size=(4, 7))
+    goals[:, 3:] /= np.linalg.norm(goals[:, 3:], axis=1, keepdims=True)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    ref = np.array([rotation_error(g[3:], q) for g in goals])
+    np.testing.assert_allclose(rotation_errors(goals[:, 3:], q), ref, atol=1e-10)
+    np.testing.assert_allclose(rotation_errors(np.array([q]), q), np.zeros((1, 3)), atol=1e-15)
+    cfg = ApproachConfig()
+    p = np.array([0.1, -0.2, 0.3])
+    many = approach_targets(p, q, goals, cfg)
+    for g, t in zip(goals, many, strict=True):
+        np.testing.assert_allclose(approach_target(p, q, g, cfg), t, atol=1e-12)

@@ -125,6 +125,16 @@ def test_intent_accuracy_curve_and_solver_time():
     assert np.isnan(M.episode_metrics(_trace())["intent_accuracy"])
 
 
+def test_timing_columns():
+    fb = np.array([0.5e-3] * 9 + [1.4e-3])
+    tr = _trace(solve_time_s=np.full(10, 2e-3), feedback_time_s=fb, policy_time_s=np.full(10, 3e-3))
+    m = M.episode_metrics(tr)
+    assert m["feedback_time_mean_ms"] == pytest.approx(0.59)
+    assert m["feedback_time_max_ms"] == pytest.approx(1.4)
+    assert m["policy_time_mean_ms"] == pytest.approx(3.0)
+    assert np.isnan(M.episode_metrics(_trace())["feedback_time_mean_ms"])  # no NMPC
+
+
 def test_mean_ci():
     s = M.mean_ci([1.0, 1.0, 0.0, 0.0, float("nan")])
     assert s["mean"] == 0.5 and s["n"] == 4 and 0.0 <= s["lo"] <= 0.5 <= s["hi"] <= 1.0

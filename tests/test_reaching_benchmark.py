@@ -20,6 +20,8 @@ def test_tiny_benchmark_run(tmp_path):
         "autonomous",
         "teleop",
         "hindsight",
+        "--policy",
+        "dagger_reach",
         "--max-steps",
         "40",
         "--workers",
@@ -30,7 +32,8 @@ def test_tiny_benchmark_run(tmp_path):
     reaching.main(argv)
     with open(out / "episodes.csv", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6
+    assert len(rows) == 8
+    assert {r["policy"] for r in rows} >= {"learned:dagger_reach", "teleop"}
     assert {"success", "time_to_goal_s", "user_effort_s", "intent_accuracy"} <= set(rows[0])
     doc = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     stat = doc["results"]["hindsight"]["goal_directed"]["success"]
