@@ -25,11 +25,13 @@ from benchmarks._machine import machine_info, machine_line
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
 METHOD = (
-    "Gauss-Newton RTI, multiple shooting, RK4; CasADi-generated C (gcc -O2 "
-    "-march=native, disk cache) for "
-    "linearisation + O(N^2) condensing; dense qpOASES (full LI tests, fresh instance "
-    "after reset or a failed hot start), hot-started; Function.buffer calls; "
-    "'constraints off' keeps one inactive dummy row so qpOASES can hot-start"
+    "Gauss-Newton RTI, multiple shooting, RK4; small CasADi-generated stage functions "
+    "(dynamics + sensitivities, GN blocks, constraints) + hand-written structure-"
+    "exploiting C condensing (policies/_condensing.py; gcc -O2 -march=native, O3 for "
+    "the loops, disk cache; ctypes calls); EE speed rows on stage 0 only "
+    "(speed_rows_stages=1); dense qpOASES (full LI tests, fresh instance after reset "
+    "or a failed hot start), hot-started; 'constraints off' keeps one inactive dummy "
+    "row so qpOASES can hot-start"
 )
 HOME = np.array([4.8046852, 2.92482, 1.002, 4.2031852, 1.4458, 1.3233])
 

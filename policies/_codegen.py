@@ -55,9 +55,14 @@ def _cpu_model() -> str:
     return platform.processor()
 
 
-def cache_key(functions: Sequence[ca.Function], compiler: str, flags: Sequence[str]) -> str:
-    """Hash of the serialized functions, compiler, flags, platform and CasADi version
-    (plus the CPU model when the flags tune for the host CPU)."""
+def cache_key(
+    functions: Sequence[ca.Function],
+    compiler: str,
+    flags: Sequence[str],
+    extra_source: str = "",
+) -> str:
+    """Hash of the serialized functions, the extra C source, compiler, flags, platform
+    and CasADi version (plus the CPU model when the flags tune for the host CPU)."""
     h = hashlib.sha256()
     cpu = _cpu_model() if any("native" in f for f in flags) else ""
     for part in (ca.__version__, compiler, " ".join(flags), platform.machine(), sys.platform, cpu):
@@ -66,6 +71,7 @@ def cache_key(functions: Sequence[ca.Function], compiler: str, flags: Sequence[s
     for f in functions:
         h.update(f.serialize().encode())
         h.update(b"\0")
+    h.update(extra_source.encode())
     return h.hexdigest()[:24]
 
 
@@ -86,14 +92,23 @@ def _file_lock(path: Path) -> Iterator[None]:
 
 
 def _build(
-    functions: Sequence[ca.Function], name: str, target: Path, compiler: str, flags: Sequence[str]
+    functions: Sequence[ca.Function],
+    name: str,
+    target: Path,
+    compiler: str,
+    flags: Sequence[str],
+    extra_source: str = "",
 ) -> None:
-    """Generate C for ``functions``, compile it to a temp file, move it to ``target``."""
+    """Generate C for ``functions`` (plus ``extra_source``, appended to the same
+    translation unit), compile it to a temp file, move it to ``target``."""
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         for f in functions:
             gen.add(f)
         src = Path(gen.generate(tmp + os.sep))
+        if extra_source:
+            with open(src, "a") as fh:
+                fh.write(extra_source)
         tmp_lib = Path(tmp) / f"{name}.so"
         cmd = [compiler, *flags, str(src), "-o", str(tmp_lib), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -109,6 +124,7 @@ def compile_functions(
     compiler: str = "gcc",
     flags: Sequence[str] = DEFAULT_FLAGS,
     directory: str | os.PathLike | None = None,
+    extra_source: str = "",
 ) -> tuple[list[ca.Function], dict]:
     """Compiled (and cached) versions of ``functions``, or the originals as fallback.
 
@@ -118,6 +134,9 @@ def compile_functions(
         compiler: C compiler executable.
         flags: compiler flags; must produce a shared library.
         directory: cache directory override (see ``cache_dir``).
+        extra_source: hand-written C appended to the generated file (it can call the
+            generated functions by name); part of the cache key. Load its symbols
+            from ``info["path"]`` (e.g. with ctypes).
 
     Returns:
         ``(functions, info)`` where ``info`` holds ``compiled`` (bool), ``cached``
@@ -134,7 +153,7 @@ def compile_functions(
         return list(functions), info
     folder = cache_dir(directory)
     folder.mkdir(parents=True, exist_ok=True)
-    key = cache_key(functions, compiler, flags)
+    key = cache_key(functions, compiler, flags, extra_source)
     lib = folder / f"{name}_{key}.so"
     info["path"] = str(lib)
     info["cached"] = lib.exists()
@@ -145,7 +164,7 @@ def compile_functions(
         try:
             with _file_lock(folder / f"{name}_{key}.lock"):
                 if not lib.exists():  # another process may have built it meanwhile
-                    _build(functions, name, lib, exe, flags)
+                    _build(functions, name, lib, exe, flags, extra_source)
         except (OSError, RuntimeError) as err:
             warnings.warn(
                 f"building the NMPC library failed ({err}); running uncompiled",

@@ -11,7 +11,10 @@ The preparation function ``prep(X, U, P)`` returns the QP for a zero initial-sta
 deviation plus its sensitivities to ``e0 = x0_measured - X[:, 0]``; the feedback
 function ``fb`` adds those once the measurement is known (Diehl's RTI split).
 The Hessian is built with the O(N^2) backward recursion
-``P_k = Q_k + A_k' P_{k+1} A_k`` (no N^3 products), so N = 20 costs about 2-4x N = 10.
+``P_k = Q_k + A_k' P_{k+1} A_k`` (no N^3 products). ``build`` returns the per-stage
+functions that the compiled C condensing (``policies._condensing``) calls, and
+``make_prep()`` for the same condensing as one MX function (uncompiled fallback and
+the reference the tests compare the C code with).
 """
 
 from __future__ import annotations
@@ -63,6 +66,8 @@ class OcpSpec:
     camera_pos_m: tuple[float, float, float]
     slack_penalty: float
     slack_hessian: float
+    speed_rows_stages: int | None = None
+    """EE speed rows only on stages k < this (None: every stage)."""
 
     @property
     def nx(self) -> int:
@@ -214,167 +219,188 @@ def build(spec: OcpSpec) -> dict:
     q_s, qv_s, s_s, r_s, sv_s = gn_terms(h, w_stage, True)
     a_dyn = ca.jacobian(m.x_next, x)
     b_dyn = ca.jacobian(m.x_next, u)
+    sp_a = a_dyn.sparsity()
+    rows_a, colind_a = sp_a.row(), sp_a.colind()
+    a_rows = [rows_a[colind_a[j] : colind_a[j + 1]] for j in range(nx)]
+    # first and last structurally nonzero row of each column of A (C loops skip the rest)
+    a_range = [(min(r), max(r)) if len(r) else (0, -1) for r in a_rows]
 
     # One stage function serves every k: at k = 0 only its first rows (the ones that
     # depend on u) are kept, which halves the generated code.
     stage_fns = {}
     row_info = {}
+    cx_cols: set[int] = set()  # structurally nonzero columns of the constraint Jacobians
     for kind in ("first", "path", "terminal"):
         vals, lo, hi, slk = _constraints(m, spec, kind)
         row_info[kind] = (lo, hi, slk)
         cv = ca.vertcat(*vals) if vals else ca.SX(0, 1)
+        sp = ca.jacobian(cv, x).sparsity()
+        cx_cols.update(sp.get_col()[i] for i in range(sp.nnz()))
         if kind == "terminal":
             qn, qvn = gn_terms(hn, w_term, False)
-            stage_fns[kind] = ca.Function("ocp_term", [x, par], [qn, qvn, ca.jacobian(cv, x), cv])
-        elif kind == "path":
             stage_fns[kind] = ca.Function(
-                "ocp_stage",
-                [x, u, par],
-                [
-                    a_dyn,
-                    b_dyn,
-                    m.x_next,
-                    q_s,
-                    s_s,
-                    r_s,
-                    qv_s,
-                    sv_s,
-                    ca.jacobian(cv, x),
-                    ca.jacobian(cv, u),
-                    cv,
-                ],
+                "nmpc_term",
+                [x, par],
+                [ca.densify(o) for o in (qn, qvn, ca.jacobian(cv, x), cv)],
             )
+        elif kind == "path":
+            outs = [
+                a_dyn,
+                b_dyn,
+                m.x_next,
+                q_s,
+                s_s,
+                r_s,
+                qv_s,
+                sv_s,
+                ca.jacobian(cv, x),
+                ca.jacobian(cv, u),
+                cv,
+            ]
+            stage_fns[kind] = ca.Function("nmpc_stage", [x, u, par], [ca.densify(o) for o in outs])
     n_first = len(row_info["first"][0])
-
-    # ---- condensing in MX (calls the SX stage functions) ---------------------------
-    X = ca.MX.sym("X", nx, N + 1)
-    U = ca.MX.sym("U", nu, N)
-    P = ca.MX.sym("P", NP)
-    lm = P[P_LAYOUT["lm"]]
-    st = []
-    for k in range(N):
-        out = list(stage_fns["path"](X[:, k], U[:, k], P))
-        if k == 0:
-            out[8], out[9], out[10] = (o[:n_first, :] for o in out[8:11])
-        st.append(out)
-    qN, qvN, dxN, cvN = stage_fns["terminal"](X[:, N], P)
-    A = [s[0] for s in st]
-    B = [s[1] for s in st]
-    d = [ca.MX(nx, 1)]
-    for k in range(N):
-        d.append(ca.mtimes(A[k], d[k]) + st[k][2] - X[:, k + 1])
-    Q = [s[3] for s in st] + [qN]
-    qv = [s[6] for s in st] + [qvN]
-    # backward Lyapunov recursion P_k = Q_k + A_k' P_{k+1} A_k (k = N..1)
-    Pm = [None] * (N + 1)
-    Pm[N] = qN
-    for k in range(N - 1, 0, -1):
-        Pm[k] = Q[k] + ca.mtimes([A[k].T, Pm[k + 1], A[k]])
-    M = [ca.mtimes([A[j].T, Pm[j + 1], B[j]]) + st[j][4].T for j in range(N)]
-    # forward sensitivities G[j][i] = d dx_j / d du_i (i < j), E[j] = d dx_j / d e0
-    G = [[None] * N for _ in range(N + 1)]
-    E = [ca.MX.eye(nx)]
-    for j in range(N):
-        for i in range(j):
-            G[j + 1][i] = ca.mtimes(A[j], G[j][i])
-        G[j + 1][j] = B[j]
-        E.append(ca.mtimes(A[j], E[j]))
-    hb = [[None] * N for _ in range(N)]
-    for j in range(N):
-        hb[j][j] = ca.mtimes([B[j].T, Pm[j + 1], B[j]]) + st[j][5] + lm * ca.MX.eye(nu)
-        for i in range(j):
-            hb[i][j] = ca.mtimes(G[j][i].T, M[j])
-            hb[j][i] = hb[i][j].T
-    lam = [None] * (N + 1)
-    lam[N] = ca.mtimes(qN, d[N]) + qvN
-    for k in range(N - 1, 0, -1):
-        lam[k] = ca.mtimes(Q[k], d[k]) + qv[k] + ca.mtimes(A[k].T, lam[k + 1])
-    g_u = [st[j][7] + ca.mtimes(st[j][4], d[j]) + ca.mtimes(B[j].T, lam[j + 1]) for j in range(N)]
-    ge_u = [ca.mtimes(M[j].T, E[j]) for j in range(N)]
-
-    # constraint rows
+    k_speed = N if spec.speed_rows_stages is None else max(1, min(N, spec.speed_rows_stages))
     ns = len(SLACK_GROUPS)
-    rows_a, rows_c, rows_e, lo_all, hi_all, slk_all = [], [], [], [], [], []
+    lo_all, hi_all, slk_all = [], [], []
     for k in range(N + 1):
-        if k < N:
-            dxk, duk, cvk = st[k][8], st[k][9], st[k][10]
-            lo, hi, slk = row_info["first" if k == 0 else "path"]
-        else:
-            dxk, duk, cvk = dxN, None, cvN
-            lo, hi, slk = row_info["terminal"]
-        nrk = cvk.shape[0]
-        if nrk == 0:
-            continue
-        blocks = []
-        for i in range(N):
-            if i < k:
-                blocks.append(ca.mtimes(dxk, G[k][i]))
-            elif i == k and duk is not None:
-                blocks.append(duk)
-            else:
-                blocks.append(ca.MX(nrk, nu))
-        rows_a.append(ca.horzcat(*blocks))
-        rows_c.append(cvk + ca.mtimes(dxk, d[k]))
-        rows_e.append(ca.mtimes(dxk, E[k]))
+        lo, hi, slk = row_info["first" if k == 0 else ("path" if k < N else "terminal")]
+        if 0 < k < N and k >= k_speed:  # path rows without the (leading) speed rows
+            lo, hi, slk = lo[n_first:], hi[n_first:], slk[n_first:]
         lo_all += lo
         hi_all += hi
         slk_all += slk
     nr = len(lo_all)
     nz = nu * N + ns
-    a_slack = ca.DM(nr, ns)
-    for r, entries in enumerate(slk_all):
-        for grp, sign in entries:
-            a_slack[r, grp] = sign
-    h_u = ca.blockcat(hb)
-    H = ca.blockcat(
-        [[h_u, ca.MX(nu * N, ns)], [ca.MX(ns, nu * N), spec.slack_hessian * ca.MX.eye(ns)]]
-    )
-    g0 = ca.vertcat(*g_u, spec.slack_penalty * ca.MX.ones(ns))
-    Ge = ca.vertcat(*ge_u, ca.MX(ns, nx))
-    if nr:
-        A_qp = ca.horzcat(ca.vertcat(*rows_a), ca.MX(a_slack))
-        c_all = ca.vertcat(*rows_c)
-        Ae = ca.vertcat(*rows_e)
-    else:
-        A_qp, c_all, Ae = ca.MX(0, nz), ca.MX(0, 1), ca.MX(0, nx)
-    lbA0 = ca.DM(lo_all) - c_all if nr else ca.MX(0, 1)
-    ubA0 = ca.DM(hi_all) - c_all if nr else ca.MX(0, 1)
-    inf = math.inf
-    if spec.u_low is not None:
-        ulo = ca.repmat(ca.DM(spec.u_low), N, 1) - ca.vec(U)
-        uhi = ca.repmat(ca.DM(spec.u_high), N, 1) - ca.vec(U)
-    else:
-        ulo = -inf * ca.MX.ones(nu * N)
-        uhi = inf * ca.MX.ones(nu * N)
-    lbz = ca.vertcat(ulo, ca.MX.zeros(ns))
-    ubz = ca.vertcat(uhi, inf * ca.MX.ones(ns))
-    # X update: dX_k = sum_i G[k][i] du_i + E[k] e0 + d_k  (k = 0..N)
-    gam_rows = []
-    for k in range(N + 1):
-        blocks = [G[k][i] if (i < k) else ca.MX(nx, nu) for i in range(N)]
-        gam_rows.append(ca.horzcat(*blocks, E[k]))
-    Gam = ca.vertcat(*gam_rows)
-    dvec = ca.vertcat(*d)
-    dn = ca.densify
-    prep = ca.Function(
-        f"nmpc_prep_{spec.model}_{N}",
-        [X, U, P],
-        [
-            dn(H),
-            dn(g0),
-            dn(Ge),
-            dn(A_qp),
-            dn(lbA0),
-            dn(ubA0),
-            dn(Ae),
-            dn(lbz),
-            dn(ubz),
-            dn(Gam),
-            dn(dvec),
-        ],
-        ["X", "U", "P"],
-        ["H", "g0", "Ge", "A", "lbA0", "ubA0", "Ae", "lbz", "ubz", "Gam", "d"],
-    )
+    slack_entries = [(r, grp, sign) for r, entries in enumerate(slk_all) for grp, sign in entries]
+
+    def make_prep() -> ca.Function:
+        """The condensing as one MX function (uncompiled fallback and test reference)."""
+        # ---- condensing in MX (calls the SX stage functions) ---------------------------
+        X = ca.MX.sym("X", nx, N + 1)
+        U = ca.MX.sym("U", nu, N)
+        P = ca.MX.sym("P", NP)
+        lm = P[P_LAYOUT["lm"]]
+        st = []
+        for k in range(N):
+            out = list(stage_fns["path"](X[:, k], U[:, k], P))
+            if k == 0:
+                out[8], out[9], out[10] = (o[:n_first, :] for o in out[8:11])
+            elif k >= k_speed:
+                out[8], out[9], out[10] = (o[n_first:, :] for o in out[8:11])
+            st.append(out)
+        qN, qvN, dxN, cvN = stage_fns["terminal"](X[:, N], P)
+        A = [s[0] for s in st]
+        B = [s[1] for s in st]
+        d = [ca.MX(nx, 1)]
+        for k in range(N):
+            d.append(ca.mtimes(A[k], d[k]) + st[k][2] - X[:, k + 1])
+        Q = [s[3] for s in st] + [qN]
+        qv = [s[6] for s in st] + [qvN]
+        # backward Lyapunov recursion P_k = Q_k + A_k' P_{k+1} A_k (k = N..1)
+        Pm = [None] * (N + 1)
+        Pm[N] = qN
+        for k in range(N - 1, 0, -1):
+            Pm[k] = Q[k] + ca.mtimes([A[k].T, Pm[k + 1], A[k]])
+        M = [ca.mtimes([A[j].T, Pm[j + 1], B[j]]) + st[j][4].T for j in range(N)]
+        # forward sensitivities G[j][i] = d dx_j / d du_i (i < j), E[j] = d dx_j / d e0
+        G = [[None] * N for _ in range(N + 1)]
+        E = [ca.MX.eye(nx)]
+        for j in range(N):
+            for i in range(j):
+                G[j + 1][i] = ca.mtimes(A[j], G[j][i])
+            G[j + 1][j] = B[j]
+            E.append(ca.mtimes(A[j], E[j]))
+        hb = [[None] * N for _ in range(N)]
+        for j in range(N):
+            hb[j][j] = ca.mtimes([B[j].T, Pm[j + 1], B[j]]) + st[j][5] + lm * ca.MX.eye(nu)
+            for i in range(j):
+                hb[i][j] = ca.mtimes(G[j][i].T, M[j])
+                hb[j][i] = hb[i][j].T
+        lam = [None] * (N + 1)
+        lam[N] = ca.mtimes(qN, d[N]) + qvN
+        for k in range(N - 1, 0, -1):
+            lam[k] = ca.mtimes(Q[k], d[k]) + qv[k] + ca.mtimes(A[k].T, lam[k + 1])
+        g_u = [
+            st[j][7] + ca.mtimes(st[j][4], d[j]) + ca.mtimes(B[j].T, lam[j + 1]) for j in range(N)
+        ]
+        ge_u = [ca.mtimes(M[j].T, E[j]) for j in range(N)]
+
+        # constraint rows
+        rows_a, rows_c, rows_e = [], [], []
+        for k in range(N + 1):
+            if k < N:
+                dxk, duk, cvk = st[k][8], st[k][9], st[k][10]
+            else:
+                dxk, duk, cvk = dxN, None, cvN
+            nrk = cvk.shape[0]
+            if nrk == 0:
+                continue
+            blocks = []
+            for i in range(N):
+                if i < k:
+                    blocks.append(ca.mtimes(dxk, G[k][i]))
+                elif i == k and duk is not None:
+                    blocks.append(duk)
+                else:
+                    blocks.append(ca.MX(nrk, nu))
+            rows_a.append(ca.horzcat(*blocks))
+            rows_c.append(cvk + ca.mtimes(dxk, d[k]))
+            rows_e.append(ca.mtimes(dxk, E[k]))
+        a_slack = ca.DM(nr, ns)
+        for r, entries in enumerate(slk_all):
+            for grp, sign in entries:
+                a_slack[r, grp] = sign
+        h_u = ca.blockcat(hb)
+        H = ca.blockcat(
+            [[h_u, ca.MX(nu * N, ns)], [ca.MX(ns, nu * N), spec.slack_hessian * ca.MX.eye(ns)]]
+        )
+        g0 = ca.vertcat(*g_u, spec.slack_penalty * ca.MX.ones(ns))
+        Ge = ca.vertcat(*ge_u, ca.MX(ns, nx))
+        if nr:
+            A_qp = ca.horzcat(ca.vertcat(*rows_a), ca.MX(a_slack))
+            c_all = ca.vertcat(*rows_c)
+            Ae = ca.vertcat(*rows_e)
+        else:
+            A_qp, c_all, Ae = ca.MX(0, nz), ca.MX(0, 1), ca.MX(0, nx)
+        lbA0 = ca.DM(lo_all) - c_all if nr else ca.MX(0, 1)
+        ubA0 = ca.DM(hi_all) - c_all if nr else ca.MX(0, 1)
+        inf = math.inf
+        if spec.u_low is not None:
+            ulo = ca.repmat(ca.DM(spec.u_low), N, 1) - ca.vec(U)
+            uhi = ca.repmat(ca.DM(spec.u_high), N, 1) - ca.vec(U)
+        else:
+            ulo = -inf * ca.MX.ones(nu * N)
+            uhi = inf * ca.MX.ones(nu * N)
+        lbz = ca.vertcat(ulo, ca.MX.zeros(ns))
+        ubz = ca.vertcat(uhi, inf * ca.MX.ones(ns))
+        # X update: dX_k = sum_i G[k][i] du_i + E[k] e0 + d_k  (k = 0..N)
+        gam_rows = []
+        for k in range(N + 1):
+            blocks = [G[k][i] if (i < k) else ca.MX(nx, nu) for i in range(N)]
+            gam_rows.append(ca.horzcat(*blocks, E[k]))
+        Gam = ca.vertcat(*gam_rows)
+        dvec = ca.vertcat(*d)
+        dn = ca.densify
+        return ca.Function(
+            f"nmpc_prep_{spec.model}_{N}",
+            [X, U, P],
+            [
+                dn(H),
+                dn(g0),
+                dn(Ge),
+                dn(A_qp),
+                dn(lbA0),
+                dn(ubA0),
+                dn(Ae),
+                dn(lbz),
+                dn(ubz),
+                dn(Gam),
+                dn(dvec),
+            ],
+            ["X", "U", "P"],
+            ["H", "g0", "Ge", "A", "lbA0", "ubA0", "Ae", "lbz", "ubz", "Gam", "d"],
+        )
+
     # feedback: measured state -> e0 -> QP vectors
     qpos = ca.SX.sym("qpos", 6)
     pose = ee_pose_function()
@@ -401,8 +427,26 @@ def build(spec: OcpSpec) -> dict:
         ["qpos", "x0", "g0", "Ge", "lbA0", "ubA0", "Ae"],
         ["g", "lbA", "ubA", "e0", "x_meas", "p_ee", "q_ee", "J"],
     )
+    meas = ca.Function(
+        "nmpc_meas",
+        [qpos],
+        [ca.densify(x_meas), p0, q0, ca.densify(kin.jacobian(qpos))],
+        ["qpos"],
+        ["x_meas", "p_ee", "q_ee", "J"],
+    )
     return {
-        "prep": prep,
+        "make_prep": make_prep,
+        "meas_fn": meas,
+        "stage_fn": stage_fns["path"],
+        "term_fn": stage_fns["terminal"],
+        "n_first": n_first,
+        "k_speed": k_speed,
+        "n_path": len(row_info["path"][0]),
+        "n_term": len(row_info["terminal"][0]),
+        "lm_index": P_LAYOUT["lm"].start,
+        "slack_entries": slack_entries,
+        "cx_cols": sorted(cx_cols),
+        "a_range": a_range,
         "fb": fb,
         "nx": nx,
         "nz": nz,

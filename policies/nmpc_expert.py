@@ -10,11 +10,13 @@ multiple shooting, warm start and shifting. Two models share the API: ``"jacobia
 (the thesis's 13 states, eq. 3.8) and ``"kinematic"`` (6 joint states, EE pose by
 forward kinematics). Weight modes are run-time parameters: switching never rebuilds.
 
-Speed: the linearisation and the condensing into a dense QP are one CasADi function,
-generated as C, compiled with gcc and cached on disk (``policies._codegen``); the
-QP (6N controls + 6 slacks) is solved by a hot-started dense qpOASES instance owned
-by the controller. All CasADi calls go through ``Function.buffer()`` on preallocated
-numpy arrays, so a step costs three C calls and a handful of numpy operations.
+Speed: small CasADi-generated stage functions (dynamics + sensitivities, Gauss-Newton
+blocks, constraints + Jacobians) and a hand-written, structure-exploiting C condensing
+(``policies._condensing``) are compiled together with gcc and cached on disk
+(``policies._codegen``; build time independent of N); it is called through ctypes on
+preallocated numpy arrays. The QP (6N controls + 6 slacks) is solved by a hot-started
+dense qpOASES instance owned by the controller (``Function.buffer()`` call). Without a
+compiler, the condensing runs as one uncompiled CasADi MX function (same outputs).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import math
 import os
 import sys
@@ -42,6 +45,7 @@ from jaco_env.robot import (
     load_model,
 )
 from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+from policies import _condensing
 from policies import _nmpc_ocp as ocp
 from policies._codegen import DEFAULT_FLAGS, compile_functions
 
@@ -170,6 +174,10 @@ class NMPCConfig:
     joint_accel_limit_radps2: float | None = 4.0
     """Bound on the change of the applied command between calls (rad/s^2, hard, in
     the QP); smooths servo transients that would overshoot the EE speed limits."""
+    speed_rows_stages: int | None = 1
+    """Put the EE speed rows only on the first stages k < this (None: all N). The
+    applied command is checked against the limits anyway (``_speed_filter``); fewer
+    rows make the qpOASES hot starts much cheaper while the arm accelerates."""
     speed_margin: float = 0.95
     """Factor on the EE speed limits inside the NMPC, so the measured speed (servo
     lag, linearisation) stays under the nominal limits."""
@@ -191,8 +199,9 @@ class NMPCConfig:
     """Proportional gain of the joint-space homing motion on a home request (1/s)."""
     cold_start_iterations: int = 3
     """RTI iterations at the first call or after a reset (1 afterwards)."""
-    qp_max_iterations: int = 200
-    """Maximum working-set changes of qpOASES per call (nWSR)."""
+    qp_max_iterations: int | None = None
+    """Maximum working-set changes of qpOASES per call (nWSR); None: ``max(200, 3 nz)``
+    with nz = 6N + 6 QP variables (a cold start at N = 40 needs up to ~200)."""
     deceleration_factor: float = 0.5
     """On solver failure the last command is multiplied by this factor."""
     compile: bool = True
@@ -424,23 +433,42 @@ class NMPCExpert:
             camera_pos_m=tuple(float(c) for c in cam),
             slack_penalty=cfg.slack_penalty,
             slack_hessian=cfg.slack_hessian,
+            speed_rows_stages=cfg.speed_rows_stages,
         )
         self._spec = spec
         built = ocp.build(spec)
+        self._built = built
         self.nx, self.nz, self.nr, self.ns = built["nx"], built["nz"], built["nr"], built["ns"]
-        self._symbolic = (built["prep"], built["fb"])
+        info = {"compiled": False, "cached": False, "path": None, "build_s": 0.0}
+        self._lib = None
+        fb = built["fb"]
         if cfg.compile:
             tag = f"nmpc_{cfg.model}_N{cfg.horizon}"
-            (prep, fb), info = compile_functions(
-                list(self._symbolic),
+            funcs, info = compile_functions(
+                _condensing.stage_functions(built),
                 tag,
                 compiler=cfg.compiler,
                 flags=cfg.compile_flags,
                 directory=cfg.cache_dir,
+                extra_source=_condensing.source(built, spec),
             )
+            if info["compiled"]:
+                fb = funcs[-1]  # nmpc_meas; the rest of the feedback is in C
+                self._lib = ctypes.CDLL(info["path"])
+        if self._lib is not None:
+            lib = self._lib
+            lib.nmpc_work_size.restype = ctypes.c_long
+            lib.nmpc_prep.restype = ctypes.c_int
+            lib.nmpc_prep.argtypes = [ctypes.c_void_p] * 15
+            lib.nmpc_apply.restype = None
+            lib.nmpc_apply.argtypes = [ctypes.c_void_p] * 6
+            lib.nmpc_feedback.restype = None
+            lib.nmpc_feedback.argtypes = [ctypes.c_void_p] * 11
+            prep = lib.nmpc_prep
+            info["condensing"] = "c"
         else:
-            prep, fb = self._symbolic
-            info = {"compiled": False, "cached": False, "path": None, "build_s": 0.0}
+            prep = built["make_prep"]()  # uncompiled CasADi (MX) condensing
+            info["condensing"] = "casadi"
         self._prep_fn, self._fb_fn = prep, fb
         self._setup_buffers()
         self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
@@ -508,33 +536,87 @@ class NMPCExpert:
                 buf.set_res(i, memoryview(r.reshape(-1)))
             return buf, ev
 
-        self._prep_buf, self._prep_eval = bind(
-            self._prep_fn,
-            [self._X, self._U, self._P],
-            [
-                self._H,
-                self._g0,
-                self._Ge,
-                self._A,
-                self._lbA0,
-                self._ubA0,
-                self._Ae,
-                self._lbz,
-                self._ubz,
-                self._Gam,
-                self._d,
-            ],
-        )
-        self._fb_buf, self._fb_eval = bind(
-            self._fb_fn,
-            [self._qpos, self._X[0], self._g0, self._Ge, self._lbA0, self._ubA0, self._Ae],
-            [self._g, self._lbA, self._ubA, self._e0, self._xmeas, self._pee, self._qee, self._Jt],
-        )
+        prep_out = [
+            self._H,
+            self._g0,
+            self._Ge,
+            self._A,
+            self._lbA0,
+            self._ubA0,
+            self._Ae,
+            self._lbz,
+            self._ubz,
+            self._Gam,
+            self._d,
+        ]
+        if self._lib is not None:  # hand-written C condensing, called through ctypes
+            self._work = np.zeros(int(self._lib.nmpc_work_size()))
+
+            def ptrs(*arrays):
+                return [ctypes.c_void_p(a.ctypes.data) for a in arrays]
+
+            self._prep_buf = None
+            self._prep_eval = functools.partial(
+                self._prep_fn, *ptrs(self._X, self._U, self._P, *prep_out, self._work)
+            )
+            self._apply_c = functools.partial(
+                self._lib.nmpc_apply,
+                *ptrs(self._dz, self._e0, self._Gam, self._d, self._X, self._U),
+            )
+            self._meas_buf, meas_eval = bind(
+                self._fb_fn, [self._qpos], [self._xmeas, self._pee, self._qee, self._Jt]
+            )
+            fb_c = functools.partial(
+                self._lib.nmpc_feedback,
+                *ptrs(
+                    self._xmeas,
+                    self._X,
+                    self._g0,
+                    self._Ge,
+                    self._lbA0,
+                    self._ubA0,
+                    self._Ae,
+                    self._g,
+                    self._lbA,
+                    self._ubA,
+                    self._e0,
+                ),
+            )
+
+            def fb_eval() -> None:
+                meas_eval()
+                fb_c()
+
+            self._fb_buf, self._fb_eval = None, fb_eval
+        else:
+            self._apply_c = None
+            self._prep_buf, self._prep_eval = bind(
+                self._prep_fn, [self._X, self._U, self._P], prep_out
+            )
+        if self._lib is None:
+            self._fb_buf, self._fb_eval = bind(
+                self._fb_fn,
+                [self._qpos, self._X[0], self._g0, self._Ge, self._lbA0, self._ubA0, self._Ae],
+                [
+                    self._g,
+                    self._lbA,
+                    self._ubA,
+                    self._e0,
+                    self._xmeas,
+                    self._pee,
+                    self._qee,
+                    self._Jt,
+                ],
+            )
         self._qp_opts = {
             "printLevel": "none",
             "error_on_fail": False,
             "sparse": False,
-            "nWSR": self.config.qp_max_iterations,
+            "nWSR": (
+                max(200, 3 * nz)
+                if self.config.qp_max_iterations is None
+                else self.config.qp_max_iterations
+            ),
             "enableRegularisation": True,
             # Full linear-independence tests: without them the hot starts of this QP
             # (many simple bounds and slack-coupled rows active together) end in
@@ -656,6 +738,9 @@ class NMPCExpert:
 
     def _apply_step(self) -> None:
         """Move the guess by the QP step: X += Gam [dU; e0] + d, U += dU."""
+        if self._apply_c is not None:
+            self._apply_c()
+            return
         n = self._nu_total
         self._w[:n] = self._dz[:n]
         self._w[n:] = self._e0

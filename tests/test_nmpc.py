@@ -138,6 +138,41 @@ def test_compiled_and_uncompiled_agree(experts, model):
         q = q + 0.05 * u1 + 1e-3 * rng.standard_normal(6)
 
 
+@pytest.mark.parametrize(
+    ("model", "speed_rows"), [("jacobian", 1), ("kinematic", 1), ("jacobian", None)]
+)
+def test_c_condensing_matches_casadi(experts, model, speed_rows):
+    """The hand-written C condensing gives the uncompiled CasADi (MX) QP to 1e-6."""
+    if speed_rows == 1:
+        e = experts[model]
+    else:
+        e = NMPCExpert(NMPCConfig(model=model, speed_rows_stages=speed_rows))
+    assert e.build_info["condensing"] == "c"
+    target = np.array([0.25, -0.45, 0.2, 0.0, 1.0, 0.0, 0.0])
+    e.reset()
+    e.solve(HOME_QPOS, target)
+    rng = np.random.default_rng(5)
+    e._X += 0.02 * rng.standard_normal(e._X.shape)
+    e._U += 0.1 * rng.standard_normal(e._U.shape)
+    e._prep_eval()
+    mine = [e._H, e._g0, e._Ge, e._A, e._lbA0, e._ubA0, e._Ae, e._lbz, e._ubz, e._Gam, e._d]
+    ref = e._built["make_prep"]()(e._X.T, e._U.T, e._P)
+    for got, want in zip(mine, ref, strict=True):
+        want = np.asarray(want).ravel(order="F")
+        got = got.ravel()
+        fin = np.isfinite(want)
+        assert np.array_equal(fin, np.isfinite(got))
+        assert np.allclose(got[fin], want[fin], rtol=1e-6, atol=1e-6)
+    x0 = e._X[0].copy()
+    e._qpos[:] = HOME_QPOS
+    e._fb_eval()  # C feedback against the CasADi one
+    ref_fb = e._built["fb"](HOME_QPOS, x0, e._g0, e._Ge.T, e._lbA0, e._ubA0, e._Ae.T)
+    for got, want in zip((e._g, e._lbA, e._ubA, e._e0), ref_fb[:4], strict=True):
+        want = np.asarray(want).ravel()
+        fin = np.isfinite(want)
+        assert np.allclose(got[fin], want[fin], rtol=1e-6, atol=1e-6)
+
+
 # -- modes and interface ------------------------------------------------------------------
 def test_modes_switch_without_rebuild(experts):
     e = experts["jacobian"]
