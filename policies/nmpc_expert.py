@@ -131,8 +131,10 @@ class NMPCConfig:
     """``"jacobian"`` (thesis, 13 states, eq. 3.8) or ``"kinematic"`` (6 joint states)."""
     control_dt_s: float = 0.05
     """Time between two calls (s), used to shift the warm start; the env's control dt."""
-    default_mode: str = "autonomous"
-    """Weight mode used until ``set_mode`` is called."""
+    default_mode: str = "autonomous_fast"
+    """Weight mode used until ``set_mode`` is called: the tuned autonomous preset, which
+    reaches a grasp in ~3.3 s (the thesis ``autonomous`` weights need more than 15 s
+    to get within 1 cm and 3 deg)."""
     joint_velocity_bounds: bool = True
     """Bound the joint velocities inside the QP (hard bounds)."""
     joint_velocity_limit_radps: float | tuple[float, ...] | None = None
