@@ -41,7 +41,7 @@ POLICIES = {
     "cost_blend": "alpha (confidence ramp) interpolates the NMPC weights",
 }
 #: Episodes per policy x user of the default run and of ``--quick``.
-DEFAULT_EPISODES = 16
+DEFAULT_EPISODES = 50
 QUICK_EPISODES = 2
 #: The assisted policies (the candidates for "best arbitration").
 ARBITRATIONS = ("fixed", "ramp", "predict_then_act", "hindsight", "cost_blend")
