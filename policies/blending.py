@@ -403,6 +403,15 @@ class HoldPose:
         return pose
 
 
+def _timed_solve(policy, obs: ParsedObservation, target: np.ndarray, mode: str) -> np.ndarray:
+    """One NMPC solve of ``policy.expert`` toward ``target`` with the user's twist as the
+    velocity reference; records the solve and feedback times on ``policy``."""
+    u = policy.expert.solve(obs.qpos, target, obs.twist, mode=mode)
+    policy.last_solve_time_s = _solve_time_s(policy.expert)
+    policy.last_feedback_time_s = _feedback_time_s(policy.expert)
+    return u
+
+
 class NMPCTeleopPolicy:
     """Pure teleoperation: the NMPC tracks the user's twist in the user's mode.
 
@@ -435,10 +444,7 @@ class NMPCTeleopPolicy:
         if obs.home:
             self.expert.reset()
             return self._homing.command(obs.qpos)
-        u = self.expert.solve(obs.qpos, self.hold_pose(obs), obs.twist, mode=self.modes[obs.mode])
-        self.last_solve_time_s = _solve_time_s(self.expert)
-        self.last_feedback_time_s = _feedback_time_s(self.expert)
-        return u
+        return _timed_solve(self, obs, self.hold_pose(obs), self.modes[obs.mode])
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 protocol: ``(action (7,) float32, state)``."""
@@ -485,10 +491,7 @@ class AutonomousPolicy:
 
     def joint_velocities(self, obs: ParsedObservation, goal: np.ndarray) -> np.ndarray:
         """Joint velocities (6,), rad/s, of the reach toward ``goal`` (7,)."""
-        u = self.expert.solve(obs.qpos, self.target(obs, goal), obs.twist, mode=self.robot_mode)
-        self.last_solve_time_s = _solve_time_s(self.expert)
-        self.last_feedback_time_s = _feedback_time_s(self.expert)
-        return u
+        return _timed_solve(self, obs, self.target(obs, goal), self.robot_mode)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 protocol: ``(action (7,) float32, state)``; needs ``desired_goal``."""
