@@ -135,6 +135,25 @@ class SidecarCheckpointCallback(CheckpointCallback):
         return result
 
 
+def train_and_finish(model, envs, spec: dict[str, Any], run_dir: Path, args, env_kwargs):
+    """Log to ``run_dir``, learn ``args.total_timesteps`` with sidecar checkpoints every
+    ``args.checkpoint_freq`` steps, close the envs and :func:`finish` (save, evaluate).
+
+    ``args`` is an experiment's argument dataclass (fields ``total_timesteps``,
+    ``checkpoint_freq``, ``num_envs``, ``env_id``, ``eval_episodes``, ``seed``)."""
+    configure_logger(model, run_dir)
+    callback = SidecarCheckpointCallback(
+        spec, max(args.checkpoint_freq // args.num_envs, 1), run_dir / "checkpoints"
+    )
+    t0, c0 = time.perf_counter(), cpu_seconds(envs)
+    model.learn(total_timesteps=args.total_timesteps, callback=callback)
+    wall, cpu = time.perf_counter() - t0, cpu_seconds(envs) - c0
+    envs.close()
+    return finish(
+        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall, cpu
+    )
+
+
 def finish(
     model,
     spec: dict[str, Any],

@@ -15,7 +15,6 @@ and ``results.json``, as for SAC.
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,12 +23,9 @@ from stable_baselines3 import PPO
 
 from benchmarks._args import make_run_dir, parse_args, run_name
 from benchmarks._sb3 import (
-    SidecarCheckpointCallback,
-    configure_logger,
-    cpu_seconds,
-    finish,
     make_envs,
     spec_for,
+    train_and_finish,
     zero_init_residual,
 )
 
@@ -111,17 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     if args.residual:
         zero_init_residual(model)
-    configure_logger(model, run_dir)
-    callback = SidecarCheckpointCallback(
-        spec, max(args.checkpoint_freq // args.num_envs, 1), run_dir / "checkpoints"
-    )
-    t0, c0 = time.perf_counter(), cpu_seconds(envs)
-    model.learn(total_timesteps=args.total_timesteps, callback=callback)
-    wall, cpu = time.perf_counter() - t0, cpu_seconds(envs) - c0
-    envs.close()
-    return finish(
-        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall, cpu
-    )
+    return train_and_finish(model, envs, spec, run_dir, args, env_kwargs)
 
 
 if __name__ == "__main__":

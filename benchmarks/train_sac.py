@@ -18,7 +18,6 @@ Outputs under ``runs/<env>__train_sac[_residual]__<seed>__<time>/``: ``args.json
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,12 +26,9 @@ from stable_baselines3 import SAC
 
 from benchmarks._args import make_run_dir, parse_args, run_name
 from benchmarks._sb3 import (
-    SidecarCheckpointCallback,
-    configure_logger,
-    cpu_seconds,
-    finish,
     make_envs,
     spec_for,
+    train_and_finish,
     zero_init_residual,
 )
 
@@ -116,17 +112,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     if args.residual:
         zero_init_residual(model, log_std=args.residual_log_std_init)
-    configure_logger(model, run_dir)
-    callback = SidecarCheckpointCallback(
-        spec, max(args.checkpoint_freq // args.num_envs, 1), run_dir / "checkpoints"
-    )
-    t0, c0 = time.perf_counter(), cpu_seconds(envs)
-    model.learn(total_timesteps=args.total_timesteps, callback=callback)
-    wall, cpu = time.perf_counter() - t0, cpu_seconds(envs) - c0
-    envs.close()
-    return finish(
-        model, spec, run_dir, args.env_id, env_kwargs, args.eval_episodes, args.seed, wall, cpu
-    )
+    return train_and_finish(model, envs, spec, run_dir, args, env_kwargs)
 
 
 if __name__ == "__main__":
