@@ -1,7 +1,8 @@
 """NMPC expert timing and closed-loop reaching figures.
 
 Times the RTI step (preparation, feedback, total as called from Python) for
-N in {10, 20, 40}, both model variants, constraints on and off, then runs the
+N in {10, 20, 40}, both model variants, constraints on and off and both QP back ends
+(``riccati``, the default, and ``condensed``), then runs the
 autonomous reaching experiment in ``JacoReach-v0`` (thesis and tuned weights) and the
 position-mode pushes (latency and orientation hold; thesis and tuned weights). Pin it
 to one core for timings (``taskset -c 0``); the load average is printed with the table.
@@ -26,13 +27,18 @@ from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
 METHOD = (
     "Gauss-Newton RTI, multiple shooting, RK4; small CasADi-generated stage functions "
-    "(dynamics + sensitivities, GN blocks, constraints) + hand-written structure-"
-    "exploiting C condensing (policies/_condensing.py; gcc -O2 -march=native, O3 for "
-    "the loops, disk cache; ctypes calls); EE speed rows on stage 0 only "
-    "(speed_rows_stages=1); dense qpOASES (full LI tests, fresh instance after reset "
-    "or a failed hot start), hot-started; 'constraints off' keeps one inactive dummy "
-    "row so qpOASES can hot-start"
+    "(dynamics + sensitivities, GN blocks, constraints) compiled with hand-written C "
+    "(gcc -O2 -march=native, O3 for the loops, disk cache; ctypes calls); EE speed rows "
+    "on stage 0 only (speed_rows_stages=1). QP back ends: 'riccati' (default; sparse "
+    "multiple-shooting QP, Riccati recursion with the fixed joint-velocity bounds "
+    "eliminated, damped primal-dual active set with a primal active-set fallback, soft "
+    "rows by augmented-Lagrangian/L1 pieces, active sets warm-started between calls; "
+    "policies/_riccati.py) and 'condensed' (C condensing, policies/_condensing.py, + "
+    "hot-started dense qpOASES with full LI tests, fresh instance after reset or a "
+    "failed hot start; 'constraints off' keeps one inactive dummy row so qpOASES can "
+    "hot-start)"
 )
+QP_SOLVERS = ("riccati", "condensed")
 HOME = np.array([4.8046852, 2.92482, 1.002, 4.2031852, 1.4458, 1.3233])
 
 
@@ -59,11 +65,14 @@ def _stats(x_s: list[float]) -> dict[str, float]:
     }
 
 
-def time_config(model: str, horizon: int, constraints: bool, steps: int) -> dict:
+def time_config(
+    model: str, horizon: int, constraints: bool, steps: int, qp_solver: str = "riccati"
+) -> dict:
     """Closed-loop-like timing: the joints follow the commands (kinematic update)."""
     cfg = NMPCConfig(
         model=model,
         horizon=horizon,
+        qp_solver=qp_solver,
         default_mode="autonomous_fast",
         joint_position_bounds=constraints,
         ee_speed_bound=constraints,
@@ -75,7 +84,7 @@ def time_config(model: str, horizon: int, constraints: bool, steps: int) -> dict
     expert = NMPCExpert(cfg)
     construct_s = time.perf_counter() - t0
     rng = np.random.default_rng(0)
-    prep, fb, total = [], [], []
+    prep, fb, total, iters, not_converged = [], [], [], [], 0
     q = HOME.copy()
     target = np.array([0.25, -0.5, 0.15, 0.0, 1.0, 0.0, 0.0])
     for k in range(steps):
@@ -93,10 +102,24 @@ def time_config(model: str, horizon: int, constraints: bool, steps: int) -> dict
         prep.append(rec.preparation_s)
         fb.append(rec.feedback_s)
         total.append(dt)
+        if expert.qp_solver == "riccati":  # active-set passes (cheap to read)
+            iters.append(expert.qp_iterations())
+            not_converged += rec.qp_status != 0
     return {
         "model": model,
         "N": horizon,
         "constraints": constraints,
+        "qp_solver": expert.qp_solver,
+        "qp_passes": (
+            {
+                "mean": float(np.mean(iters)),
+                "p99": float(np.percentile(iters, 99)),
+                "max": int(max(iters)),
+                "pass_limit_steps": not_converged,
+            }
+            if iters
+            else None
+        ),
         "nz": expert.nz,
         "rows": expert.nr,
         "compiled": expert.build_info["compiled"],
@@ -108,13 +131,15 @@ def time_config(model: str, horizon: int, constraints: bool, steps: int) -> dict
     }
 
 
-def reach(mode: str, model: str, seeds: int, limit_s: float = 15.0) -> dict:
+def reach(
+    mode: str, model: str, seeds: int, limit_s: float = 15.0, qp_solver: str = "riccati"
+) -> dict:
     """Autonomous reaching from (noisy) home to seeded grasp poses in JacoReach-v0."""
     import gymnasium as gym
 
     import jaco_env  # noqa: F401 - registers the environments
 
-    expert = NMPCExpert(NMPCConfig(model=model, default_mode=mode))
+    expert = NMPCExpert(NMPCConfig(model=model, default_mode=mode, qp_solver=qp_solver))
     env = gym.make("JacoReach-v0")
     times, violations = [], 0
     for seed in range(seeds):
@@ -139,6 +164,7 @@ def reach(mode: str, model: str, seeds: int, limit_s: float = 15.0) -> dict:
     return {
         "mode": mode,
         "model": model,
+        "qp_solver": qp_solver,
         "seeds": seeds,
         "success": int(np.isfinite(t).sum()),
         "median_time_s": float(np.median(t)),
@@ -230,47 +256,61 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"load average at start: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
     rows = []
     header = (
-        f"{'model':<10}{'N':>4} {'cons':<5}{'prep med/p99/max ms':>22}"
+        f"{'solver':<10}{'model':<10}{'N':>4} {'cons':<5}{'prep med/p99/max ms':>22}"
         f"{'feedback med/p99/max':>24}{'total med/p99/max':>22}"
     )
     print(header)
-    for model in ("jacobian", "kinematic"):
-        for horizon in horizons:
+
+    def f(s):
+        return f"{s['median_ms']:.3f}/{s['p99_ms']:.3f}/{s['max_ms']:.3f}"
+
+    for solver in QP_SOLVERS:
+        for model in ("jacobian", "kinematic"):
+            for horizon in horizons:
+                for cons in (True, False):
+                    r = time_config(model, horizon, cons, ns.steps, solver)
+                    rows.append(r)
+                    passes = r["qp_passes"]
+                    extra = (
+                        f"   passes mean {passes['mean']:.2f} p99 {passes['p99']:.0f} "
+                        f"max {passes['max']}, pass limit {passes['pass_limit_steps']}"
+                        if passes
+                        else ""
+                    )
+                    print(
+                        f"{solver:<10}{model:<10}{horizon:>4} {'on' if cons else 'off':<5}"
+                        f"{f(r['preparation']):>22}{f(r['feedback']):>24}{f(r['total']):>22}"
+                        f"   (build {r['first_build_s']:.1f} s, construct "
+                        f"{r['construct_s']:.2f} s){extra}"
+                    )
+    for solver in QP_SOLVERS:
+        for model in ("jacobian", "kinematic"):
             for cons in (True, False):
-                r = time_config(model, horizon, cons, ns.steps)
-                rows.append(r)
-
-                def f(s):
-                    return f"{s['median_ms']:.3f}/{s['p99_ms']:.3f}/{s['max_ms']:.3f}"
-
-                print(
-                    f"{model:<10}{horizon:>4} {'on' if cons else 'off':<5}"
-                    f"{f(r['preparation']):>22}{f(r['feedback']):>24}{f(r['total']):>22}"
-                    f"   (build {r['first_build_s']:.1f} s, construct {r['construct_s']:.2f} s)"
-                )
-    for model in ("jacobian", "kinematic"):
-        for cons in (True, False):
-            med = {
-                r["N"]: r["total"]["median_ms"]
-                for r in rows
-                if r["model"] == model and r["constraints"] == cons
-            }
-            if 10 in med and 20 in med:
-                print(
-                    f"{model:<10} constraints {'on' if cons else 'off':<3}: total median "
-                    f"N=20 / N=10 = {med[20] / med[10]:.2f} (goal <= 2)"
-                )
+                med = {
+                    r["N"]: r["total"]["median_ms"]
+                    for r in rows
+                    if r["model"] == model and r["constraints"] == cons and r["qp_solver"] == solver
+                }
+                if 10 in med and 20 in med:
+                    ratios = f"N=20 / N=10 = {med[20] / med[10]:.2f} (goal <= 2)"
+                    if 40 in med:
+                        ratios += f", N=40 / N=10 = {med[40] / med[10]:.2f}"
+                    print(
+                        f"{solver:<10}{model:<10} constraints {'on' if cons else 'off':<3}: "
+                        f"total median {ratios}"
+                    )
     reaching = []
     print(f"\nreaching in JacoReach-v0, {seeds} seeds, 15 s limit")
-    for model, mode in (
-        ("jacobian", "autonomous"),
-        ("jacobian", "autonomous_fast"),
-        ("kinematic", "autonomous_fast"),
+    for model, mode, solver in (
+        ("jacobian", "autonomous", "riccati"),
+        ("jacobian", "autonomous_fast", "riccati"),
+        ("kinematic", "autonomous_fast", "riccati"),
+        ("jacobian", "autonomous_fast", "condensed"),
     ):
-        r = reach(mode, model, seeds)
+        r = reach(mode, model, seeds, qp_solver=solver)
         reaching.append(r)
         print(
-            f"{model:<10} {mode:<16} success {r['success']}/{r['seeds']}  "
+            f"{solver:<10}{model:<10} {mode:<16} success {r['success']}/{r['seeds']}  "
             f"median {r['median_time_s']:.2f} s  max {r['max_time_s']:.2f} s  "
             f"violation steps {r['violation_steps']}"
         )

@@ -11,12 +11,15 @@ multiple shooting, warm start and shifting. Two models share the API: ``"jacobia
 forward kinematics). Weight modes are run-time parameters: switching never rebuilds.
 
 Speed: small CasADi-generated stage functions (dynamics + sensitivities, Gauss-Newton
-blocks, constraints + Jacobians) and a hand-written, structure-exploiting C condensing
-(``policies._condensing``) are compiled together with gcc and cached on disk
-(``policies._codegen``; build time independent of N); it is called through ctypes on
-preallocated numpy arrays. The QP (6N controls + 6 slacks) is solved by a hot-started
-dense qpOASES instance owned by the controller (``Function.buffer()`` call). Without a
-compiler, the condensing runs as one uncompiled CasADi MX function (same outputs).
+blocks, constraints + Jacobians) are compiled with gcc together with two hand-written C
+QP back ends and cached on disk (``policies._codegen``; build time independent of N),
+called through ctypes on preallocated numpy arrays. The default, ``qp_solver="riccati"``
+(``policies._riccati``), keeps the states and solves the multiple-shooting QP by a
+Riccati recursion with warm-started active sets: O(N) per iteration, usually one
+pass per call. ``"condensed"`` eliminates the states (``policies._condensing``) and
+hot-starts a dense qpOASES instance owned by the controller (6N controls + 6 slacks,
+``Function.buffer()`` call). Without a compiler, the condensing runs as one uncompiled
+CasADi MX function with qpOASES (same QP as the compiled condensed path).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field, fields
 
 import casadi as ca
@@ -45,7 +49,7 @@ from jaco_env.robot import (
     load_model,
 )
 from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
-from policies import _condensing
+from policies import _condensing, _riccati
 from policies import _nmpc_ocp as ocp
 from policies._codegen import DEFAULT_FLAGS, compile_functions
 
@@ -56,6 +60,9 @@ __all__ = [
     "NMPCExpert",
     "NMPCRecord",
 ]
+
+#: ``NMPCConfig.qp_solver`` choices.
+QP_SOLVERS = ("auto", "condensed", "riccati")
 
 #: Thesis joint boxes (section 4.5.1), rad.
 THESIS_JOINT_LOW_RAD = (3.14, 2.50, 0.33, -6.28, -6.28, -6.28)
@@ -201,6 +208,13 @@ class NMPCConfig:
     """Proportional gain of the joint-space homing motion on a home request (1/s)."""
     cold_start_iterations: int = 3
     """RTI iterations at the first call or after a reset (1 afterwards)."""
+    qp_solver: str = "auto"
+    """QP solver of each real-time iteration: ``"riccati"`` (sparse multiple-shooting
+    QP: Riccati recursion + warm-started active sets, ``policies._riccati``; cost ~N,
+    needs the compiled code; one L1 slack per constraint row), ``"condensed"`` (states
+    eliminated, hot-started dense qpOASES; cost ~N^3; one slack per constraint group)
+    or ``"auto"`` (``"riccati"`` when compiled, else ``"condensed"``). Both solve the
+    same QP whenever no soft constraint is violated."""
     qp_max_iterations: int | None = None
     """Maximum working-set changes of qpOASES per call (nWSR); None: ``max(200, 3 nz)``
     with nz = 6N + 6 QP variables (a cold start at N = 40 needs up to ~200)."""
@@ -224,6 +238,8 @@ class NMPCConfig:
             raise ValueError("joint boxes need six entries")
         if len(self.joystick_modes) != 3:
             raise ValueError("joystick_modes needs three mode names (modes 1, 2, 3)")
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}")
 
 
 @dataclass
@@ -244,7 +260,8 @@ class NMPCRecord:
     rti_iterations: int
     """Real-time iterations done in this call."""
     qp_status: int
-    """qpOASES return flag of the last QP (0 = success)."""
+    """Return flag of the last QP: qpOASES's (0 = success) or the Riccati solver's
+    (0 = converged, 1 = pass limit, feasible iterate applied, 2 = failed)."""
     slack: dict[str, float]
     """L1 slack per constraint group (0 when the constraint holds)."""
     preparation_s: float
@@ -258,7 +275,8 @@ class NMPCRecord:
     ang_error_rad: float
     """Angle between the current EE orientation and the target (rad)."""
     qp_iterations: int | None = field(default=None)
-    """qpOASES iterations of the last QP, when available."""
+    """QP iterations of the last QP, when available (qpOASES working-set changes or
+    Riccati active-set passes)."""
     qp_restarted: bool = False
     """The hot-started QP failed and was solved again from a fresh (cold) qpOASES."""
 
@@ -452,7 +470,7 @@ class NMPCExpert:
                 compiler=cfg.compiler,
                 flags=cfg.compile_flags,
                 directory=cfg.cache_dir,
-                extra_source=_condensing.source(built, spec),
+                extra_source=_condensing.source(built, spec) + _riccati.source(built, spec),
             )
             if info["compiled"]:
                 fb = funcs[-1]  # nmpc_meas; the rest of the feedback is in C
@@ -468,9 +486,33 @@ class NMPCExpert:
             lib.nmpc_feedback.argtypes = [ctypes.c_void_p] * 11
             prep = lib.nmpc_prep
             info["condensing"] = "c"
+            vp, ip = ctypes.c_void_p, ctypes.c_void_p
+            lib.nmpc_sp_work_size.restype = ctypes.c_long
+            lib.nmpc_sp_prep.restype = ctypes.c_int
+            lib.nmpc_sp_prep.argtypes = [vp] * 5 + [ip, vp]
+            lib.nmpc_sp_solve.restype = ctypes.c_int
+            lib.nmpc_sp_solve.argtypes = [vp] * 4 + [ip] + [vp] * 4 + [ip]
+            lib.nmpc_sp_apply.restype = None
+            lib.nmpc_sp_apply.argtypes = [vp] * 4
+            lib.nmpc_sp_invalidate.restype = None
+            lib.nmpc_sp_invalidate.argtypes = [vp]
         else:
             prep = built["make_prep"]()  # uncompiled CasADi (MX) condensing
             info["condensing"] = "casadi"
+        want = cfg.qp_solver
+        if want == "auto":
+            want = "riccati" if self._lib is not None else "condensed"
+        if want == "riccati" and self._lib is None:
+            if cfg.qp_solver == "riccati":
+                warnings.warn(
+                    "qp_solver='riccati' needs the compiled solver: using 'condensed'",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+            want = "condensed"
+        #: QP solver in use: ``"condensed"`` (qpOASES) or ``"riccati"``.
+        self.qp_solver = want
+        info["qp_solver"] = want
         self._prep_fn, self._fb_fn = prep, fb
         self._setup_buffers()
         self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
@@ -610,6 +652,10 @@ class NMPCExpert:
                     self._Jt,
                 ],
             )
+        self._sparse = self.qp_solver == "riccati"
+        if self._sparse:
+            self._setup_sparse()
+            return
         self._qp_opts = {
             "printLevel": "none",
             "error_on_fail": False,
@@ -645,6 +691,52 @@ class NMPCExpert:
         self._qp_restarted = False
         self._new_qp_memory()
 
+    def _setup_sparse(self) -> None:
+        """Bind the sparse Riccati solver (``policies._riccati``) on the same buffers."""
+        N, nx, lib = self.config.horizon, self.nx, self._lib
+        self._sp_work = np.zeros(int(lib.nmpc_sp_work_size()))
+        self._sp_state = np.zeros(6 * N + self.nr, dtype=np.int32)
+        self._sp_y = np.zeros(max(self.nr, 1))  # row multiplier estimates
+        self._sp_info = np.zeros(3, dtype=np.int32)
+        self._dX = np.zeros((N + 1) * nx)
+
+        def ptrs(*arrays):
+            return [ctypes.c_void_p(a.ctypes.data) for a in arrays]
+
+        self._prep_eval = functools.partial(
+            lib.nmpc_sp_prep,
+            *ptrs(self._X, self._U, self._P, self._lbz, self._ubz, self._sp_state, self._sp_work),
+        )
+        sp_solve = functools.partial(
+            lib.nmpc_sp_solve,
+            *ptrs(
+                self._xmeas,
+                self._X,
+                self._lbz,
+                self._ubz,
+                self._sp_state,
+                self._sp_y,
+                self._dz,
+                self._dX,
+                self._sp_work,
+                self._sp_info,
+            ),
+        )
+        meas_eval = self._fb_eval
+
+        def fb_eval() -> None:  # the sparse solve happens in _solve_qp
+            meas_eval()
+
+        self._fb_eval = fb_eval
+        self._sp_solve = sp_solve
+        self._apply_c = functools.partial(
+            lib.nmpc_sp_apply, *ptrs(self._dz, self._dX, self._X, self._U)
+        )
+        self._qp_restarts = 0
+        self._qp_restarted = False
+        self._qp_flag = 0
+        self._new_qp_memory()
+
     def _new_qp_memory(self) -> None:
         """Replace the QP solver by a fresh qpOASES instance (next solve: cold init).
 
@@ -653,6 +745,12 @@ class NMPCExpert:
         solved"). CasADi recycles released memory objects, so a new buffer on the same
         function could get the broken one back: a new ``conic`` is built (~0.6 ms).
         """
+        if self._sparse:  # forget the active set (every bound and row inactive)
+            self._sp_state[:] = 0
+            self._sp_y[:] = 0.0
+            self._lib.nmpc_sp_invalidate(self._sp_work.ctypes.data)
+            self._qp_first = True
+            return
         self._qp_buf = self._qp_eval = None
         with _quiet_stdout():
             self._qp = ca.conic("nmpc_qp", "qpoases", self._qp_sparsity, self._qp_opts)
@@ -758,6 +856,12 @@ class NMPCExpert:
         self._U[:] = self._U_tmp
 
     def _solve_qp(self) -> bool:
+        if self._sparse:
+            self._qp_first = False
+            # 1 = iteration limit: the last iterate satisfies the hard bounds and has
+            # decreased the cost (primal active-set phase), so it is applied
+            self._qp_flag = int(self._sp_solve())
+            return self._qp_flag in (0, 1) and bool(np.isfinite(self._dz).all())
         if self._qp_first:
             with _quiet_stdout():
                 self._qp_eval()
@@ -939,7 +1043,10 @@ class NMPCExpert:
         return math.dist((x, y, z), _SHOULDER_M) > REACH_M
 
     def qp_iterations(self) -> int | None:
-        """qpOASES iterations of the latest QP (reads solver statistics; not free)."""
+        """Iterations of the latest QP: qpOASES working-set changes (reads solver
+        statistics; not free) or the Riccati solver's active-set passes."""
+        if self._sparse:
+            return int(self._sp_info[0])
         try:
             return int(self._qp_buf.stats().get("iter_count"))
         except Exception:  # statistics are optional
@@ -1087,6 +1194,8 @@ class NMPCExpert:
             self._cold,
             self._last_command.copy(),
             self._hold.save(),
+            (self._sp_state.copy(), self._sp_y.copy()) if self._sparse else None,
+            self._dX.copy() if self._sparse else None,
         )
 
     def _load_memory(self, index: int, reset: bool) -> None:
@@ -1094,7 +1203,9 @@ class NMPCExpert:
         if mem is None:
             self.reset()
             return
-        x, u, dz, e0, gam, d, cold, last, hold = mem
+        x, u, dz, e0, gam, d, cold, last, hold, sp_state, dx = mem
+        if self._sparse:
+            (self._sp_state[:], self._sp_y[:]), self._dX[:] = sp_state, dx
         self._X[:], self._U[:], self._dz[:], self._e0[:] = x, u, dz, e0
         self._Gam[:], self._d[:] = gam, d
         self._cold = cold

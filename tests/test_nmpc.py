@@ -28,6 +28,14 @@ def experts() -> dict[str, NMPCExpert]:
     return {m: NMPCExpert(NMPCConfig(model=m)) for m in ("jacobian", "kinematic")}
 
 
+@pytest.fixture(scope="module")
+def condensed() -> dict[str, NMPCExpert]:
+    """The same experts with the condensed QP (C condensing + dense qpOASES)."""
+    return {
+        m: NMPCExpert(NMPCConfig(model=m, qp_solver="condensed")) for m in ("jacobian", "kinematic")
+    }
+
+
 @pytest.fixture
 def sim():
     model = load_model()
@@ -84,9 +92,9 @@ def test_thesis_weights_are_the_defaults():
     assert o.stage[0] == 3e4 and o.stage[9] == 5e4 and o.terminal[0] == 1e-3
 
 
-def test_condensed_qp_matches_finite_differences(experts):
+def test_condensed_qp_matches_finite_differences(condensed):
     """The QP gradient equals the finite-difference gradient of the NLP cost."""
-    e = experts["kinematic"]
+    e = condensed["kinematic"]
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.reset()
     e.solve(HOME_QPOS, target)
@@ -122,8 +130,9 @@ def test_condensed_qp_matches_finite_differences(experts):
 
 
 @pytest.mark.parametrize("model", ["kinematic", "jacobian"])
-def test_compiled_and_uncompiled_agree(experts, model):
-    compiled = experts[model]
+def test_compiled_and_uncompiled_agree(condensed, model):
+    """Same QP (condensed): compiled C against the uncompiled CasADi functions."""
+    compiled = condensed[model]
     assert compiled.build_info["compiled"]
     plain = NMPCExpert(NMPCConfig(model=model, compile=False))
     compiled.reset()
@@ -141,12 +150,12 @@ def test_compiled_and_uncompiled_agree(experts, model):
 @pytest.mark.parametrize(
     ("model", "speed_rows"), [("jacobian", 1), ("kinematic", 1), ("jacobian", None)]
 )
-def test_c_condensing_matches_casadi(experts, model, speed_rows):
+def test_c_condensing_matches_casadi(condensed, model, speed_rows):
     """The hand-written C condensing gives the uncompiled CasADi (MX) QP to 1e-6."""
     if speed_rows == 1:
-        e = experts[model]
+        e = condensed[model]
     else:
-        e = NMPCExpert(NMPCConfig(model=model, speed_rows_stages=speed_rows))
+        e = NMPCExpert(NMPCConfig(model=model, speed_rows_stages=speed_rows, qp_solver="condensed"))
     assert e.build_info["condensing"] == "c"
     target = np.array([0.25, -0.45, 0.2, 0.0, 1.0, 0.0, 0.0])
     e.reset()
@@ -264,10 +273,10 @@ def test_solver_failure_decelerates_and_recovers(experts, monkeypatch):
     assert e.last_record.success and e.last_record.rti_iterations == e.config.cold_start_iterations
 
 
-def test_qpoases_failure_does_not_persist(experts, monkeypatch):
+def test_qpoases_failure_does_not_persist(condensed, monkeypatch):
     """Regression: a failed qpOASES hot start left its memory unsolved and every later
     hot start failed ("previous QP is not solved") until the process ended."""
-    e = experts["jacobian"]
+    e = condensed["jacobian"]
     e.reset()
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.solve(HOME_QPOS, target)
@@ -282,9 +291,9 @@ def test_qpoases_failure_does_not_persist(experts, monkeypatch):
         assert not e.last_record.qp_restarted
 
 
-def test_failed_hot_start_is_retried_cold_in_the_same_call(experts):
+def test_failed_hot_start_is_retried_cold_in_the_same_call(condensed):
     """A failing hot start is solved again by a fresh qpOASES in the same call."""
-    e = experts["jacobian"]
+    e = condensed["jacobian"]
     e.reset()
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.solve(HOME_QPOS, target)
@@ -300,6 +309,92 @@ def test_failed_hot_start_is_retried_cold_in_the_same_call(experts):
     assert e._qp_restarts == restarts + 1 and np.all(np.isfinite(u))
     e.solve(HOME_QPOS, target)
     assert e.last_record.success and not e.last_record.qp_restarted
+
+
+# -- the two QP back ends --------------------------------------------------------------
+
+
+def test_riccati_is_the_compiled_default_and_falls_back_without_compiler(experts):
+    assert experts["jacobian"].qp_solver == "riccati"
+    assert experts["jacobian"].build_info["qp_solver"] == "riccati"
+    with pytest.warns(RuntimeWarning, match="needs the compiled solver"):
+        plain = NMPCExpert(NMPCConfig(model="kinematic", compile=False, qp_solver="riccati"))
+    assert plain.qp_solver == "condensed"
+    with pytest.raises(ValueError, match="qp_solver"):
+        NMPCConfig(qp_solver="osqp")
+
+
+@pytest.mark.parametrize("model", ["jacobian", "kinematic"])
+def test_riccati_and_condensed_solve_the_same_qp(experts, condensed, model):
+    """Closed loop from random poses to random targets (active joint-velocity, rate and
+    speed bounds). The Riccati expert linearises at the condensed expert's iterate
+    (synchronised after every call), so each step compares the solutions of one QP:
+    equal wherever no slack is used (there the two QPs are identical)."""
+    a, b = condensed[model], experts[model]
+    rng = np.random.default_rng(0)
+    compared, worst = 0, 0.0
+    for _trial in range(4):
+        a.reset()
+        b.reset()
+        target = np.r_[rng.uniform([-0.3, -0.7, 0.1], [0.3, -0.3, 0.45]), rng.standard_normal(4)]
+        target[3:] /= np.linalg.norm(target[3:])
+        q = HOME_QPOS + 0.3 * rng.standard_normal(6)
+        for _ in range(15):
+            ua = a.solve(q, target, mode="autonomous_fast")
+            ub = b.solve(q, target, mode="autonomous_fast")
+            ra, rb = a.last_record, b.last_record
+            assert rb.success and rb.qp_status == 0
+            if max(ra.slack.values()) > 1e-9 or max(rb.slack.values()) > 1e-9:
+                break  # the QPs differ once a soft constraint is violated
+            worst = max(
+                worst,
+                np.abs(ua - ub).max(),
+                np.abs(ra.controls - rb.controls).max(),
+                np.abs(ra.states - rb.states).max(),
+            )
+            compared += 1
+            b._X[:], b._U[:], b._last_command[:] = a._X, a._U, a._last_command
+            q = q + 0.05 * ua
+    assert compared >= 30 and worst < 1e-6  # qpOASES regularises H (~1e-7)
+
+
+def test_riccati_holds_soft_rows_at_their_bounds(experts):
+    """A target under the bench: the ground rows are held (not violated) along the
+    whole prediction, the joint velocity bounds exactly."""
+    e = experts["jacobian"]
+    e.reset()
+    target = np.array([0.25, -0.45, -0.10, 0.0, 1.0, 0.0, 0.0])
+    q = HOME_QPOS.copy()
+    held = False
+    for _ in range(80):
+        u = e.solve(q, target, mode="autonomous_fast")
+        rec = e.last_record
+        assert rec.success and rec.qp_status in (0, 1)
+        z = rec.states[1:, 8]  # predicted EE heights (jacobian model state p_z)
+        assert z.min() > e.config.ee_height_min_m - 1e-6
+        assert np.all(rec.controls <= e.joint_vel_high + 1e-9)
+        assert np.all(rec.controls >= e.joint_vel_low - 1e-9)
+        held |= bool(z.min() < e.config.ee_height_min_m + 1e-4)
+        q = q + 0.05 * u
+    assert held and rec.status == "target_unreachable"
+
+
+def test_riccati_failure_retries_from_a_fresh_active_set(experts, monkeypatch):
+    e = experts["kinematic"]
+    e.reset()
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    e.solve(HOME_QPOS, target, mode="autonomous_fast")
+    calls = []
+    solve = e._sp_solve
+
+    def fail_once():
+        calls.append(1)
+        return 2 if len(calls) == 1 else solve()
+
+    monkeypatch.setattr(e, "_sp_solve", fail_once)
+    u = e.solve(HOME_QPOS, target, mode="autonomous_fast")
+    rec = e.last_record
+    assert rec.success and rec.qp_restarted and len(calls) == 2 and np.all(np.isfinite(u))
 
 
 def test_reset_gives_a_fresh_solver_over_many_episodes(experts):
