@@ -665,12 +665,13 @@ class StatelessExpert:
     the reset guess (``NMPCConfig(cold_start_iterations=1)``), the NMPC gives labels an
     MLP can represent, and reaches the goal as reliably as the warm-started one.
 
-    Speed: ``NMPCExpert.reset()`` also replaces its qpOASES instance, whose next QP
-    then starts from scratch (measured: 3.2 ms a label against 0.9 ms with the soft
+    Speed: ``NMPCExpert.reset()`` also resets its QP solver (a fresh qpOASES instance,
+    or an empty active set for the Riccati back end), whose next QP then starts from
+    scratch (measured with qpOASES: 3.2 ms a label against 0.9 ms with the soft
     reset, before the NMPC's C condensing; 0.26 ms after it). For an NMPC the
     default ``soft_reset`` forgets only what makes the label depend on the past (the
     RTI guess, via its cold-start flag, the last command and the teleoperation hold
-    pose) and keeps the QP solver, which then hot-starts from the previous active
+    pose) and keeps the QP solver, which then warm-starts from the previous active
     set; the QP is strictly convex, so the label is the same (checked in the tests
     without the acceleration limit). The last command, which the NMPC's
     joint-acceleration limit (``joint_accel_limit_radps2``, on by default) refers to,

@@ -858,9 +858,18 @@ class NMPCExpert:
     def _solve_qp(self) -> bool:
         if self._sparse:
             self._qp_first = False
-            # 1 = iteration limit: the last iterate satisfies the hard bounds and has
-            # decreased the cost (primal active-set phase), so it is applied
             self._qp_flag = int(self._sp_solve())
+            if self._qp_flag == 1:
+                # pass limit: a stale active set (e.g. rows left violated by earlier
+                # QPs) can keep every later QP from settling; start this one again
+                # from an empty set. If that also stops at the limit, its last iterate
+                # (bound-feasible, cost decreased) is applied.
+                self._sp_state[:] = 0
+                self._sp_y[:] = 0.0
+                self._lib.nmpc_sp_invalidate(self._sp_work.ctypes.data)
+                self._qp_restarts += 1
+                self._qp_restarted = True
+                self._qp_flag = int(self._sp_solve())
             return self._qp_flag in (0, 1) and bool(np.isfinite(self._dz).all())
         if self._qp_first:
             with _quiet_stdout():

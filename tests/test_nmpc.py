@@ -379,7 +379,8 @@ def test_riccati_holds_soft_rows_at_their_bounds(experts):
     assert held and rec.status == "target_unreachable"
 
 
-def test_riccati_failure_retries_from_a_fresh_active_set(experts, monkeypatch):
+@pytest.mark.parametrize("flag", [1, 2])  # pass limit, not positive definite
+def test_riccati_failure_retries_from_a_fresh_active_set(experts, monkeypatch, flag):
     e = experts["kinematic"]
     e.reset()
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
@@ -389,12 +390,17 @@ def test_riccati_failure_retries_from_a_fresh_active_set(experts, monkeypatch):
 
     def fail_once():
         calls.append(1)
-        return 2 if len(calls) == 1 else solve()
+        if len(calls) == 1:
+            e._sp_state[:] = 1  # a stale active set must not survive the retry
+            return flag
+        assert not e._sp_state.any()
+        return solve()
 
     monkeypatch.setattr(e, "_sp_solve", fail_once)
     u = e.solve(HOME_QPOS, target, mode="autonomous_fast")
     rec = e.last_record
-    assert rec.success and rec.qp_restarted and len(calls) == 2 and np.all(np.isfinite(u))
+    assert rec.success and rec.qp_restarted and rec.qp_status == 0
+    assert len(calls) == 2 and np.all(np.isfinite(u))
 
 
 def test_reset_gives_a_fresh_solver_over_many_episodes(experts):
