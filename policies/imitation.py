@@ -338,8 +338,36 @@ class MLPPolicy:
 
     def normalised_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Standardised features, as the network sees them."""
+        if not is_batch(obs, self.obs_shapes):  # one observation: in place, no copies
+            z = self._one_features(obs)
+            z -= self.feature_mean
+            z /= self.feature_std
+            return np.clip(z, -FEATURE_CLIP, FEATURE_CLIP, out=z)
         z = (self.raw_features(obs) - self.feature_mean) / self.feature_std
         return np.minimum(np.maximum(z, -FEATURE_CLIP), FEATURE_CLIP)
+
+    def _one_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """:meth:`raw_features` of one observation, written into one new array."""
+        n = self.feature_mean.size
+        out = np.empty(n)
+        i = 0
+        for k in self.obs_shapes:
+            x = np.asarray(obs[k], dtype=np.float64).ravel()
+            cols = self._columns.get(k)
+            if cols is not None:
+                x = x[cols]
+            out[i : i + x.size] = x
+            i += x.size
+        if self.use_goal_features:
+            raw = goal_features(obs, False, self._keys)
+            out[i : i + raw.size] = raw
+            i += raw.size
+            if self._fine_divisors is not None:
+                np.tanh(raw / self._fine_divisors, out=out[i : i + raw.size])
+                i += raw.size
+        if i != n:
+            raise ValueError(f"observation gives {i} features, the policy expects {n}")
+        return out
 
     def to_unit(self, actions: np.ndarray) -> np.ndarray:
         """Env actions -> [-1, 1] (the network's output range), clipped."""
@@ -349,27 +377,47 @@ class MLPPolicy:
 
     def from_unit(self, unit: np.ndarray) -> np.ndarray:
         """[-1, 1] -> env actions."""
-        mid = 0.5 * (self.action_high + self.action_low)
-        half = 0.5 * (self.action_high - self.action_low)
-        return mid + half * unit
+        return self._action_mid + self._action_half * unit
 
     # -- inference -----------------------------------------------------------------
     def sync(self) -> None:
-        """Copy the torch weights to the numpy inference path (call after training)."""
+        """Copy the torch weights to the numpy inference path (call after training).
+
+        The numpy path keeps the network's float32 (as torch computes it) and, for one
+        observation, preallocated layer outputs: a single ``predict`` is then mostly
+        three small matrix-vector products (~27 us here).
+        """
         self._np_layers = [
-            (m.weight.detach().cpu().numpy().astype(np.float64).T, m.bias.detach().cpu().numpy())
+            (
+                np.ascontiguousarray(m.weight.detach().cpu().numpy().T, dtype=np.float32),
+                m.bias.detach().cpu().numpy().astype(np.float32),
+            )
             for m in self.net
             if isinstance(m, nn.Linear)
         ]
+        self._np_buffers = [np.empty(w.shape[1], dtype=np.float32) for w, _ in self._np_layers]
+        self._action_mid = 0.5 * (self.action_high + self.action_low)
+        self._action_half = 0.5 * (self.action_high - self.action_low)
 
     def forward_numpy(self, features: np.ndarray) -> np.ndarray:
-        """The network in numpy on normalised features, output in [-1, 1]."""
+        """The network in numpy on normalised features, output in [-1, 1] (float64)."""
+        x = np.asarray(features, dtype=np.float32)
+        last = len(self._np_layers) - 1
+        if x.ndim == 1 and self.activation in ("relu", "tanh"):  # one observation
+            for i, ((w, b), y) in enumerate(zip(self._np_layers, self._np_buffers, strict=True)):
+                np.dot(x, w, out=y)
+                y += b
+                if i < last and self.activation == "relu":
+                    np.maximum(y, 0.0, out=y)
+                else:
+                    np.tanh(y, out=y)
+                x = y
+            return x.astype(np.float64)
         act = _NP_ACTIVATIONS[self.activation]
-        x = features
         for i, (w, b) in enumerate(self._np_layers):
             x = x @ w + b
-            x = act(x) if i < len(self._np_layers) - 1 else np.tanh(x)
-        return x
+            x = act(x) if i < last else np.tanh(x)
+        return x.astype(np.float64)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 protocol on one Dict observation or a batch.

@@ -117,7 +117,8 @@ def test_bc_dagger_smoke_and_checkpoint_roundtrip(tmp_path, reach, p_expert):
     batch, _ = policy.predict(_batch(obs))
     assert single.shape == (7,) and single.dtype == np.float32
     assert batch.shape == (3, 7)
-    np.testing.assert_allclose(batch[1], single, rtol=1e-6)
+    # float32 inference: one observation and a batch sum in a different order
+    np.testing.assert_allclose(batch[1], single, rtol=1e-5, atol=1e-6)
     assert np.all(single >= reach.action_space.low) and np.all(single <= reach.action_space.high)
     # The numpy inference path equals the torch network.
     with torch.no_grad():
@@ -307,3 +308,14 @@ def test_shipped_checkpoint_loads_and_beats_random(reach):
     random = evaluate(reach, Random(reach.action_space), episodes=5, seed=123)
     assert learned["success_rate"] > random["success_rate"]
     assert learned["final_position_error_m"] < 0.5 * random["final_position_error_m"]
+
+
+def test_policy_speed_benchmark_smoke(tmp_path):
+    from benchmarks import policy_speed
+
+    out = tmp_path / "speed.json"
+    result = policy_speed.main(["--episodes", "1", "--out", str(out)])
+    rows = result["results"]
+    assert set(rows) == {"learned dagger_reach", "NMPC riccati", "NMPC condensed"}
+    assert all(r["predict_ms"] > 0 and r["steps"] > 0 for r in rows.values())
+    assert json.loads(out.read_text())["args"]["episodes"] == 1
