@@ -185,8 +185,11 @@ class NMPCConfig:
     the QP); smooths servo transients that would overshoot the EE speed limits."""
     speed_rows_stages: int | None = 1
     """Put the EE speed rows only on the first stages k < this (None: all N). The
-    applied command is checked against the limits anyway (``_speed_filter``); fewer
-    rows make the qpOASES hot starts much cheaper while the arm accelerates."""
+    applied command is checked against the limits anyway (``_speed_filter``). Fewer
+    rows make the condensed back end's qpOASES hot starts much cheaper while the arm
+    accelerates (the Riccati back end costs the same either way). With rows on every
+    stage, 50 reaches in ``JacoReach-v0`` had 11 steps over the speed limit's 2 %
+    tolerance (measured 0.409 m/s), none with 1."""
     speed_margin: float = 0.95
     """Factor on the EE speed limits inside the NMPC, so the measured speed (servo
     lag, linearisation) stays under the nominal limits."""
