@@ -163,16 +163,21 @@ static inline void sp_row_grad(const double *w, int r, double coef, double *gq, 
 }
 
 /* in-place Cholesky (lower) of the NU x NU matrix a with the fixed components of
-   mask replaced by identity rows/columns; 0 if not positive definite */
+   mask replaced by identity rows/columns. A pivot lost to rounding (below 1e-12 of its
+   diagonal, as the Riccati products of stiff held rows and tiny control weights can
+   give) is raised to that level; 0 if a pivot is not a number or the diagonal is not
+   positive */
 static int sp_chol_masked(const double *a, const int *st, double *l)
 {
     for (int j = 0; j < NU; ++j)
         for (int i = 0; i < NU; ++i)
             l[i + j * NU] = (st[i] || st[j]) ? (i == j ? 1.0 : 0.0) : a[i + j * NU];
     for (int j = 0; j < NU; ++j) {
-        double d = l[j + j * NU];
+        const double djj = l[j + j * NU];
+        double d = djj;
         for (int p = 0; p < j; ++p) d -= l[j + p * NU] * l[j + p * NU];
-        if (!(d > 1e-14)) return 0;
+        if (!(djj > 0.0) || d != d) return 0;
+        if (d < 1e-12 * djj) d = 1e-12 * djj;
         d = sqrt(d);
         l[j + j * NU] = d;
         for (int i = j + 1; i < NU; ++i) {
