@@ -120,22 +120,19 @@ A_PRODUCTS
 
 long nmpc_work_size(void) { return (long)WORK_SIZE; }
 
-int nmpc_prep(const double *X, const double *U, const double *P, double *H, double *g0,
-              double *Ge, double *Aq, double *lbA0, double *ubA0, double *Ae, double *lbz,
-              double *ubz, double *Gam, double *d, double *work)
+/* every stage's CasADi function (dynamics + sensitivities, GN blocks, constraint rows;
+   ``nmpc_stage``) and the terminal one (``nmpc_term``) into arrays laid out stage after
+   stage; w is the functions' work (SZ_W doubles). Nonzero if a function failed. Shared
+   by both QP back ends. */
+static int nmpc_eval_stages(const double *X, const double *U, const double *P, double *A,
+                            double *B, double *XN, double *Q, double *S, double *R,
+                            double *QV, double *SV, double *CX, double *CU, double *CV,
+                            double *w)
 {
-    double *A = work + OFF_A, *B = work + OFF_B, *XN = work + OFF_XN, *Q = work + OFF_Q;
-    double *S = work + OFF_S, *R = work + OFF_R, *QV = work + OFF_QV, *SV = work + OFF_SV;
-    double *CX = work + OFF_CX, *CU = work + OFF_CU, *CV = work + OFF_CV;
-    double *PM = work + OFF_PM, *M = work + OFF_M, *LAM = work + OFF_LAM, *T = work + OFF_T;
-    double *w = work + OFF_W;
     const double *arg[SZ_ARG + 1];
     double *res[SZ_RES + 1];
     casadi_int iw[SZ_IW + 1];
-    const double lm = P[LM_INDEX];
     int flag = 0;
-
-    /* ---- stage linearisations ------------------------------------------------ */
     for (int k = 0; k < NN; ++k) {
         arg[0] = X + k * NX; arg[1] = U + k * NU; arg[2] = P;
         res[0] = A + k * NX * NX; res[1] = B + k * NX * NU; res[2] = XN + k * NX;
@@ -148,6 +145,22 @@ int nmpc_prep(const double *X, const double *U, const double *P, double *H, doub
     res[0] = Q + NN * NX * NX; res[1] = QV + NN * NX;
     res[2] = CX + NN * NCP * NX; res[3] = CV + NN * NCP;
     flag |= nmpc_term(arg, res, iw, w, 0);
+    return flag;
+}
+
+int nmpc_prep(const double *X, const double *U, const double *P, double *H, double *g0,
+              double *Ge, double *Aq, double *lbA0, double *ubA0, double *Ae, double *lbz,
+              double *ubz, double *Gam, double *d, double *work)
+{
+    double *A = work + OFF_A, *B = work + OFF_B, *XN = work + OFF_XN, *Q = work + OFF_Q;
+    double *S = work + OFF_S, *R = work + OFF_R, *QV = work + OFF_QV, *SV = work + OFF_SV;
+    double *CX = work + OFF_CX, *CU = work + OFF_CU, *CV = work + OFF_CV;
+    double *PM = work + OFF_PM, *M = work + OFF_M, *LAM = work + OFF_LAM, *T = work + OFF_T;
+    double *w = work + OFF_W;
+    const double lm = P[LM_INDEX];
+
+    /* ---- stage linearisations ------------------------------------------------ */
+    const int flag = nmpc_eval_stages(X, U, P, A, B, XN, Q, S, R, QV, SV, CX, CU, CV, w);
 
     /* ---- defects d_{k+1} = A_k d_k + xnext_k - X_{k+1} ----------------------- */
     for (int i = 0; i < NX; ++i) d[i] = 0.0;

@@ -331,33 +331,18 @@ int nmpc_sp_prep(const double *X, const double *U, const double *P, double *lbu,
                  const int *state, double *work)
 {
     double *w = work;
-    double *ws = w + SO_W;
-    const double *arg[SZ_ARG + 1];
-    double *res[SZ_RES + 1];
-    casadi_int iw[SZ_IW + 1];
-    int flag = 0;
     w[SO_MISC] = P[LM_INDEX];
+    const int flag = nmpc_eval_stages(X, U, P, w + SO_A, w + SO_B, w + SO_BV, w + SO_Q,
+                                      w + SO_S, w + SO_R, w + SO_QV, w + SO_SV, w + SO_CX,
+                                      w + SO_CU, w + SO_CV, w + SO_W);
     for (int k = 0; k < NN; ++k) {
-        arg[0] = X + k * NX; arg[1] = U + k * NU; arg[2] = P;
-        res[0] = w + SO_A + k * NX * NX; res[1] = w + SO_B + k * NX * NU;
-        res[2] = w + SO_BV + k * NX;
-        res[3] = w + SO_Q + k * NX * NX; res[4] = w + SO_S + k * NU * NX;
-        res[5] = w + SO_R + k * NU * NU;
-        res[6] = w + SO_QV + k * NX; res[7] = w + SO_SV + k * NU;
-        res[8] = w + SO_CX + k * NCP * NX; res[9] = w + SO_CU + k * NCP * NU;
-        res[10] = w + SO_CV + k * NCP;
-        flag |= nmpc_stage(arg, res, iw, ws, 0);
-        double *b = w + SO_BV + k * NX;
-        for (int i = 0; i < NX; ++i) b[i] -= X[(k + 1) * NX + i];  /* defect */
+        double *b = w + SO_BV + k * NX;  /* defect: RK4(X_k, U_k) - X_{k+1} */
+        for (int i = 0; i < NX; ++i) b[i] -= X[(k + 1) * NX + i];
         for (int i = 0; i < NU; ++i) {
             lbu[k * NU + i] = U_LO[i] - U[k * NU + i];
             ubu[k * NU + i] = U_HI[i] - U[k * NU + i];
         }
     }
-    arg[0] = X + NN * NX; arg[1] = P;
-    res[0] = w + SO_Q + NN * NX * NX; res[1] = w + SO_QV + NN * NX;
-    res[2] = w + SO_CX + NN * NCP * NX; res[3] = w + SO_CV + NN * NCP;
-    flag |= nmpc_term(arg, res, iw, ws, 0);
     if (flag) return -1;
     /* factorise with the previous active set; a failure is retried in the feedback */
     w[SO_MISC + 1] = sp_factor(w, state, NN) ? 1.0 : 0.0;

@@ -613,6 +613,7 @@ class NMPCExpert:
             self._meas_buf, meas_eval = bind(
                 self._fb_fn, [self._qpos], [self._xmeas, self._pee, self._qee, self._Jt]
             )
+            self._meas_eval = meas_eval  # measured state only (the Riccati feedback)
             fb_c = functools.partial(
                 self._lib.nmpc_feedback,
                 *ptrs(
@@ -725,12 +726,7 @@ class NMPCExpert:
                 self._sp_info,
             ),
         )
-        meas_eval = self._fb_eval
-
-        def fb_eval() -> None:  # the sparse solve happens in _solve_qp
-            meas_eval()
-
-        self._fb_eval = fb_eval
+        self._fb_eval = self._meas_eval  # the QP itself is solved in _solve_qp
         self._sp_solve = sp_solve
         self._apply_c = functools.partial(
             lib.nmpc_sp_apply, *ptrs(self._dz, self._dX, self._X, self._U)
@@ -1196,18 +1192,20 @@ class NMPCExpert:
         return np.append(u, f).astype(np.float32)
 
     def _save_memory(self) -> tuple:
+        # the QP step and what applies it: dX (Riccati) or Gam, d, e0 (condensed)
+        step = (
+            (self._sp_state.copy(), self._sp_y.copy(), self._dX.copy())
+            if self._sparse
+            else (self._e0.copy(), self._Gam.copy(), self._d.copy())
+        )
         return (
             self._X.copy(),
             self._U.copy(),
             self._dz.copy(),
-            self._e0.copy(),
-            self._Gam.copy(),
-            self._d.copy(),
             self._cold,
             self._last_command.copy(),
             self._hold.save(),
-            (self._sp_state.copy(), self._sp_y.copy()) if self._sparse else None,
-            self._dX.copy() if self._sparse else None,
+            step,
         )
 
     def _load_memory(self, index: int, reset: bool) -> None:
@@ -1215,11 +1213,12 @@ class NMPCExpert:
         if mem is None:
             self.reset()
             return
-        x, u, dz, e0, gam, d, cold, last, hold, sp_state, dx = mem
+        x, u, dz, cold, last, hold, step = mem
         if self._sparse:
-            (self._sp_state[:], self._sp_y[:]), self._dX[:] = sp_state, dx
-        self._X[:], self._U[:], self._dz[:], self._e0[:] = x, u, dz, e0
-        self._Gam[:], self._d[:] = gam, d
+            self._sp_state[:], self._sp_y[:], self._dX[:] = step
+        else:
+            self._e0[:], self._Gam[:], self._d[:] = step
+        self._X[:], self._U[:], self._dz[:] = x, u, dz
         self._cold = cold
         self._last_command[:] = last
         self._hold.load(hold)
