@@ -309,7 +309,7 @@ class MLPPolicy:
             else goal_feature_scales(self.obs_shapes, self.fine_goal_scales, self._keys)
         )
         self.meta = dict(meta or {})
-        zero = {k: np.zeros(s) for k, s in self.obs_shapes.items()}
+        zero = {k: np.zeros((1, *s)) for k, s in self.obs_shapes.items()}  # batch of one
         n_features = self.raw_features(zero).shape[-1]
         self.feature_mean = np.zeros(n_features)
         self.feature_std = np.ones(n_features)
@@ -321,6 +321,8 @@ class MLPPolicy:
     def raw_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Unnormalised features, (F,) or (B, F)."""
         batch = is_batch(obs, self.obs_shapes)
+        if not batch:
+            return self._one_features(obs)
         flat = flatten_dict_obs(obs, self.obs_shapes, self._columns)
         if not self.use_goal_features:
             return flat
@@ -338,16 +340,14 @@ class MLPPolicy:
 
     def normalised_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Standardised features, as the network sees them."""
-        if not is_batch(obs, self.obs_shapes):  # one observation: in place, no copies
-            z = self._one_features(obs)
-            z -= self.feature_mean
-            z /= self.feature_std
-            return np.clip(z, -FEATURE_CLIP, FEATURE_CLIP, out=z)
-        z = (self.raw_features(obs) - self.feature_mean) / self.feature_std
-        return np.minimum(np.maximum(z, -FEATURE_CLIP), FEATURE_CLIP)
+        z = self.raw_features(obs)  # a new array: normalised in place
+        z -= self.feature_mean
+        z /= self.feature_std
+        return np.clip(z, -FEATURE_CLIP, FEATURE_CLIP, out=z)
 
     def _one_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """:meth:`raw_features` of one observation, written into one new array."""
+        """:meth:`raw_features` of one observation, written into one new array (the
+        batch path's concatenations cost a learner's step several microseconds)."""
         n = self.feature_mean.size
         out = np.empty(n)
         i = 0

@@ -284,6 +284,11 @@ class NMPCRecord:
     """The hot-started QP failed and was solved again from a fresh (cold) qpOASES."""
 
 
+def _ptrs(*arrays: np.ndarray) -> list[ctypes.c_void_p]:
+    """Data pointers of preallocated numpy arrays, bound once into the C calls."""
+    return [ctypes.c_void_p(a.ctypes.data) for a in arrays]
+
+
 _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or None)
 
 
@@ -489,12 +494,12 @@ class NMPCExpert:
             lib.nmpc_feedback.argtypes = [ctypes.c_void_p] * 11
             prep = lib.nmpc_prep
             info["condensing"] = "c"
-            vp, ip = ctypes.c_void_p, ctypes.c_void_p
+            vp = ctypes.c_void_p
             lib.nmpc_sp_work_size.restype = ctypes.c_long
             lib.nmpc_sp_prep.restype = ctypes.c_int
-            lib.nmpc_sp_prep.argtypes = [vp] * 5 + [ip, vp]
+            lib.nmpc_sp_prep.argtypes = [vp] * 7
             lib.nmpc_sp_solve.restype = ctypes.c_int
-            lib.nmpc_sp_solve.argtypes = [vp] * 4 + [ip] + [vp] * 4 + [ip]
+            lib.nmpc_sp_solve.argtypes = [vp] * 10
             lib.nmpc_sp_apply.restype = None
             lib.nmpc_sp_apply.argtypes = [vp] * 4
             lib.nmpc_sp_invalidate.restype = None
@@ -599,16 +604,13 @@ class NMPCExpert:
         if self._lib is not None:  # hand-written C condensing, called through ctypes
             self._work = np.zeros(int(self._lib.nmpc_work_size()))
 
-            def ptrs(*arrays):
-                return [ctypes.c_void_p(a.ctypes.data) for a in arrays]
-
             self._prep_buf = None
             self._prep_eval = functools.partial(
-                self._prep_fn, *ptrs(self._X, self._U, self._P, *prep_out, self._work)
+                self._prep_fn, *_ptrs(self._X, self._U, self._P, *prep_out, self._work)
             )
             self._apply_c = functools.partial(
                 self._lib.nmpc_apply,
-                *ptrs(self._dz, self._e0, self._Gam, self._d, self._X, self._U),
+                *_ptrs(self._dz, self._e0, self._Gam, self._d, self._X, self._U),
             )
             self._meas_buf, meas_eval = bind(
                 self._fb_fn, [self._qpos], [self._xmeas, self._pee, self._qee, self._Jt]
@@ -616,7 +618,7 @@ class NMPCExpert:
             self._meas_eval = meas_eval  # measured state only (the Riccati feedback)
             fb_c = functools.partial(
                 self._lib.nmpc_feedback,
-                *ptrs(
+                *_ptrs(
                     self._xmeas,
                     self._X,
                     self._g0,
@@ -704,16 +706,13 @@ class NMPCExpert:
         self._sp_info = np.zeros(3, dtype=np.int32)
         self._dX = np.zeros((N + 1) * nx)
 
-        def ptrs(*arrays):
-            return [ctypes.c_void_p(a.ctypes.data) for a in arrays]
-
         self._prep_eval = functools.partial(
             lib.nmpc_sp_prep,
-            *ptrs(self._X, self._U, self._P, self._lbz, self._ubz, self._sp_state, self._sp_work),
+            *_ptrs(self._X, self._U, self._P, self._lbz, self._ubz, self._sp_state, self._sp_work),
         )
         sp_solve = functools.partial(
             lib.nmpc_sp_solve,
-            *ptrs(
+            *_ptrs(
                 self._xmeas,
                 self._X,
                 self._lbz,
@@ -729,7 +728,7 @@ class NMPCExpert:
         self._fb_eval = self._meas_eval  # the QP itself is solved in _solve_qp
         self._sp_solve = sp_solve
         self._apply_c = functools.partial(
-            lib.nmpc_sp_apply, *ptrs(self._dz, self._dX, self._X, self._U)
+            lib.nmpc_sp_apply, *_ptrs(self._dz, self._dX, self._X, self._U)
         )
         self._qp_restarts = 0
         self._qp_restarted = False
@@ -863,9 +862,8 @@ class NMPCExpert:
                 # QPs) can keep every later QP from settling; start this one again
                 # from an empty set. If that also stops at the limit, its last iterate
                 # (bound-feasible, cost decreased) is applied.
-                self._sp_state[:] = 0
-                self._sp_y[:] = 0.0
-                self._lib.nmpc_sp_invalidate(self._sp_work.ctypes.data)
+                self._new_qp_memory()
+                self._qp_first = False
                 self._qp_restarts += 1
                 self._qp_restarted = True
                 self._qp_flag = int(self._sp_solve())
