@@ -33,6 +33,11 @@ DH_OFFSET = (0.0, -math.pi / 2, math.pi / 2, 0.0, -math.pi, math.pi / 2)
 #: Default threshold angle of the intuitive frame (eq. 4.2), rad.
 EE2_MIN_ANGLE_RAD = math.radians(5.0)
 
+#: Joint boxes the thesis NMPC imposes (section 4.5.1), rad. The NMPC's soft boxes
+#: and the environments' IK-checked goal sampling both use them.
+THESIS_JOINT_LOW_RAD = (3.14, 2.50, 0.33, -6.28, -6.28, -6.28)
+THESIS_JOINT_HIGH_RAD = (6.28, 5.46, 5.95, 6.28, 6.28, 6.28)
+
 
 def _is_symbolic(*args) -> bool:
     return any(isinstance(a, (ca.SX, ca.MX, ca.DM)) for a in args)
@@ -160,6 +165,71 @@ def quat_error(q_ref, q):
     return w1 * v2 - w2 * v1 - bk.cross(v1, v2)
 
 
+def quat_mul(a, b):
+    """Hamilton product ``a b`` of quaternions (w, x, y, z).
+
+    Numpy in, numpy (4,) out; CasADi symbols (or sequences mixing numbers and symbols)
+    in, a CasADi column (4,) out.
+    """
+    w1, x1, y1, z1 = (a[i] for i in range(4))
+    w2, x2, y2, z2 = (b[i] for i in range(4))
+    parts = [
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ]
+    if _is_symbolic(*parts):
+        return ca.vertcat(*parts)
+    return np.array(parts, dtype=float)
+
+
+def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+    """Spherical interpolation of unit quaternions from ``q0`` (t = 0) to ``q1`` (t = 1),
+    the shorter way round; a normalised lerp where the two are within ~1.8 deg."""
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    dot = float(q0 @ q1)
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = q0 + t * (q1 - q0)
+    else:
+        ang = math.acos(dot)
+        q = (math.sin((1 - t) * ang) * q0 + math.sin(t * ang) * q1) / math.sin(ang)
+    return q / np.linalg.norm(q)
+
+
+def quat_z_axis(quat) -> np.ndarray:
+    """Third column (the hand's approach axis z) of the rotation of unit quaternion(s)
+    (..., 4), w first; returns (..., 3)."""
+    quat = np.asarray(quat, dtype=float)
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
+
+
+def mat_to_quat(rot) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (MuJoCo's own)."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot, dtype=float).reshape(9))
+    return q if q[0] >= 0 else -q
+
+
+def quat_error_batch(q_ref, q) -> np.ndarray:
+    """The thesis quaternion error (:func:`quat_error`) on (..., 4) arrays, with ``q``
+    flipped to the hemisphere of ``q_ref`` so that it is sign-invariant."""
+    q_ref, q = np.broadcast_arrays(np.asarray(q_ref, dtype=float), np.asarray(q, dtype=float))
+    sign = np.where(np.sum(q_ref * q, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
+    q = q * sign
+    w1, v1 = q_ref[..., :1], q_ref[..., 1:]
+    w2, v2 = q[..., :1], q[..., 1:]
+    # v1 x v2 written out: np.cross costs ~20 us a call, most of a learner's step.
+    a1, a2, a3 = v1[..., 0], v1[..., 1], v1[..., 2]
+    b1, b2, b3 = v2[..., 0], v2[..., 1], v2[..., 2]
+    cross = np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
+    return w1 * v2 - w2 * v1 - cross
+
+
 def quat_rate_matrix(omega):
     """The 4x4 matrix ``Omega(w)`` of eq. 3.5, ``q_dot = 0.5 Omega(w) q``."""
     bk = _backend(omega)
@@ -207,6 +277,30 @@ def rotation_error(q_goal, q) -> np.ndarray:
         dq = -dq
     mujoco.mju_quat2Vel(vel, dq, 1.0)
     return vel
+
+
+def rotation_errors(q_goals, q) -> np.ndarray:
+    """Rotation vectors (n, 3), rad, base frame, that turn ``q`` into each of
+    ``q_goals`` (n, 4): :func:`rotation_error` for many goals in one numpy pass (same
+    shortest-way-round convention)."""
+    qg = np.asarray(q_goals, dtype=float).reshape(-1, 4)
+    w1, x1, y1, z1 = np.asarray(q, dtype=float)
+    x1, y1, z1 = -x1, -y1, -z1  # conjugate of q
+    w0, x0, y0, z0 = qg.T
+    w = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
+    v = np.empty((len(qg), 3))
+    v[:, 0] = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
+    v[:, 1] = w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1
+    v[:, 2] = w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1
+    neg = w < 0.0
+    w = np.abs(w)
+    v[neg] *= -1.0
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    angle = 2.0 * np.arctan2(s, w)
+    scale = np.full_like(s, 2.0)
+    big = s > 1e-12
+    scale[big] = angle[big] / s[big]
+    return v * scale[:, None]
 
 
 def intuitive_frame(rotation, min_angle_rad: float = EE2_MIN_ANGLE_RAD):

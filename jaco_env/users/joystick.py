@@ -140,12 +140,14 @@ class JoystickConfig:
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
+    def twist_scale(self) -> np.ndarray:
+        """Full-scale user twist per axis (6,): [m/s] x 3, [rad/s] x 3; normalises twists."""
+        return np.repeat([self.max_linear_speed_mps, self.max_angular_speed_rps], 3)
+
     def command_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Low/high bounds (``COMMAND_LAYOUT``) of :meth:`JoystickCommand.to_vector`."""
         high = np.ones(COMMAND_DIM)
-        high[COMMAND_LAYOUT["twist"]] = np.repeat(
-            [self.max_linear_speed_mps, self.max_angular_speed_rps], 3
-        )
+        high[COMMAND_LAYOUT["twist"]] = self.twist_scale()
         high[COMMAND_LAYOUT["finger_vel"]] = self.max_finger_speed_rps
         low = -high
         for name in ("mode_one_hot", "home_request", "buttons"):
@@ -185,6 +187,40 @@ class JoystickCommand:
         out[COMMAND_LAYOUT["axes"]] = self.axes
         out[COMMAND_LAYOUT["buttons"]] = self.buttons
         return out
+
+    @classmethod
+    def from_vector(cls, vector) -> JoystickCommand:
+        """Decode a ``COMMAND_LAYOUT`` vector (as in the ``user_command`` observation).
+
+        The mode is the hot entry of the one-hot block. ``mode_switched`` is not part
+        of the vector and decodes as False.
+
+        Raises:
+            ValueError: wrong shape, NaN/inf entries, or no active mode.
+        """
+        v = np.asarray(vector, dtype=np.float64)
+        if v.shape != (COMMAND_DIM,):
+            if v.size == COMMAND_DIM and v.ndim == 2 and 1 in v.shape:
+                v = v.reshape(COMMAND_DIM)
+            else:
+                raise ValueError(
+                    f"user_command must have shape ({COMMAND_DIM},) (COMMAND_LAYOUT), "
+                    f"got shape {v.shape}"
+                )
+        if not np.isfinite(v).all():
+            raise ValueError(f"user_command contains NaN or inf: {v}")
+        onehot = v[COMMAND_LAYOUT["mode_one_hot"]]
+        if onehot.max() <= 0.5:
+            raise ValueError(f"user_command has no active mode in its one-hot block: {onehot}")
+        buttons = v[COMMAND_LAYOUT["buttons"]] > 0.5
+        return cls(
+            twist=v[COMMAND_LAYOUT["twist"]].copy(),
+            finger_vel=float(v[COMMAND_LAYOUT["finger_vel"]][0]),
+            mode=Mode(int(np.argmax(onehot)) + 1),
+            home_request=bool(v[COMMAND_LAYOUT["home_request"]][0] > 0.5),
+            axes=v[COMMAND_LAYOUT["axes"]].copy(),
+            buttons=(bool(buttons[0]), bool(buttons[1])),
+        )
 
 
 #: Layout of :meth:`JoystickCommand.to_vector`: name -> slice.
