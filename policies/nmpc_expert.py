@@ -806,6 +806,24 @@ class NMPCExpert:
         if not self._qp_first:
             self._new_qp_memory()
 
+    def forget_warm_start(self, joint_velocities=None) -> None:
+        """Soft reset: the next call starts cold from the measured state, with no memory
+        of earlier calls (RTI guess, teleoperation hold pose), but keeps the QP solver,
+        which warm-starts from its previous active set (the QP is strictly convex, so
+        the solution is the same as after ``reset``, only cheaper).
+
+        Args:
+            joint_velocities: the measured joint velocities (6,), rad/s, taken as the
+                last command that the joint-acceleration limit refers to; zero if None
+                (as after ``reset``).
+        """
+        self._cold = True
+        if joint_velocities is None:
+            self._last_command[:] = 0.0
+        else:
+            self._last_command[:] = _finite("joint_velocities", joint_velocities, (6,))
+        self._hold.reset()
+
     # -- solving -------------------------------------------------------------------
     def _scaled_weights(self, weights: ModeWeights) -> np.ndarray:
         """Stage + terminal weights and LM term divided by the largest weight.
