@@ -1,0 +1,65 @@
+"""Joint-space homing on the joystick's home request, the one implementation that
+every policy (DLS teleoperation, the NMPC, the shared-autonomy policies) uses."""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from jaco_env.robot import SCENE_XML, JacoRobot, home_error, load_model
+
+__all__ = ["Homing", "model_joint_limits"]
+
+
+@functools.lru_cache(maxsize=8)
+def model_joint_limits(scene_xml: str = str(SCENE_XML)) -> tuple[np.ndarray, ...]:
+    """``(joint_vel_low, joint_vel_high, joint_limited)`` of the arm in ``scene_xml``,
+    read from the actuators and joints once per scene (read-only arrays)."""
+    model = load_model(scene_xml)
+    robot = JacoRobot(model, mujoco.MjData(model))
+    out = (
+        robot.joint_vel_low.copy(),
+        robot.joint_vel_high.copy(),
+        np.asarray(robot.joint_limited, dtype=bool).copy(),
+    )
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+class Homing:
+    """``qdot = gain (q_home - q)``, wrapped on the continuous joints and scaled down
+    uniformly (direction kept) into the joint velocity bounds.
+
+    Args:
+        gain_per_s: proportional gain (1/s).
+        joint_vel_low: lower joint velocity bounds (6,), rad/s; the actuators' if None.
+        joint_vel_high: upper joint velocity bounds (6,), rad/s; the actuators' if None.
+        joint_limited: which joints have position limits (no wrap); the model's if None.
+    """
+
+    def __init__(
+        self,
+        gain_per_s: float = 1.5,
+        joint_vel_low: np.ndarray | None = None,
+        joint_vel_high: np.ndarray | None = None,
+        joint_limited: np.ndarray | None = None,
+    ):
+        low, high, limited = model_joint_limits()
+        self.gain_per_s = float(gain_per_s)
+        self.joint_vel_low = np.asarray(low if joint_vel_low is None else joint_vel_low, float)
+        self.joint_vel_high = np.asarray(high if joint_vel_high is None else joint_vel_high, float)
+        self.joint_limited = np.asarray(limited if joint_limited is None else joint_limited, bool)
+        if np.any(self.joint_vel_low >= 0) or np.any(self.joint_vel_high <= 0):
+            raise ValueError("joint velocity bounds must have low < 0 < high")
+
+    def command(self, qpos) -> np.ndarray:
+        """Joint velocities (6,), rad/s, toward the Kinova home pose from ``qpos``."""
+        u = self.gain_per_s * home_error(qpos, self.joint_limited)
+        hi = np.where(u >= 0, self.joint_vel_high, -self.joint_vel_low)
+        scale = float(np.max(np.abs(u) / hi))
+        if scale > 1.0:
+            u = u / scale
+        return np.clip(u, self.joint_vel_low, self.joint_vel_high)

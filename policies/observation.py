@@ -1,0 +1,96 @@
+"""The observation arrow of the control step: a ``JacoTeleop-v0`` /
+``JacoSharedAutonomy-v0`` dict observation split into named parts."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaco_env.robot import STATE_DIM, STATE_LAYOUT
+from jaco_env.users.joystick import JoystickCommand, Mode
+
+__all__ = ["ParsedObservation", "is_episode_start", "parse_observation", "require_keys"]
+
+
+@dataclass(frozen=True)
+class ParsedObservation:
+    """The parts of one teleoperation / shared-autonomy observation."""
+
+    qpos: np.ndarray
+    """Joint angles (6,), rad."""
+    ee_pos: np.ndarray
+    """EE position (3,), m."""
+    ee_quat: np.ndarray
+    """EE orientation (4,), w first."""
+    goals: np.ndarray
+    """Candidate grasp poses (n, 7)."""
+    twist: np.ndarray
+    """User twist (6,), [m/s; rad/s], base frame."""
+    finger_vel: float
+    """User finger velocity (rad/s)."""
+    mode: Mode
+    """User joystick mode."""
+    home: bool
+    """The user requested the home pose."""
+    desired_goal: np.ndarray | None
+    """The user's goal (7,) if the environment reveals it (oracle), else None."""
+
+
+def require_keys(observation, keys: tuple[str, ...], who: str) -> None:
+    """Raise a clear error unless ``observation`` is a mapping holding ``keys``.
+
+    Raises:
+        TypeError: not a dict observation.
+        KeyError: a key is missing (the message names it and the keys present).
+    """
+    if not isinstance(observation, Mapping):
+        raise TypeError(f"{who} needs a dict observation, got {type(observation).__name__}")
+    missing = [k for k in keys if k not in observation]
+    if missing:
+        raise KeyError(
+            f"{who} needs observation keys {list(keys)}; missing {missing}, "
+            f"got {sorted(observation)}"
+        )
+
+
+def parse_observation(observation) -> ParsedObservation:
+    """Split one (unbatched, or a batch of one) dict observation into named parts.
+
+    Raises:
+        TypeError, KeyError: not a dict, or a key missing (:func:`require_keys`).
+        ValueError: a batch of more than one (the policies that parse observations keep
+            a belief or a warm start per episode: run one policy per environment), or
+            a malformed robot state or user command.
+    """
+    require_keys(observation, ("observation", "user_command", "candidate_goals"), "this policy")
+    robot = np.asarray(observation["observation"], dtype=float)
+    if robot.ndim != 1:
+        if robot.shape[0] != 1:
+            raise ValueError(
+                "shared-autonomy policies keep a belief per episode; pass one observation "
+                f"at a time, got a batch of {robot.shape[0]}"
+            )
+        observation = {k: np.asarray(v)[0] for k, v in observation.items()}
+        robot = robot[0]
+    if robot.shape != (STATE_DIM,):
+        raise ValueError(f"'observation' must have shape ({STATE_DIM},), got {robot.shape}")
+    cmd = JoystickCommand.from_vector(observation["user_command"])
+    desired = observation.get("desired_goal")
+    return ParsedObservation(
+        qpos=robot[STATE_LAYOUT["qpos"]],
+        ee_pos=robot[STATE_LAYOUT["ee_pos"]],
+        ee_quat=robot[STATE_LAYOUT["ee_quat"]],
+        goals=np.asarray(observation["candidate_goals"], dtype=float).reshape(-1, 7),
+        twist=cmd.twist,
+        finger_vel=cmd.finger_vel,
+        mode=cmd.mode,
+        home=cmd.home_request,
+        desired_goal=None if desired is None else np.asarray(desired, dtype=float),
+    )
+
+
+def is_episode_start(episode_start) -> bool:
+    """Whether an SB3 ``episode_start`` flag (None, bool or array) marks a new episode."""
+    return episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0])
