@@ -18,7 +18,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._machine import machine_line
-from policies.imitation import evaluate
+from policies.evaluation import evaluate
 from policies.learned import load_policy
 from policies.residual import make_sb3_env, sb3_spec, write_sidecar
 from policies.teleop import TeleopPolicy

@@ -12,7 +12,7 @@ expert the true goal (``info["true_goal_index"]``).
 
 Outputs under ``runs/<env>__train_dagger__<seed>__<time>/``: ``args.json``,
 ``progress.csv`` (one row per iteration), ``checkpoints/iter_<i>.pt``, ``policy.pt``
-(+ ``policy.json``), ``dataset.npz`` (aggregated, ``policies.imitation`` format) and
+(+ ``policy.json``), ``dataset.npz`` (aggregated, ``policies.dataset`` format) and
 ``results.json`` (expert vs learner: success rate, predict time per step).
 """
 
@@ -158,6 +158,7 @@ def main(argv: list[str] | None = None) -> dict:
         argv if argv else sys.argv[1:]
     )
     fine = tuple(args.fine_goal_scales) if any(args.fine_goal_scales) else None
+    torch.manual_seed(args.seed)  # the initial weights (``dagger`` seeds only what it builds)
     policy = MLPPolicy.for_env(
         env, hidden_sizes=args.hidden_sizes, meta=meta, fine_goal_scales=fine
     )
@@ -220,7 +221,7 @@ def main(argv: list[str] | None = None) -> dict:
         "expert_warm_started": warm_eval,
         "seed": eval_seed,
         "episodes": n_eval,
-        # Targets of issue 6: against the expert as a user runs it (warm-started).
+        # Against the expert as a user runs it (warm-started), and the stateless one.
         "success_ratio": learner["success_rate"] / max(warm_eval["success_rate"], 1e-9),
         "success_ratio_vs_stateless": learner["success_rate"]
         / max(expert_eval["success_rate"], 1e-9),

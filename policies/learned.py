@@ -2,7 +2,7 @@
 
 :func:`load_policy` accepts
 
-- a torch checkpoint ``*.pt`` of :class:`policies.imitation.MLPPolicy` (BC, DAgger);
+- a torch checkpoint ``*.pt`` of :class:`policies.mlp.MLPPolicy` (BC, DAgger);
 - a stable-baselines3 ``*.zip`` (SAC, PPO, TD3, A2C, DDPG), plain or residual, with
   the sidecar ``*.json`` written by the training scripts
   (:func:`policies.residual.sb3_spec`): the loaded policy then replays the wrappers
@@ -14,19 +14,23 @@
 
 Every loaded policy answers ``predict(observation, state=None, episode_start=None,
 deterministic=True) -> (action, state)`` on one observation or a batch, and has a
-``meta`` dict (``env_id``, ``env_kwargs``, ...) saying which env it was trained on.
+``meta`` dict: the provenance its file records (``env_id``, ``env_kwargs``, ... from
+the training scripts; empty for an SB3 model without a sidecar). A file that cannot
+be loaded gives an error that names it and says what is wrong with it.
 """
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
-from policies.imitation import MLPPolicy
+from policies.mlp import MLPPolicy
 from policies.obs_features import flatten_dict_obs, is_batch
-from policies.residual import ResidualAction, plain_action_map, read_sidecar
+from policies.residual import ResidualAction, plain_action_map, read_sidecar, sidecar_path
 
 #: Directory of the checkpoints shipped with the package.
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
@@ -50,11 +54,13 @@ class SB3Policy:
         model: the loaded SB3 model.
         spec: its sidecar (``policies.residual.sb3_spec``), or None to use the model
             on its own observation and action spaces.
+        path: the file it came from (named in errors).
     """
 
-    def __init__(self, model, spec: dict[str, Any] | None):
+    def __init__(self, model, spec: dict[str, Any] | None, path: str | Path | None = None):
         self.model = model
         self.spec = spec
+        self.path = None if path is None else Path(path)
         self.meta: dict[str, Any] = dict(spec or {})
         self._residual: ResidualAction | None = None
         if spec is None:
@@ -71,21 +77,43 @@ class SB3Policy:
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu") -> SB3Policy:
         """Load ``path`` (``.zip``) with the algorithm named in its sidecar (else try
-        the common SB3 algorithms in turn)."""
+        the common SB3 algorithms in turn).
+
+        Raises:
+            ValueError: the file is not an SB3 model archive, its sidecar is broken,
+                or no algorithm loads it; the message names the file.
+        """
         import stable_baselines3 as sb3
 
         spec = read_sidecar(path)
+        no_sidecar = "" if spec is not None else f" (no sidecar {sidecar_path(path).name})"
+        if not zipfile.is_zipfile(path):
+            raise ValueError(
+                f"{path}: not a stable-baselines3 model: not a zip archive (truncated, or "
+                f"another format){no_sidecar}"
+            )
+        with zipfile.ZipFile(path) as archive:
+            if "data" not in archive.namelist():
+                raise ValueError(
+                    f"{path}: not a stable-baselines3 model: the zip archive has no 'data' "
+                    f"entry{no_sidecar}"
+                )
         names = [spec["algo"]] if spec is not None else list(_SB3_ALGOS)
         errors = []
         for name in names:
+            algo = getattr(sb3, name, None)
+            if algo is None:
+                raise ValueError(f"{sidecar_path(path)}: unknown SB3 algorithm {name!r}")
             try:
-                model = getattr(sb3, name).load(str(path), device=device)
+                model = algo.load(str(path), device=device)
                 break
             except Exception as exc:
-                errors.append(f"{name}: {exc}")
+                errors.append(f"{name}: {type(exc).__name__}: {exc}")
         else:
-            raise ValueError(f"could not load {path} as an SB3 model: {'; '.join(errors)}")
-        return cls(model, spec)
+            raise ValueError(
+                f"{path}: stable-baselines3 could not load it{no_sidecar}: {'; '.join(errors)}"
+            )
+        return cls(model, spec, path)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 protocol on one raw env observation or a batch.
@@ -95,6 +123,14 @@ class SB3Policy:
             model's recurrent state if it has one, else ``state`` unchanged.
         """
         if self.spec is None:
+            if isinstance(observation, dict) and not isinstance(
+                self.model.observation_space, spaces.Dict
+            ):
+                where = "this model" if self.path is None else str(self.path)
+                raise ValueError(
+                    f"{where} acts on flat observations, not on the env's Dict ones: its "
+                    "sidecar (.json, which says how to flatten them) is missing"
+                )
             return self.model.predict(observation, state, episode_start, deterministic)
         obs = observation
         base = None
@@ -118,17 +154,24 @@ def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
     Args:
         path: ``.pt`` imitation checkpoint, SB3 ``.zip``, or a shipped name.
         device: torch device for SB3 models.
+
+    Raises:
+        FileNotFoundError: no such file, nor a shipped checkpoint of that name.
+        ValueError: the file cannot be loaded (the message names it and the problem).
     """
     if str(path) in SHIPPED_CHECKPOINTS:
         path = shipped_checkpoint(str(path))
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"no policy file at {path}")
+        raise FileNotFoundError(
+            f"no policy file at {path}, nor a shipped checkpoint of that name "
+            f"(shipped: {', '.join(sorted(SHIPPED_CHECKPOINTS))})"
+        )
     if path.suffix == ".pt":
         return MLPPolicy.load(path)
     if path.suffix == ".zip":
         return SB3Policy.load(path, device=device)
-    raise ValueError(f"unknown policy file type {path.suffix!r} (expected .pt or .zip)")
+    raise ValueError(f"{path}: unknown policy file type {path.suffix!r} (expected .pt or .zip)")
 
 
 __all__ = [

@@ -1,7 +1,7 @@
 """Dict observations of the Jaco environments as flat feature vectors for learners.
 
-Two pieces, shared by the imitation MLP (``policies.imitation``) and the SB3
-adapters (``policies.residual``, ``policies.learned``):
+Two pieces, shared by the imitation MLP (``policies.mlp``) and the SB3 adapters
+(``policies.residual``, ``policies.learned``):
 
 - :func:`flatten_dict_obs` concatenates the entries of a Dict observation in a given
   key order, for one observation or a batch; with the keys in the order of the
@@ -9,11 +9,12 @@ adapters (``policies.residual``, ``policies.learned``):
 - :func:`goal_features` derives goal-relative features from the robot state and
   the goal poses of the observation (``desired_goal`` and/or ``candidate_goals``):
   per goal the position error (goal - EE, m, base frame) and the thesis quaternion
-  error (eq. 3.4, same hemisphere). They make reaching nearly linear in the features,
-  which a small MLP learns from far fewer samples than raw poses. With ``scales``
-  the same errors are squashed, ``tanh(error / scale)``: "fine" features that
-  resolve the last millimetres and degrees (standardised raw errors span the whole
-  workspace, so near the goal they differ from zero by a few hundredths).
+  error (``jaco_env.kinematics.quat_error_batch``, same hemisphere). They make
+  reaching nearly linear in the features, which a small MLP learns from far fewer
+  samples than raw poses. With ``scales`` the same errors are squashed,
+  ``tanh(error / scale)``: "fine" features that resolve the last millimetres and
+  degrees (standardised raw errors span the whole workspace, so near the goal they
+  differ from zero by a few hundredths).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from jaco_env.kinematics import quat_error_batch
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 
 #: Observation keys that hold goal poses (position m + quaternion w first).
@@ -73,21 +75,6 @@ def state_columns(entries: Sequence[str]) -> np.ndarray:
     return np.concatenate([np.arange(STATE_DIM)[STATE_LAYOUT[e]] for e in entries])
 
 
-def quat_error_batch(q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Thesis quaternion error ``w1 v2 - w2 v1 - v1 x v2`` on (..., 4) arrays (w first),
-    with ``q`` flipped to the hemisphere of ``q_ref`` so that it is sign-invariant."""
-    q_ref, q = np.broadcast_arrays(q_ref, q)
-    sign = np.where(np.sum(q_ref * q, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
-    q = q * sign
-    w1, v1 = q_ref[..., :1], q_ref[..., 1:]
-    w2, v2 = q[..., :1], q[..., 1:]
-    # v1 x v2 written out: np.cross costs ~20 us a call, most of a learner's step.
-    a1, a2, a3 = v1[..., 0], v1[..., 1], v1[..., 2]
-    b1, b2, b3 = v2[..., 0], v2[..., 1], v2[..., 2]
-    cross = np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
-    return w1 * v2 - w2 * v1 - cross
-
-
 def goal_features(
     obs: Mapping[str, np.ndarray],
     batch: bool,
@@ -130,7 +117,8 @@ def _goal_features_one(
     obs: Mapping[str, np.ndarray], keys: Sequence[str], scales: tuple[float, float] | None
 ) -> np.ndarray:
     """:func:`goal_features` of one observation in plain floats (a few microseconds
-    where the vectorised path's small numpy calls cost tens: a learner's step)."""
+    where the vectorised path's small numpy calls cost tens: a learner's step); the
+    quaternion error is ``quat_error_batch`` written out, term for term."""
     state = np.asarray(obs["observation"], dtype=np.float64)
     ex, ey, ez = state[_EE_POS].tolist()
     qw, qx, qy, qz = state[_EE_QUAT].tolist()
@@ -183,6 +171,5 @@ __all__ = [
     "goal_feature_scales",
     "goal_features",
     "is_batch",
-    "quat_error_batch",
     "state_columns",
 ]

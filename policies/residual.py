@@ -33,10 +33,13 @@ from gymnasium.wrappers import FlattenObservation, RescaleAction
 from gymnasium.wrappers.utils import rescale_box
 
 import jaco_env  # noqa: F401  (registers the ids for gym.make, also in subprocess workers)
+from policies.file_format import read_checked
 
 SB3_SPEC_FORMAT = "jaco-sb3-assistant-v1"
 #: Name of the extra observation entry of the residual wrapper.
 BASE_ACTION_KEY = "base_action"
+#: Sidecar entries the loader needs to replay the wrappers.
+_SIDECAR_KEYS = ("algo", "wrapper", "residual_scale", "obs_shapes", "action_low", "action_high")
 
 
 def _unit_box(n: int) -> spaces.Box:
@@ -200,14 +203,23 @@ def write_sidecar(model_path: str | Path, spec: dict[str, Any]) -> Path:
 
 
 def read_sidecar(model_path: str | Path) -> dict[str, Any] | None:
-    """The sidecar of ``model_path``, or None if there is none."""
+    """The sidecar of ``model_path``, or None if there is none.
+
+    Raises:
+        ValueError: the sidecar is not JSON, has another format or lacks an entry
+            the loader needs; the message names the file.
+    """
     path = sidecar_path(model_path)
     if not path.exists():
         return None
-    spec = json.loads(path.read_text())
-    if spec.get("format") != SB3_SPEC_FORMAT:
-        raise ValueError(f"{path}: unknown sidecar format {spec.get('format')!r}")
-    return spec
+    return read_checked(
+        path,
+        "sidecar",
+        SB3_SPEC_FORMAT,
+        _SIDECAR_KEYS,
+        read=lambda p: json.loads(p.read_text()),
+        problem=lambda exc: f"not valid JSON ({exc})",
+    )
 
 
 __all__ = [

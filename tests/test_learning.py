@@ -1,10 +1,12 @@
-"""Learned assistants: datasets, the MLP, BC/DAgger, residual wrappers, SB3 training
-smoke runs, the loader and the shipped checkpoint."""
+"""Learned assistants: datasets, the MLP, BC/DAgger, the experts, residual wrappers,
+SB3 training smoke runs, the loader (and its errors) and the shipped checkpoint."""
 
 from __future__ import annotations
 
 import json
+import re
 import time
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +15,8 @@ import torch
 from gymnasium.wrappers import FlattenObservation, RescaleAction
 
 import jaco_env  # noqa: F401
-from jaco_env.robot import STATE_LAYOUT
+from jaco_env.kinematics import quat_mul
+from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from policies.imitation import (
     DAggerConfig,
     ExpertDataset,
@@ -28,7 +31,7 @@ from policies.imitation import (
     train_policy,
 )
 from policies.learned import SHIPPED_CHECKPOINTS, load_policy, shipped_checkpoint
-from policies.obs_features import flatten_dict_obs, quat_error_batch
+from policies.obs_features import flatten_dict_obs, goal_features
 from policies.residual import (
     BASE_ACTION_KEY,
     ResidualAssistWrapper,
@@ -59,6 +62,11 @@ def p_expert(reach):
     return JointPController(u.solve_ik, u.action_space.low, u.action_space.high)
 
 
+def _error_naming(path, problem: str):
+    """``pytest.raises(ValueError)`` whose message is ``path`` then ``problem`` (regex)."""
+    return pytest.raises(ValueError, match=re.escape(str(path)) + problem)
+
+
 def _batch(obs, n=3):
     return {k: np.stack([v] * n) for k, v in obs.items()}
 
@@ -67,18 +75,37 @@ def _batch(obs, n=3):
 def test_flatten_matches_gymnasium():
     env = FlattenObservation(RescaleAction(gym.make(SHARED), -1.0, 1.0))
     obs, _ = env.reset(seed=1)
-    raw = env.unwrapped._get_obs()
+    raw, _ = gym.make(SHARED).reset(seed=1)  # the same episode, unflattened
     shapes = {k: s.shape for k, s in env.env.observation_space.spaces.items()}
     np.testing.assert_allclose(flatten_dict_obs(raw, shapes), obs)
     np.testing.assert_allclose(flatten_dict_obs(_batch(raw), shapes)[1], obs)
 
 
-def test_quat_error_zero_at_identity_and_sign_invariant():
+def test_goal_features_one_observation_equals_batch_and_sign_invariant():
+    env = gym.make(SHARED)
+    obs, _ = env.reset(seed=0)
+    ee = obs["observation"]
+    pose = np.concatenate([ee[STATE_LAYOUT["ee_pos"]], ee[STATE_LAYOUT["ee_quat"]]])
     rng = np.random.default_rng(0)
-    q = rng.normal(size=(5, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    np.testing.assert_allclose(quat_error_batch(q, q), 0.0, atol=1e-12)
-    np.testing.assert_allclose(quat_error_batch(q, -q), 0.0, atol=1e-12)
+    goals = rng.normal(size=(3, 7))
+    goals[:, 3:] /= np.linalg.norm(goals[:, 3:], axis=1, keepdims=True)
+    goals[1] = pose  # at the goal: no error
+    goals[2, 3:] = -pose[3:]  # the same orientation from the other hemisphere
+    obs = {**obs, "candidate_goals": goals.ravel().astype(np.float32)}
+    one = goal_features(obs, batch=False, keys=("candidate_goals",))
+    assert one.shape == (18,)
+    # Layout: the 3 position errors, then the 3 orientation errors.
+    np.testing.assert_allclose(one[3:6], 0.0, atol=1e-6)  # goal 1 (float32 goals)
+    np.testing.assert_allclose(one[12:15], 0.0, atol=1e-6)
+    np.testing.assert_allclose(one[15:18], 0.0, atol=1e-6)  # goal 2: flipped orientation
+    assert np.linalg.norm(one[9:12]) > 1e-2  # goal 0: a random orientation
+    batch = goal_features(_batch(obs, 2), batch=True, keys=("candidate_goals",))
+    np.testing.assert_array_equal(batch[1], one)
+    # A quarter turn about z: an error of norm sin(pi/4).
+    turn = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])
+    turned = {**obs, "desired_goal": np.concatenate([pose[:3], quat_mul(pose[3:], turn)])}
+    rot = goal_features(turned, batch=False, keys=("desired_goal",))[3:]
+    np.testing.assert_allclose(np.linalg.norm(rot), np.sin(np.pi / 4), atol=1e-6)
 
 
 # -- datasets, MLP, BC, DAgger ------------------------------------------------------
@@ -171,6 +198,49 @@ def test_stateless_soft_reset_labels_equal_full_reset(reach):
     np.testing.assert_allclose(soft.predict(_batch(obs, 2))[0][1], soft.predict(obs)[0], atol=1e-6)
 
 
+def test_stateless_soft_reset_starts_from_the_measured_velocity(reach):
+    from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+    def make(soft):
+        cfg = NMPCConfig(default_mode="autonomous_fast", cold_start_iterations=1)
+        return StatelessExpert(NMPCExpert(cfg), soft_reset=soft)
+
+    # With the joint-acceleration limit (4 rad/s^2 at 0.05 s: 0.2 rad/s per call) a
+    # full reset starts every label from standstill; the soft reset starts it from
+    # the measured joint velocities, so the arm can speed up past 0.2 rad/s.
+    soft, full = make(True), make(False)
+    obs, _ = reach.reset(seed=4)
+    soft_labels, full_labels = [], []
+    for _ in range(30):
+        a, _ = soft.predict(obs)
+        soft_labels.append(a)
+        full_labels.append(full.predict(obs)[0])
+        obs, *_ = reach.step(a)
+    assert np.abs(np.array(full_labels)[:, :6]).max() <= 0.2 + 1e-6
+    assert np.abs(np.array(soft_labels)[:, :6]).max() > 0.3
+
+
+def test_stateless_expert_resets_an_expert_without_soft_reset():
+    class Counting:
+        def __init__(self):
+            self.resets = 0
+
+        def reset(self):
+            self.resets += 1
+
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full(7, float(self.resets), dtype=np.float32), state
+
+    inner = Counting()
+    expert = StatelessExpert(inner)
+    assert not expert.soft_reset
+    obs = {"observation": np.zeros(STATE_DIM)}
+    np.testing.assert_array_equal(expert.predict(obs)[0], 1.0)
+    batch, _ = expert.predict(_batch(obs, 3))
+    np.testing.assert_array_equal(batch[:, 0], [2.0, 3.0, 4.0])  # one reset per row
+    assert inner.resets == 4
+
+
 def test_reveal_true_goal():
     env = gym.make(SHARED)
     obs, info = env.reset(seed=0)
@@ -187,17 +257,20 @@ def test_reveal_true_goal():
 # -- residual wrapper ---------------------------------------------------------------
 def test_residual_zero_correction_is_teleop():
     env = ResidualAssistWrapper(gym.make(SHARED), residual_scale=0.5)
+    plain = gym.make(SHARED)
     obs, _ = env.reset(seed=2)
+    raw, _ = plain.reset(seed=2)
     assert env.action_space.shape == (7,) and np.all(env.action_space.high == 1.0)
-    assert obs[BASE_ACTION_KEY].shape == (7,)
-    raw = {k: v for k, v in obs.items() if k != BASE_ACTION_KEY}
-    teleop, _ = TeleopPolicy().predict(raw)
-    base = env.residual.env_action(np.zeros(7), env._base)
-    np.testing.assert_allclose(
-        base, np.clip(teleop, env.residual.low, env.residual.high), atol=1e-6
-    )
-    _, _, _, _, info = env.step(np.ones(7))
-    assert "reward_residual" in info
+    teleop = TeleopPolicy()
+    for _ in range(5):
+        action, _ = teleop.predict(raw)
+        low, high = plain.action_space.low, plain.action_space.high
+        unit = np.clip((action - 0.5 * (high + low)) / (0.5 * (high - low)), -1.0, 1.0)
+        np.testing.assert_allclose(obs[BASE_ACTION_KEY], unit, atol=1e-6)
+        obs, _, _, _, info = env.step(np.zeros(7))
+        raw, *_ = plain.step(np.clip(action, low, high))
+        np.testing.assert_allclose(obs["observation"], raw["observation"], atol=1e-9)
+        assert info["reward_residual"] == 0.0
 
 
 @pytest.mark.parametrize("algo", ["SAC", "PPO"])
@@ -253,10 +326,13 @@ def test_sb3_training_smoke(tmp_path, monkeypatch, script, extra):
         assert (run_dir / name).exists(), name
     checkpoints = sorted((run_dir / "checkpoints").glob("*.zip"))
     assert checkpoints and all(c.with_suffix(".json").exists() for c in checkpoints)
-    assert 0.0 <= results["agent"]["success_rate"] <= 1.0
 
     policy = load_policy(run_dir / "model.zip")
     env = gym.make(SHARED)
+    # The saved model replays the evaluation recorded in results.json.
+    again = evaluate(env, policy, episodes=1, seed=100_000)
+    for key in ("success_rate", "final_position_error_m", "steps"):
+        assert again[key] == results["agent"][key], key
     obs, _ = env.reset(seed=0)
     single, _ = policy.predict(obs)
     batch, _ = policy.predict(_batch(obs, 2))
@@ -288,7 +364,106 @@ def test_train_dagger_smoke(tmp_path, monkeypatch):
     assert len(ExpertDataset.load(run_dir / "dataset.npz")) == 500
 
 
+# -- loader errors ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def saved_pt(tmp_path_factory):
+    env = gym.make(REACH)
+    return MLPPolicy.for_env(env, hidden_sizes=(8,)).save(tmp_path_factory.mktemp("pt") / "p.pt")
+
+
+@pytest.mark.parametrize(
+    ("make", "problem"),
+    [
+        (lambda good: good.read_bytes()[: len(good.read_bytes()) // 2], "truncated"),
+        (lambda good: b"\x00garbage" * 100, "truncated, or not written by torch.save"),
+        (lambda good: None, "holds a Tensor"),
+    ],
+    ids=["truncated", "garbage", "not-a-dict"],
+)
+def test_load_policy_names_a_corrupt_checkpoint(tmp_path, saved_pt, make, problem):
+    path = tmp_path / "bad.pt"
+    content = make(saved_pt)
+    if content is None:
+        torch.save(torch.zeros(3), path)
+    else:
+        path.write_bytes(content)
+    with _error_naming(path, ": not a jaco-mlp-policy-v1 checkpoint.*" + problem):
+        load_policy(path)
+
+
+def test_load_policy_names_a_checkpoint_of_another_kind(tmp_path, saved_pt):
+    ckpt = torch.load(saved_pt, weights_only=True)
+    path = tmp_path / "other.pt"
+    torch.save({**ckpt, "format": "something-else"}, path)
+    with _error_naming(path, ".*'something-else'"):
+        load_policy(path)
+    del ckpt["feature_std"]
+    torch.save(ckpt, path)
+    with _error_naming(path, ": the checkpoint lacks feature_std"):
+        load_policy(path)
+    ckpt = torch.load(saved_pt, weights_only=True)
+    ckpt["hidden_sizes"] = [16]
+    torch.save(ckpt, path)
+    with _error_naming(path, ": the weights do not fit"):
+        load_policy(path)
+
+
+def test_load_policy_names_a_zip_that_is_not_sb3(tmp_path):
+    path = tmp_path / "model.zip"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("notes.txt", "not a model")
+    with _error_naming(path, r": not a stable-baselines3 model: .*no 'data' entry.*model\.json"):
+        load_policy(path)
+    path.write_bytes(b"PK\x03\x04 truncated")
+    with _error_naming(path, ": not a stable-baselines3 model: not a zip"):
+        load_policy(path)
+
+
+def test_load_policy_names_a_broken_or_missing_sidecar(tmp_path):
+    from stable_baselines3 import PPO
+
+    env = make_sb3_env(SHARED)
+    path = tmp_path / "model.zip"
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu").save(str(path))
+    raw, _ = gym.make(SHARED).reset(seed=0)
+    # Without a sidecar the model loads on its own (flat) spaces, and says what is
+    # missing when given the env's Dict observation.
+    policy = load_policy(path)
+    shapes = {k: s.shape for k, s in gym.make(SHARED).observation_space.spaces.items()}
+    assert policy.predict(flatten_dict_obs(raw, shapes).astype(np.float32))[0].shape == (7,)
+    with _error_naming(path, " acts on flat observations.*sidecar"):
+        policy.predict(raw)
+    sidecar = path.with_suffix(".json")
+    sidecar.write_text("{not json")
+    with _error_naming(sidecar, ": not a jaco-sb3-assistant-v1 sidecar: not valid JSON"):
+        load_policy(path)
+    sidecar.write_text(json.dumps({"format": "jaco-sb3-assistant-v1", "algo": "PPO"}))
+    with _error_naming(sidecar, ": the sidecar lacks wrapper"):
+        load_policy(path)
+
+
+def test_load_policy_names_an_unknown_name_or_type(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"dagger_rech.*shipped: dagger_reach"):
+        load_policy("dagger_rech")
+    path = tmp_path / "model.onnx"
+    path.write_bytes(b"")
+    with _error_naming(path, ": unknown policy file type '.onnx'"):
+        load_policy(path)
+    with pytest.raises(KeyError, match="dagger_rech"):
+        shipped_checkpoint("dagger_rech")
+
+
 # -- the shipped checkpoint ---------------------------------------------------------
+def test_shipped_checkpoint_outputs_are_pinned(reach):
+    # The action of the shipped checkpoint on the first observation of seed 0: a
+    # change of the weights, the features or the inference path changes it.
+    obs, _ = reach.reset(seed=0)
+    action, _ = load_policy("dagger_reach").predict(obs)
+    expected = [0.24895613, 0.23906969, -0.28402802, 0.20427661, -0.23358919, 0.23178041]
+    np.testing.assert_allclose(action[:6], expected, rtol=0.0, atol=1e-6)
+    assert abs(action[6]) < 1e-4
+
+
 def test_shipped_checkpoint_loads_and_beats_random(reach):
     assert "dagger_reach" in SHIPPED_CHECKPOINTS
     path = shipped_checkpoint("dagger_reach")
