@@ -13,15 +13,23 @@ the user's command in that observation; ``ee_pos`` has one more row than the act
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from jaco_env.kinematics import jacobian, joint_positions, quat_angle
-from policies.blending import TWIST_SCALE
+from jaco_env.users.joystick import JoystickConfig
 
 #: Bins of normalised time for the intent-prediction accuracy curve.
 INTENT_BINS = 10
+#: Full-scale user twist per axis ([m/s] x 3, [rad/s] x 3) of the default joystick:
+#: normalises the agreement of the assistant with the user.
+TWIST_SCALE = JoystickConfig().twist_scale()
+#: Radius of the line-of-sight cone at the target (m), as in the thesis occlusion
+#: constraint (eq. 4.4).
+OCCLUSION_RADIUS_M = 0.03
+#: DH frames that must stay out of the line of sight (3 = elbow, 5 = wrist).
+OCCLUSION_FRAMES = (3, 5)
 
 
 @dataclass
@@ -80,8 +88,6 @@ class EpisodeTrace:
     policy_time_s: np.ndarray | None = None
     """Wall time of the policy's ``predict`` per step (T,), s (parsing, intent, the
     arbitration and every solve), or None."""
-    extras: dict = field(default_factory=dict)
-    """Anything else (not used by the metrics)."""
 
     @property
     def steps(self) -> int:
@@ -134,11 +140,11 @@ def occlusion_share(
     qpos: np.ndarray,
     camera_pos: np.ndarray,
     target_pos: np.ndarray,
-    radius_m: float = 0.03,
-    frames: tuple[int, ...] = (3, 5),
+    radius_m: float = OCCLUSION_RADIUS_M,
+    frames: tuple[int, ...] = OCCLUSION_FRAMES,
 ) -> float:
-    """Share of steps (0-1) in which DH frames ``frames`` (3 = elbow, 5 = wrist) block
-    the camera's line of sight to the target."""
+    """Share of steps (0-1) in which the DH frames ``frames`` block the camera's line
+    of sight to the target (NaN for no step)."""
     if len(qpos) == 0:
         return float("nan")
     blocked = 0
@@ -197,7 +203,9 @@ def intent_accuracy_curve(
     return out
 
 
-def episode_metrics(trace: EpisodeTrace, occlusion_radius_m: float = 0.03) -> dict[str, float]:
+def episode_metrics(
+    trace: EpisodeTrace, occlusion_radius_m: float = OCCLUSION_RADIUS_M
+) -> dict[str, float]:
     """Every per-episode metric of a trace (flat dict of floats; NaN = not defined)."""
     dt = trace.dt_s
     T = trace.steps

@@ -3,7 +3,8 @@
 Thesis chapter 5 layout: 5-1 / 5-5 3-D EE trajectory with the occlusion cone, 5-2 EE
 error, 5-3 / 5-7 joint positions and velocities, 5-4 / 5-6 EE velocity against its
 reference, 5-8 feedback step time; plus belief and alpha over time for the assisted
-policies and intent-prediction accuracy against normalised time.
+policies and intent-prediction accuracy against normalised time. Each ``fig_*``
+function writes one PNG and returns its (closed) Figure, whose lines hold the data.
 """
 
 from __future__ import annotations
@@ -15,10 +16,23 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
-from benchmarks.metrics import INTENT_BINS, EpisodeTrace
+from benchmarks.metrics import INTENT_BINS, OCCLUSION_RADIUS_M, EpisodeTrace
 
 _AXES = ("x", "y", "z")
+#: Resolution of the PNG files (dots per inch).
+DPI = 110
+
+
+def _save(fig: Figure, path: Path, title: str | None = None) -> Figure:
+    """Title, lay out, write ``path`` and close ``fig``; returns it."""
+    if title is not None:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return fig
 
 
 def _time(trace: EpisodeTrace, n: int) -> np.ndarray:
@@ -48,7 +62,9 @@ def _cone(ax, apex: np.ndarray, base: np.ndarray, radius_m: float) -> None:
     ax.plot_wireframe(pts[0], pts[1], pts[2], color="tab:orange", alpha=0.3, linewidth=0.5)
 
 
-def fig_trajectory(trace: EpisodeTrace, path: Path, title: str, radius_m: float = 0.03) -> None:
+def fig_trajectory(
+    trace: EpisodeTrace, path: Path, title: str, radius_m: float = OCCLUSION_RADIUS_M
+) -> Figure:
     """3-D EE trajectory, candidate goals and the occlusion cone (figs 5-1, 5-5)."""
     fig = plt.figure(figsize=(6, 5))
     ax = fig.add_subplot(projection="3d")
@@ -70,12 +86,10 @@ def fig_trajectory(trace: EpisodeTrace, path: Path, title: str, radius_m: float 
     ax.set_zlabel("z (m)")
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path)
 
 
-def fig_ee_error(trace: EpisodeTrace, path: Path, title: str) -> None:
+def fig_ee_error(trace: EpisodeTrace, path: Path, title: str) -> Figure:
     """EE position error per axis and distance left to the goal (fig 5-2)."""
     goal = trace.goals[trace.final_true_goal]
     err = trace.ee_pos - goal[:3]
@@ -94,13 +108,10 @@ def fig_ee_error(trace: EpisodeTrace, path: Path, title: str) -> None:
     b.set_ylabel("distance to goal (cm)")
     b.legend()
     b.set_title("(b) distance left")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path, title)
 
 
-def fig_joints(trace: EpisodeTrace, path: Path, title: str) -> None:
+def fig_joints(trace: EpisodeTrace, path: Path, title: str) -> Figure:
     """Joint positions and velocities (figs 5-3, 5-7)."""
     t = _time(trace, len(trace.qpos))
     tv = _time(trace, len(trace.qvel))
@@ -115,13 +126,10 @@ def fig_joints(trace: EpisodeTrace, path: Path, title: str) -> None:
     b.set_ylabel("velocity (rad/s)")
     b.set_title("(b) joint velocities")
     b.legend(fontsize=7, ncol=2)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path, title)
 
 
-def fig_ee_velocity(trace: EpisodeTrace, path: Path, title: str) -> None:
+def fig_ee_velocity(trace: EpisodeTrace, path: Path, title: str) -> Figure:
     """Measured EE linear velocity against the reference twist (figs 5-4, 5-6)."""
     v = trace.ee_twist[:, :3]
     ref = trace.reference_twist if trace.reference_twist is not None else trace.user_twist
@@ -133,13 +141,10 @@ def fig_ee_velocity(trace: EpisodeTrace, path: Path, title: str) -> None:
         ax.set_ylabel(f"v_{_AXES[i]} (m/s)")
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path, title)
 
 
-def fig_step_time(traces: dict[str, EpisodeTrace], path: Path) -> None:
+def fig_step_time(traces: dict[str, EpisodeTrace], path: Path) -> Figure:
     """NMPC feedback time per step for several policies (fig 5-8; all solves of a step
     summed, so policy blending shows two)."""
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -153,15 +158,14 @@ def fig_step_time(traces: dict[str, EpisodeTrace], path: Path) -> None:
     ax.set_ylabel("NMPC feedback time per step (ms)")
     ax.legend(fontsize=7)
     ax.set_title("Feedback step time")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path)
 
 
-def fig_belief_alpha(trace: EpisodeTrace, path: Path, title: str) -> None:
-    """Belief per goal (true goal bold) and alpha over time."""
+def fig_belief_alpha(trace: EpisodeTrace, path: Path, title: str) -> Figure | None:
+    """Belief per goal (true goal bold) and alpha over time; None (nothing written)
+    for a policy without intent inference."""
     if trace.belief is None:
-        return
+        return None
     t = _time(trace, len(trace.belief))
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for g in range(trace.belief.shape[1]):
@@ -179,13 +183,10 @@ def fig_belief_alpha(trace: EpisodeTrace, path: Path, title: str) -> None:
     b.set_ylabel("alpha (user's share)")
     b.set_ylim(-0.02, 1.02)
     b.set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path, title)
 
 
-def fig_intent_accuracy(rows: list[dict], path: Path) -> None:
+def fig_intent_accuracy(rows: list[dict], path: Path) -> Figure:
     """Intent-prediction accuracy against normalised time, per policy (all users)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     x = (np.arange(INTENT_BINS) + 0.5) / INTENT_BINS
@@ -199,20 +200,19 @@ def fig_intent_accuracy(rows: list[dict], path: Path) -> None:
     ax.set_ylabel("predicted goal = true goal (%)")
     ax.set_ylim(0, 102)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return _save(fig, path)
 
 
 def write_all(out: Path, traces: dict, rows: list[dict], user: str) -> list[Path]:
-    """Every figure the benchmark writes; ``traces`` maps (policy, user) -> trace."""
+    """Every figure the benchmark writes; ``traces`` maps (policy, user) -> trace and
+    ``user`` picks the traces of the thesis figures. Returns the paths written."""
     out = Path(out)
     written: list[Path] = []
 
     def go(fn, name, *a):
         path = out / name
-        fn(*a[:1], path, *a[1:])
-        written.append(path)
+        if fn(*a[:1], path, *a[1:]) is not None:
+            written.append(path)
 
     auto, tele = traces.get(("autonomous", user)), traces.get(("teleop", user))
     if auto is not None:
@@ -238,9 +238,8 @@ def write_all(out: Path, traces: dict, rows: list[dict], user: str) -> list[Path
     if timed:
         go(fig_step_time, "fig5_8_step_time.png", timed)
     for (p, u), tr in sorted(traces.items()):
-        if tr.belief is not None:
-            name = f"belief_alpha_{p}_{u}.png".replace(":", "_").replace("+", "_")
-            go(fig_belief_alpha, name, tr, f"{p}, user {u}")
+        name = f"belief_alpha_{p}_{u}.png".replace(":", "_").replace("+", "_")
+        go(fig_belief_alpha, name, tr, f"{p}, user {u}")
     if rows:
         go(fig_intent_accuracy, "intent_accuracy.png", rows)
     return written

@@ -7,6 +7,7 @@ import pytest
 
 from benchmarks import metrics as M
 from jaco_env.kinematics import jacobian, joint_positions
+from jaco_env.users.joystick import JoystickConfig
 
 
 def _trace(T=10, dt=0.1, **kw):
@@ -140,3 +141,25 @@ def test_mean_ci():
     assert s["mean"] == 0.5 and s["n"] == 4 and 0.0 <= s["lo"] <= 0.5 <= s["hi"] <= 1.0
     assert M.mean_ci([2.0])["lo"] == 2.0
     assert np.isnan(M.mean_ci([])["mean"])
+
+
+def test_bootstrap_ci_contains_the_mean_and_is_seeded():
+    x = np.random.default_rng(1).normal(3.0, 1.0, 40)
+    s = M.mean_ci(x, seed=7)
+    assert s["lo"] < s["mean"] < s["hi"] and s["mean"] == pytest.approx(x.mean())
+    assert s["median"] == pytest.approx(np.median(x)) and s["n"] == 40
+    assert M.mean_ci(x, seed=7) == s  # deterministic under a seed
+    assert M.mean_ci(x, seed=8)["lo"] != s["lo"]
+    wide = M.mean_ci(x, confidence=0.99, seed=7)
+    assert wide["lo"] < s["lo"] and wide["hi"] > s["hi"]
+    # about 1.96 standard errors each side for a normal sample of 40
+    half = (s["hi"] - s["lo"]) / 2
+    assert half == pytest.approx(1.96 * x.std() / np.sqrt(40), rel=0.2)
+
+
+def test_agreement_is_scaled_by_the_joystick_full_scale():
+    np.testing.assert_allclose(M.TWIST_SCALE, JoystickConfig().twist_scale())
+    q = np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3])
+    spin = np.array([0, 0, 0, 0, 0, 0.4])  # full-scale angular push, arm still
+    dist, cos = M.agreement(q[None], np.zeros((1, 7)), spin[None])
+    assert dist == pytest.approx(1.0) and cos == 0.0

@@ -1,0 +1,164 @@
+"""The policies of the reaching benchmark: a registry of factories by name.
+
+Each entry of :data:`POLICIES` says how to build the policy for an env's control period
+and whether the env must reveal the user's true goal to it; :func:`learned_spec` makes
+the entry of a learned checkpoint. A new policy is one more entry.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from jaco_env.robot import STATE_LAYOUT
+from policies import blending as bl
+from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+#: NMPC weight modes of joystick modes 1, 2, 3 for the user's side: ``position_fast``
+#: holds the orientation within 2 deg where the thesis ``position`` weights drift up to
+#: 9 deg near the joint-2 box.
+TELEOP_MODES = ("position_fast", "orientation", "fingers")
+#: Table names of the generic file stems training scripts write; such a checkpoint is
+#: named after its run directory instead.
+GENERIC_STEMS = ("model", "policy", "best_model")
+#: EE position and quaternion in the robot state: ``JacoReach-v0``'s achieved goal.
+EE_POSE = slice(STATE_LAYOUT["ee_pos"].start, STATE_LAYOUT["ee_quat"].stop)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """How the benchmark builds one policy."""
+
+    description: str
+    """One line for the report and ``summary.json``."""
+    build: Callable[[float], Any]
+    """Control period (s) -> a fresh policy with the SB3 ``predict`` signature."""
+    oracle: bool = False
+    """The policy acts on the user's true goal, so the env reveals it."""
+    arbitration: bool = False
+    """An assisted policy: a candidate for the best arbitration of a user."""
+
+
+def nmpc_expert(control_dt_s: float) -> NMPCExpert:
+    """One NMPC for one policy, its warm start shifted by the env's control period."""
+    return NMPCExpert(NMPCConfig(joystick_modes=TELEOP_MODES, control_dt_s=control_dt_s))
+
+
+def _autonomous(control_dt_s: float) -> bl.AutonomousPolicy:
+    return bl.AutonomousPolicy(nmpc_expert(control_dt_s))
+
+
+def _teleop(control_dt_s: float) -> bl.NMPCTeleopPolicy:
+    return bl.NMPCTeleopPolicy(nmpc_expert(control_dt_s))
+
+
+def _assisted(
+    arbitration: Callable[[], Any], control_dt_s: float, rationality_per_s: float | None = None
+) -> bl.SharedAutonomyPolicy:
+    """Shared autonomy with a fresh ``arbitration()``; ``rationality_per_s`` overrides
+    the goal predictor's beta (1/s)."""
+    expert, rule, predictor = nmpc_expert(control_dt_s), arbitration(), None
+    if rationality_per_s is not None:
+        predictor = bl.GoalPredictor(bl.PredictorConfig(rationality_per_s=rationality_per_s))
+    return bl.SharedAutonomyPolicy(expert, rule, predictor)
+
+
+#: The built-in policies by name. Betas other than the predictor's default were tuned
+#: on held-out seeds 1000-1024, never on the benchmark's seeds.
+POLICIES: dict[str, PolicySpec] = {
+    "autonomous": PolicySpec(
+        "NMPC reaches the user's true goal (oracle), pre-grasp funnel", _autonomous, oracle=True
+    ),
+    "teleop": PolicySpec(
+        "NMPC tracks the user's twist in the user's mode (no assistance)", _teleop
+    ),
+    "fixed": PolicySpec(
+        "policy blending, constant alpha = 0.5 toward the predicted goal",
+        partial(_assisted, partial(bl.FixedAlpha, 0.5)),
+        arbitration=True,
+    ),
+    "ramp": PolicySpec(
+        "policy blending, Gopinath & Argall confidence ramp (defaults)",
+        partial(_assisted, bl.ConfidenceRamp),
+        arbitration=True,
+    ),
+    "predict_then_act": PolicySpec(
+        "teleoperation until p1 - p2 > 0.4, then autonomous",
+        partial(_assisted, bl.PredictThenAct),
+        arbitration=True,
+    ),
+    "hindsight": PolicySpec(
+        "HOP-style additive assistance: user twist + belief-weighted twist",
+        partial(_assisted, bl.HindsightAssist, rationality_per_s=8.0),
+        arbitration=True,
+    ),
+    "cost_blend": PolicySpec(
+        "alpha (confidence ramp) interpolates the NMPC weights",
+        partial(_assisted, bl.CostBlending),
+        arbitration=True,
+    ),
+}
+
+
+class LearnedAdapter:
+    """A learned policy on the benchmark's env: one trained on ``JacoReach-v0`` gets
+    the oracle goal (``reveal_goal``) as ``desired_goal`` and the EE pose as
+    ``achieved_goal``; others get the observation unchanged."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        meta = getattr(policy, "meta", {}) or {}
+        self.oracle = meta.get("env_id") == "JacoReach-v0"
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3 ``predict`` of the wrapped policy on the adapted observation."""
+        if self.oracle:
+            robot = observation["observation"]
+            observation = {
+                "observation": robot,
+                "achieved_goal": robot[EE_POSE],
+                "desired_goal": observation["desired_goal"],
+            }
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+
+def _load_learned(path: str, control_dt_s: float | None = None) -> LearnedAdapter:
+    """The checkpoint at ``path`` (its control period is its own; ``control_dt_s`` is
+    the factory's argument, unused)."""
+    from policies.learned import load_policy
+
+    return LearnedAdapter(load_policy(path))
+
+
+def learned_name(path: str) -> str:
+    """Table name of a learned policy: ``learned:`` + the file stem, or the run
+    directory for the stems in :data:`GENERIC_STEMS` (``runs/<run>/model.zip``)."""
+    p = Path(path)
+    stem = p.stem
+    if stem in GENERIC_STEMS and p.parent.name:
+        stem = p.parent.name
+    return "learned:" + stem
+
+
+def learned_spec(path: str) -> PolicySpec:
+    """The entry of a learned checkpoint (SB3 .zip, DAgger .pt or a shipped name); loads
+    it once to read which env it was trained on. A hidden-goal policy competes for the
+    best arbitration; one trained on ``JacoReach-v0`` is an oracle."""
+    oracle = _load_learned(path).oracle
+    kind = "oracle goal, trained on JacoReach-v0" if oracle else "hidden goal"
+    return PolicySpec(
+        f"learned policy {path} ({kind})",
+        partial(_load_learned, str(path)),
+        oracle=oracle,
+        arbitration=not oracle,
+    )
+
+
+def shipped_learned() -> tuple[str, ...]:
+    """Names of the checkpoints shipped with the package that are present."""
+    from policies.learned import SHIPPED_CHECKPOINTS, shipped_checkpoint
+
+    return tuple(n for n in SHIPPED_CHECKPOINTS if shipped_checkpoint(n).exists())
