@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._machine import machine_info, machine_line
-from policies.nmpc_expert import NMPCConfig, NMPCExpert
+from jaco_env.robot import STATE_LAYOUT
+from policies.nmpc import NMPCConfig, NMPCExpert
 
 METHOD = (
     "Gauss-Newton RTI, multiple shooting, RK4; small CasADi-generated stage functions "
@@ -33,7 +34,7 @@ METHOD = (
     "multiple-shooting QP, Riccati recursion with the fixed joint-velocity bounds "
     "eliminated, damped primal-dual active set with a primal active-set fallback, soft "
     "rows by augmented-Lagrangian/L1 pieces, active sets warm-started between calls; "
-    "policies/_riccati.py) and 'condensed' (C condensing, policies/_condensing.py, + "
+    "policies/nmpc/riccati.py) and 'condensed' (C condensing, policies/nmpc/condensed.py, + "
     "hot-started dense qpOASES with full LI tests, fresh instance after reset or a "
     "failed hot start; 'constraints off' keeps one inactive dummy row so qpOASES can "
     "hot-start)"
@@ -102,8 +103,8 @@ def time_config(
         prep.append(rec.preparation_s)
         fb.append(rec.feedback_s)
         total.append(dt)
-        if expert.qp_solver == "riccati":  # active-set passes (cheap to read)
-            iters.append(expert.qp_iterations())
+        if expert.backend.name == "riccati":  # active-set passes (cheap to read)
+            iters.append(expert.backend.iterations())
             not_converged += rec.qp_status != 0
     return {
         "model": model,
@@ -149,7 +150,7 @@ def reach(
         for _ in range(int(limit_s / env.unwrapped.control_dt)):
             action, _ = expert.predict(obs)
             obs, _, _, _, info = env.step(action)
-            ang_speed = float(np.linalg.norm(obs["observation"][25:28]))  # STATE_LAYOUT
+            ang_speed = float(np.linalg.norm(obs["observation"][STATE_LAYOUT["ee_twist"]][3:6]))
             violations += int(
                 info["violation_ground"]
                 or info["violation_joint_limits"]

@@ -1,13 +1,10 @@
-"""Tests of the NMPC expert: formulation, compiled code, modes, robustness, closed loop."""
+"""Tests of the NMPC expert: formulation, the QP back ends through their interface,
+modes, robustness, ``predict`` and the closed loop (the compile cache: test_codegen)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import textwrap
-import warnings
+import dataclasses
 
-import casadi as ca
 import mujoco
 import numpy as np
 import pytest
@@ -15,9 +12,11 @@ import pytest
 from jaco_env import HOME_QPOS
 from jaco_env import kinematics as kin
 from jaco_env.robot import JacoRobot, load_model
-from policies import _codegen
-from policies import _nmpc_ocp as ocp
+from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+from policies.nmpc import ocp
+from policies.nmpc.backend import QPBackend
 from policies.nmpc_expert import MODE_PRESETS, ModeWeights, NMPCConfig, NMPCExpert
+from policies.references import ApproachConfig, approach_target
 
 CONTROL_SUBSTEPS = 10  # 50 ms of 5 ms physics steps
 
@@ -34,6 +33,12 @@ def condensed() -> dict[str, NMPCExpert]:
     return {
         m: NMPCExpert(NMPCConfig(model=m, qp_solver="condensed")) for m in ("jacobian", "kinematic")
     }
+
+
+@pytest.fixture(scope="module")
+def uncompiled() -> dict[str, NMPCExpert]:
+    """The condensed experts without compiled code (CasADi condensing and feedback)."""
+    return {m: NMPCExpert(NMPCConfig(model=m, compile=False)) for m in ("jacobian", "kinematic")}
 
 
 @pytest.fixture
@@ -98,30 +103,33 @@ def test_condensed_qp_matches_finite_differences(condensed):
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.reset()
     e.solve(HOME_QPOS, target)
-    e._prep_eval()
-    g = e._g0[: 6 * e.config.horizon].copy()
+    backend, buf = e.backend, e.backend.buffers
+    backend.prepare()
+    g = backend.qp_arrays["g0"][: 6 * e.config.horizon].copy()
     # Cost of a control trajectory for the kinematic model (exact shooting).
     pose = ocp.ee_pose_function()
-    w = e._P[13:37]
+    lay = ocp.P_LAYOUT
+    p_ref, q_ref = buf.P[lay["p_ref"]], buf.P[lay["q_ref"]]
+    w_stage, w_term = buf.P[lay["w_stage"]], buf.P[lay["w_term"]]
 
     def cost(u_flat):
         u = u_flat.reshape(-1, 6)
-        th = e._X[0].copy()
+        th = buf.X[0].copy()
         total = 0.0
         for k in range(e.config.horizon + 1):
             p, q = (np.asarray(v).ravel() for v in pose(th))
-            dq = kin.quat_error(e._P[3:7], q)
+            dq = kin.quat_error(q_ref, q)
             if k < e.config.horizon:
                 tw = kin.jacobian(th) @ u[k]
-                h = np.concatenate([p - e._P[0:3], dq, tw[:3], tw[3:], u[k]])
-                total += 0.5 * float(h @ (w[:18] * h))
+                h = np.concatenate([p - p_ref, dq, tw[:3], tw[3:], u[k]])
+                total += 0.5 * float(h @ (w_stage * h))
                 th = th + e.config.ts_s * u[k]
             else:
-                hn = np.concatenate([p - e._P[0:3], dq])
-                total += 0.5 * float(hn @ (w[18:24] * hn))
+                hn = np.concatenate([p - p_ref, dq])
+                total += 0.5 * float(hn @ (w_term * hn))
         return total
 
-    u0 = e._U.ravel().copy()
+    u0 = buf.U.ravel().copy()
     eps = 1e-6
     fd = np.array(
         [(cost(u0 + eps * ei) - cost(u0 - eps * ei)) / (2 * eps) for ei in np.eye(u0.size)]
@@ -130,12 +138,13 @@ def test_condensed_qp_matches_finite_differences(condensed):
 
 
 @pytest.mark.parametrize("model", ["kinematic", "jacobian"])
-def test_compiled_and_uncompiled_agree(condensed, model):
+def test_compiled_and_uncompiled_agree(condensed, uncompiled, model):
     """Same QP (condensed): compiled C against the uncompiled CasADi functions."""
-    compiled = condensed[model]
-    assert compiled.build_info["compiled"]
-    plain = NMPCExpert(NMPCConfig(model=model, compile=False))
+    compiled, plain = condensed[model], uncompiled[model]
+    assert compiled.build_info["compiled"] and not plain.build_info["compiled"]
+    assert plain.build_info["condensing"] == "casadi" and plain.qp_solver == "condensed"
     compiled.reset()
+    plain.reset()
     target = np.array([0.25, -0.45, 0.2, 0.0, 1.0, 0.0, 0.0])
     rng = np.random.default_rng(1)
     q = HOME_QPOS.copy()
@@ -147,45 +156,50 @@ def test_compiled_and_uncompiled_agree(condensed, model):
         q = q + 0.05 * u1 + 1e-3 * rng.standard_normal(6)
 
 
+def _same_arrays(got: dict, want: dict, names) -> None:
+    for name in names:
+        g, w = got[name].ravel(), want[name].ravel()
+        fin = np.isfinite(w)
+        assert np.array_equal(fin, np.isfinite(g)), name
+        assert np.allclose(g[fin], w[fin], rtol=1e-6, atol=1e-6), name
+
+
 @pytest.mark.parametrize(
     ("model", "speed_rows"), [("jacobian", 1), ("kinematic", 1), ("jacobian", None)]
 )
-def test_c_condensing_matches_casadi(condensed, model, speed_rows):
-    """The hand-written C condensing gives the uncompiled CasADi (MX) QP to 1e-6."""
+def test_c_condensing_matches_casadi(condensed, uncompiled, model, speed_rows):
+    """The C condensing and feedback give the uncompiled CasADi (MX) QP to 1e-6, at a
+    perturbed linearisation point."""
     if speed_rows == 1:
-        e = condensed[model]
+        e, ref = condensed[model], uncompiled[model]
     else:
-        e = NMPCExpert(NMPCConfig(model=model, speed_rows_stages=speed_rows, qp_solver="condensed"))
+        cfg = NMPCConfig(model=model, speed_rows_stages=speed_rows, qp_solver="condensed")
+        e, ref = NMPCExpert(cfg), NMPCExpert(dataclasses.replace(cfg, compile=False))
     assert e.build_info["condensing"] == "c"
     target = np.array([0.25, -0.45, 0.2, 0.0, 1.0, 0.0, 0.0])
     e.reset()
     e.solve(HOME_QPOS, target)
     rng = np.random.default_rng(5)
-    e._X += 0.02 * rng.standard_normal(e._X.shape)
-    e._U += 0.1 * rng.standard_normal(e._U.shape)
-    e._prep_eval()
-    mine = [e._H, e._g0, e._Ge, e._A, e._lbA0, e._ubA0, e._Ae, e._lbz, e._ubz, e._Gam, e._d]
-    ref = e._built["make_prep"]()(e._X.T, e._U.T, e._P)
-    for got, want in zip(mine, ref, strict=True):
-        want = np.asarray(want).ravel(order="F")
-        got = got.ravel()
-        fin = np.isfinite(want)
-        assert np.array_equal(fin, np.isfinite(got))
-        assert np.allclose(got[fin], want[fin], rtol=1e-6, atol=1e-6)
-    x0 = e._X[0].copy()
-    e._qpos[:] = HOME_QPOS
-    e._fb_eval()  # C feedback against the CasADi one
-    ref_fb = e._built["fb"](HOME_QPOS, x0, e._g0, e._Ge.T, e._lbA0, e._ubA0, e._Ae.T)
-    for got, want in zip((e._g, e._lbA, e._ubA, e._e0), ref_fb[:4], strict=True):
-        want = np.asarray(want).ravel()
-        fin = np.isfinite(want)
-        assert np.allclose(got[fin], want[fin], rtol=1e-6, atol=1e-6)
+    mine, theirs = e.backend.buffers, ref.backend.buffers
+    mine.X[:] += 0.02 * rng.standard_normal(mine.X.shape)
+    mine.U[:] += 0.1 * rng.standard_normal(mine.U.shape)
+    for name in ("X", "U", "P"):
+        getattr(theirs, name)[:] = getattr(mine, name)
+    e.backend.prepare()
+    ref.backend.prepare()
+    prep = ("H", "g0", "Ge", "A", "lbA0", "ubA0", "Ae", "lbz", "ubz", "Gam", "d")
+    _same_arrays(e.backend.qp_arrays, ref.backend.qp_arrays, prep)
+    mine.qpos[:] = theirs.qpos[:] = HOME_QPOS
+    e.backend.embed()
+    ref.backend.embed()
+    _same_arrays(e.backend.qp_arrays, ref.backend.qp_arrays, ("g", "lbA", "ubA", "e0"))
+    assert np.allclose(mine.x_meas, theirs.x_meas, atol=1e-12)
 
 
 # -- modes and interface ------------------------------------------------------------------
 def test_modes_switch_without_rebuild(experts):
     e = experts["jacobian"]
-    prep_fn = e._prep_fn
+    backend, info = e.backend, dict(e.build_info)
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     twist = np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0])
     e.reset()
@@ -204,7 +218,7 @@ def test_modes_switch_without_rebuild(experts):
     e.set_mode("autonomous")
     with pytest.raises(KeyError):
         e.set_mode("nope")
-    assert e._prep_fn is prep_fn  # parameters only, nothing rebuilt
+    assert e.backend is backend and e.build_info == info  # parameters only, nothing rebuilt
 
 
 def test_fingers_mode_holds_the_arm(experts):
@@ -244,18 +258,6 @@ def test_unreachable_targets_give_best_effort(experts, sim):
     assert robot.ee_pos[2] > 0.04  # the ground constraint held for the target below it
 
 
-def _break_qp(expert, monkeypatch):
-    """Make every QP of ``expert`` fail inside qpOASES (NaN constraint matrix)."""
-    prep = expert._prep_eval
-
-    def broken():
-        prep()
-        expert._A[:] = np.nan
-        expert._g0[:] = np.nan
-
-    monkeypatch.setattr(expert, "_prep_eval", broken)
-
-
 def test_solver_failure_decelerates_and_recovers(experts, monkeypatch):
     e = experts["jacobian"]
     e.reset()
@@ -263,11 +265,12 @@ def test_solver_failure_decelerates_and_recovers(experts, monkeypatch):
     e.solve(HOME_QPOS, target)
     u_ok = e.solve(HOME_QPOS, target)
     assert e.last_record.success
-    monkeypatch.setattr(e, "_solve_qp", lambda: False)  # hot start and retry fail
+    monkeypatch.setattr(e.backend, "solve", lambda: False)  # warm QP and retry fail
     u_fail = e.solve(HOME_QPOS, target)
     rec = e.last_record
     assert rec.status == "solver_failed" and not rec.success and rec.qp_restarted
     assert np.allclose(u_fail, e.config.deceleration_factor * u_ok)
+    assert e.backend.fresh  # the failed solver memory is gone
     monkeypatch.undo()
     e.solve(HOME_QPOS, target)  # recovers with a cold start
     assert e.last_record.success and e.last_record.rti_iterations == e.config.cold_start_iterations
@@ -281,8 +284,15 @@ def test_qpoases_failure_does_not_persist(condensed, monkeypatch):
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.solve(HOME_QPOS, target)
     e.solve(HOME_QPOS, target)
-    _break_qp(e, monkeypatch)
-    e.solve(HOME_QPOS, target)  # a QP qpOASES cannot hot-start (NaN data)
+    prepare = e.backend.prepare
+
+    def broken():  # a QP qpOASES cannot hot-start (NaN data)
+        prepare()
+        e.backend.qp_arrays["A"][:] = np.nan
+        e.backend.qp_arrays["g0"][:] = np.nan
+
+    monkeypatch.setattr(e.backend, "prepare", broken)
+    e.solve(HOME_QPOS, target)
     assert e.last_record.qp_restarted
     monkeypatch.undo()
     for _ in range(5):
@@ -291,22 +301,31 @@ def test_qpoases_failure_does_not_persist(condensed, monkeypatch):
         assert not e.last_record.qp_restarted
 
 
-def test_failed_hot_start_is_retried_cold_in_the_same_call(condensed):
-    """A failing hot start is solved again by a fresh qpOASES in the same call."""
-    e = condensed["jacobian"]
+@pytest.mark.parametrize("solver", ["riccati", "condensed"])
+def test_failed_warm_qp_is_retried_from_scratch_in_the_same_call(
+    experts, condensed, monkeypatch, solver
+):
+    """A failing warm-started QP is solved again from scratch in the same call."""
+    e = (experts if solver == "riccati" else condensed)["jacobian"]
     e.reset()
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.solve(HOME_QPOS, target)
+    solve, fresh = e.backend.solve, []
 
-    def broken_hot_start():
-        e._dz[:] = np.nan
+    def fail_warm():
+        fresh.append(e.backend.fresh)
+        if len(fresh) == 1:
+            e.backend.buffers.dz[:] = np.nan
+            return False
+        return solve()
 
-    e._qp_eval = broken_hot_start  # replaced by a real solver on the restart
-    restarts = e._qp_restarts
+    monkeypatch.setattr(e.backend, "solve", fail_warm)
     u = e.solve(HOME_QPOS, target)
     rec = e.last_record
+    assert fresh == [False, True]  # warm, then from a fresh solver
     assert rec.success and rec.qp_restarted and rec.status != "solver_failed"
-    assert e._qp_restarts == restarts + 1 and np.all(np.isfinite(u))
+    assert np.all(np.isfinite(u))
+    monkeypatch.undo()
     e.solve(HOME_QPOS, target)
     assert e.last_record.success and not e.last_record.qp_restarted
 
@@ -314,9 +333,15 @@ def test_failed_hot_start_is_retried_cold_in_the_same_call(condensed):
 # -- the two QP back ends --------------------------------------------------------------
 
 
-def test_riccati_is_the_compiled_default_and_falls_back_without_compiler(experts):
+def test_riccati_is_the_compiled_default_and_falls_back_without_compiler(
+    experts, condensed, uncompiled
+):
     assert experts["jacobian"].qp_solver == "riccati"
     assert experts["jacobian"].build_info["qp_solver"] == "riccati"
+    assert condensed["jacobian"].qp_solver == "condensed"
+    assert uncompiled["jacobian"].qp_solver == "condensed"  # "auto" without compiled code
+    for e in (experts["jacobian"], condensed["jacobian"], uncompiled["jacobian"]):
+        assert isinstance(e.backend, QPBackend) and e.backend.name == e.qp_solver
     with pytest.warns(RuntimeWarning, match="needs the compiled solver"):
         plain = NMPCExpert(NMPCConfig(model="kinematic", compile=False, qp_solver="riccati"))
     assert plain.qp_solver == "condensed"
@@ -327,9 +352,9 @@ def test_riccati_is_the_compiled_default_and_falls_back_without_compiler(experts
 @pytest.mark.parametrize("model", ["jacobian", "kinematic"])
 def test_riccati_and_condensed_solve_the_same_qp(experts, condensed, model):
     """Closed loop from random poses to random targets (active joint-velocity, rate and
-    speed bounds). The Riccati expert linearises at the condensed expert's iterate
-    (synchronised after every call), so each step compares the solutions of one QP:
-    equal wherever no slack is used (there the two QPs are identical)."""
+    speed bounds). The Riccati expert continues from the condensed expert's record
+    after every call (``warm_start_from``), so each step compares the solutions of one
+    QP: equal wherever no slack is used (there the two QPs are identical)."""
     a, b = condensed[model], experts[model]
     rng = np.random.default_rng(0)
     compared, worst = 0, 0.0
@@ -353,9 +378,25 @@ def test_riccati_and_condensed_solve_the_same_qp(experts, condensed, model):
                 np.abs(ra.states - rb.states).max(),
             )
             compared += 1
-            b._X[:], b._U[:], b._last_command[:] = a._X, a._U, a._last_command
+            b.warm_start_from(ra)
             q = q + 0.05 * ua
     assert compared >= 30 and worst < 1e-6  # qpOASES regularises H (~1e-7)
+
+
+def test_warm_start_from_a_record_repeats_the_step(experts):
+    """An expert continued from another's record gives the same next command."""
+    a, b = experts["kinematic"], NMPCExpert(experts["kinematic"].config)
+    target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
+    a.reset()
+    q = HOME_QPOS.copy()
+    for _ in range(3):
+        q = q + 0.05 * a.solve(q, target)
+    b.warm_start_from(a.last_record)
+    ub = b.solve(q, target)
+    assert b.last_record.rti_iterations == 1  # a warm call, not a cold start
+    assert np.allclose(ub, a.solve(q, target), atol=1e-9)
+    with pytest.raises(ValueError, match="states"):
+        b.warm_start_from(dataclasses.replace(a.last_record, states=np.zeros((3, 6))))
 
 
 def test_riccati_holds_soft_rows_at_their_bounds(experts):
@@ -370,7 +411,7 @@ def test_riccati_holds_soft_rows_at_their_bounds(experts):
         u = e.solve(q, target, mode="autonomous_fast")
         rec = e.last_record
         assert rec.success and rec.qp_status in (0, 1)
-        z = rec.states[1:, 8]  # predicted EE heights (jacobian model state p_z)
+        z = rec.states[1:, ocp.X_LAYOUT["p_ee"]][:, 2]  # predicted EE heights
         assert z.min() > e.config.ee_height_min_m - 1e-6
         assert np.all(rec.controls <= e.joint_vel_high + 1e-9)
         assert np.all(rec.controls >= e.joint_vel_low - 1e-9)
@@ -386,17 +427,17 @@ def test_riccati_failure_retries_from_a_fresh_active_set(experts, monkeypatch, f
     target = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     e.solve(HOME_QPOS, target, mode="autonomous_fast")
     calls = []
-    solve = e._sp_solve
+    qp_pass = e.backend.qp_pass
 
     def fail_once():
         calls.append(1)
         if len(calls) == 1:
-            e._sp_state[:] = 1  # a stale active set must not survive the retry
+            e.backend.active_set[:] = 1  # a stale active set must not survive the retry
             return flag
-        assert not e._sp_state.any()
-        return solve()
+        assert not e.backend.active_set.any()
+        return qp_pass()
 
-    monkeypatch.setattr(e, "_sp_solve", fail_once)
+    monkeypatch.setattr(e.backend, "qp_pass", fail_once)
     u = e.solve(HOME_QPOS, target, mode="autonomous_fast")
     rec = e.last_record
     assert rec.success and rec.qp_restarted and rec.qp_status == 0
@@ -452,9 +493,51 @@ def test_predict_on_dict_observations_and_batches(experts, sim):
     assert np.allclose(actions[0], action, atol=1e-5)
 
 
-def _command(twist=(0.0,) * 6, mode=1, finger=0.0, home=False) -> np.ndarray:
-    from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+def test_batched_predict_keeps_one_warm_start_per_row(experts):
+    """Each batch row continues its own warm start (guess, QP memory, hold pose): the
+    batch equals one fresh expert per row."""
+    e = experts["kinematic"]
+    singles = [NMPCExpert(e.config) for _ in range(2)]
+    rows = [
+        (HOME_QPOS, _command([0.05, 0.0, 0.0, 0.0, 0.0, 0.0], mode=1)),
+        (HOME_QPOS + 0.2, _command([0.0, 0.0, 0.0, 0.0, 0.0, 0.2], mode=2)),
+    ]
+    model = load_model()
+    sims = [JacoRobot(model, mujoco.MjData(model)) for _ in rows]
+    for robot, (q, _) in zip(sims, rows, strict=True):
+        robot.set_state(q)
+    start = np.array([True, True])
+    for _ in range(4):
+        obs = [
+            {"observation": r.state_vector(), "user_command": c}
+            for r, (_, c) in zip(sims, rows, strict=True)
+        ]
+        batch = {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+        actions, _ = e.predict(batch, episode_start=start)
+        for i, single in enumerate(singles):
+            one, _ = single.predict(obs[i], episode_start=start[i : i + 1])
+            assert np.array_equal(actions[i], one)
+        start[:] = False
+        for robot, a in zip(sims, actions, strict=True):
+            robot.set_state(robot.qpos + 0.05 * a[:6])
 
+
+def test_predict_rejects_malformed_observations(experts):
+    e = experts["kinematic"]
+    state = np.zeros(28)
+    with pytest.raises(TypeError, match="dict observation"):
+        e.predict(state)
+    with pytest.raises(KeyError, match=r"missing \['observation'\]"):
+        e.predict({"desired_goal": np.zeros(7)})
+    with pytest.raises(KeyError, match=r"'desired_goal'.*'user_command'"):
+        e.predict({"observation": state})
+    with pytest.raises(ValueError, match="'observation' must have shape"):
+        e.predict({"observation": np.zeros(5), "desired_goal": np.zeros(7)})
+    with pytest.raises(ValueError, match="user_command"):
+        e.predict({"observation": state, "user_command": np.zeros(16)})  # no active mode
+
+
+def _command(twist=(0.0,) * 6, mode=1, finger=0.0, home=False) -> np.ndarray:
     cmd = np.zeros(COMMAND_DIM)
     cmd[COMMAND_LAYOUT["twist"]] = twist
     cmd[COMMAND_LAYOUT["finger_vel"]] = finger
@@ -523,15 +606,38 @@ def test_predict_home_request_and_goal(experts, sim):
     _teleop_run(e, sim, _command(mode=1, home=True), 20)
     assert e.last_record.status == "homing"
     assert np.abs(home_error(robot.qpos, robot.joint_limited)).max() < 0.5 * err0
-    # with desired_goal the goal is the target (approached along the hand axis)
+    # with desired_goal the target is the pre-grasp funnel toward it; the mode is the user's
     goal = np.array([0.3, -0.4, 0.25, 0.0, 1.0, 0.0, 0.0])
     obs = {"observation": robot.state_vector(), "user_command": _command(mode=2)}
     obs["desired_goal"] = goal
-    e.predict(obs)
-    ref = e.approach_reference(robot.ee_pos, goal)
-    assert np.allclose(e._P[0:7], ref) and e.last_record.mode == "orientation"
-    with pytest.raises(KeyError):
-        e.predict({"observation": robot.state_vector()})
+    e.reset()
+    action, _ = e.predict(obs)
+    assert e.last_record.mode == "orientation"
+    target = approach_target(robot.ee_pos, robot.ee_quat, goal, e.config.approach)
+    assert np.linalg.norm(target[:3] - goal[:3]) > 0.05  # far from the grasp: set back
+    e.reset()
+    u = e.solve(robot.qpos, target, np.zeros(6), mode="orientation")
+    assert np.array_equal(action[:6], u.astype(np.float32))
+
+
+def test_approach_funnel_is_the_former_offset_and_gain():
+    """``NMPCConfig.approach`` is the former funnel: depth = min(0.12 m, 1.5 x the
+    lateral distance from the grasp's z axis), whatever the orientation."""
+    cfg = NMPCConfig().approach
+    assert isinstance(cfg, ApproachConfig)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        goal = np.r_[rng.uniform(-0.5, 0.5, 3), rng.standard_normal(4)]
+        goal[3:] /= np.linalg.norm(goal[3:])
+        ee_pos = goal[:3] + rng.uniform(-0.15, 0.15, 3)
+        ee_quat = rng.standard_normal(4)
+        axis = kin.quat_z_axis(goal[3:])
+        rel = ee_pos - goal[:3]
+        lateral = np.linalg.norm(rel - (rel @ axis) * axis)
+        depth = min(0.12, 1.5 * lateral)
+        target = approach_target(ee_pos, ee_quat / np.linalg.norm(ee_quat), goal, cfg)
+        assert np.allclose(target[:3], goal[:3] - depth * axis, atol=1e-12)
+        assert np.array_equal(target[3:], goal[3:])
 
 
 def test_predict_in_teleop_environments(experts):
@@ -674,60 +780,7 @@ def test_thesis_position_weights_hold_orientation_away_from_boxes(experts):
             assert np.degrees(ang.max()) < 2.0 and along[2:].min() >= 0.9 * 0.08
 
 
-# -- code generation cache -----------------------------------------------------------------
-def _tiny_function(tag: str) -> ca.Function:
-    x = ca.SX.sym("x", 2)
-    return ca.Function(f"tiny_{tag}", [x], [ca.sin(x) * 3.0])
-
-
-def test_cache_key_depends_on_formulation_and_flags():
-    f, g = _tiny_function("a"), _tiny_function("b")
-    assert _codegen.cache_key([f], "gcc", ["-O2"]) == _codegen.cache_key([f], "gcc", ["-O2"])
-    assert _codegen.cache_key([f], "gcc", ["-O2"]) != _codegen.cache_key([g], "gcc", ["-O2"])
-    assert _codegen.cache_key([f], "gcc", ["-O2"]) != _codegen.cache_key([f], "gcc", ["-O1"])
-
-
-def test_cache_directory_honours_environment(monkeypatch, tmp_path):
-    monkeypatch.setenv(_codegen.CACHE_ENV_VAR, str(tmp_path))
-    assert _codegen.cache_dir() == tmp_path / "casadi"
-
-
-def test_concurrent_builds_share_one_library(tmp_path):
-    script = textwrap.dedent(
-        f"""
-        import casadi as ca
-        from policies._codegen import compile_functions
-        x = ca.SX.sym("x", 2)
-        f = ca.Function("tiny_conc", [x], [ca.cos(x) * 2.0])
-        (g,), info = compile_functions([f], "tiny", directory={str(tmp_path)!r})
-        assert info["compiled"]
-        print(float(g([0.0, 0.0])[0]))
-        """
-    )
-    procs = [
-        subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-        for _ in range(3)
-    ]
-    outs = [p.communicate(timeout=120)[0].strip() for p in procs]
-    assert all(p.returncode == 0 for p in procs)
-    assert outs == ["2.0"] * 3
-    libs = list((tmp_path / "casadi").glob("tiny_*.so"))
-    assert len(libs) == 1
-    assert not list((tmp_path / "casadi").glob(".build-*"))  # temp dirs cleaned up
-
-
-def test_missing_compiler_falls_back_with_warning(tmp_path):
-    f = _tiny_function("nocc")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        (g,), info = _codegen.compile_functions(
-            [f], "tiny", compiler="no-such-cc-xyz", directory=tmp_path
-        )
-    assert not info["compiled"]
-    assert any(issubclass(w.category, RuntimeWarning) for w in caught)
-    assert np.allclose(np.asarray(g([0.5, 1.0])).ravel(), 3 * np.sin([0.5, 1.0]))
-
-
+# -- construction -----------------------------------------------------------------------
 def test_warm_cache_construction_is_fast(experts):
     e = NMPCExpert(NMPCConfig(model="jacobian"))
     assert e.build_info["cached"] and e.build_info["construct_s"] < 1.0

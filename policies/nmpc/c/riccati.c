@@ -1,62 +1,7 @@
-"""Structure-exploiting QP solver of the RTI: Riccati recursion + warm active sets.
 
-The condensed dense QP (``policies._condensing`` + qpOASES) refactorises a (6N x 6N)
-Hessian at every real-time iteration (it changes with the linearisation), so its cost
-grows with N^3. This solver keeps the states of the multiple-shooting QP::
-
-    min  sum_k 1/2 [dx;du]' [Q S'; S R + lm I] [dx;du] + q'dx + r'du
-         + 1/2 dx_N' Q_N dx_N + q_N' dx_N + sum_rows phi_i(c_i)
-    s.t. dx_0 = x_meas - X_0,  dx_{k+1} = A_k dx_k + B_k du_k + b_k,  lbu <= du <= ubu
-
-where ``c_i`` is a linearised constraint row (joint boxes, ground, occlusion, EE
-speed) and ``phi_i`` its exact L1 penalty ``rho * v + eta/2 * v^2`` of the violation
-``v`` (the same slack weights as the condensed QP, but one slack per row instead of
-one per constraint group over the horizon). Every iteration costs O(N):
-
-- hard joint-velocity (and rate) bounds: the fixed components are eliminated inside
-  the backward Riccati recursion (masked 6 x 6 Cholesky); a change at stage k only
-  refactorises stages k..0;
-- bounds move by a primal-dual active-set method (Hintermueller, Ito & Kunisch 2002),
-  damped (at most ``cap`` additions and releases per pass, the largest first; ``cap``
-  halves while the number of changes does not fall) and, if it still does not settle,
-  finished by a primal active-set method (feasible iterates, ratio test; the cost
-  decreases at every pass, so it cannot cycle);
-- soft rows, once the bounds have settled: a row is inactive, held at its bound by an
-  augmented-Lagrangian term ``(t^2 - y^2) / (2 sigma)``, ``t = y + sigma (c - bound)``
-  (multiplier estimate ``y``, updated after each settled pass, up to ``SP_MAX_OUTER``
-  times until the held rows are within ``SP_TOL_ROW``), or violated (the L1 piece,
-  once its multiplier would exceed ``rho``);
-- active sets and multipliers are kept between calls (warm start): in closed loop the
-  feedback is one pass most of the time.
-
-The factorisation does not depend on the measured state: ``nmpc_sp_prep`` (the RTI
-preparation) evaluates the stage functions and factorises for the previous active
-set; ``nmpc_sp_solve`` (the feedback) embeds the measurement and finishes the loop.
-It returns 0 (converged), 1 (pass limit; the iterate is the feasible primal one) or
-2 (a reduced Hessian was not positive definite). The C below is appended after
-``policies._condensing.source`` (its constants, stage functions and GEMM helpers).
-
-Entry points::
-
-    long nmpc_sp_work_size(void);
-    int  nmpc_sp_prep(const double* X, const double* U, const double* P, double* lbu,
-                      double* ubu, const int* state, double* work);
-    int  nmpc_sp_solve(const double* x_meas, const double* X, const double* lbu,
-                       const double* ubu, int* state, double* y, double* dz, double* dX,
-                       double* work, int* info);
-    void nmpc_sp_invalidate(double* work);
-    void nmpc_sp_apply(const double* dz, const double* dX, double* X, double* U);
-"""
-
-from __future__ import annotations
-
-from policies._condensing import _c_array
-
-#: Solver status codes returned by ``nmpc_sp_solve`` (``NMPCRecord.qp_status``).
-STATUS = {0: "converged", 1: "max_iterations", 2: "not_positive_definite"}
-
-C_BODY = r"""
-/* ---- sparse Riccati / active-set QP (policies/_riccati.py) ---- */
+/* ---- row tables of the sparse solver ---- */
+${row_tables}
+/* ---- sparse Riccati / active-set QP: policies/nmpc/c/riccati.c ---- */
 #define SP_TOL_P 1e-9                   /* primal feasibility tolerance */
 #define SP_TOL_D 1e-9                   /* multiplier sign tolerance */
 #define SP_MAX_IT 100
@@ -628,37 +573,3 @@ void nmpc_sp_apply(const double *dz, const double *dX, double *X, double *U)
     for (int i = 0; i < (NN + 1) * NX; ++i) X[i] += dX[i];
     for (int i = 0; i < NN * NU; ++i) U[i] += dz[i];
 }
-"""
-
-
-def source(built: dict, spec) -> str:
-    """Tables of the rows (stage, local index, slack group per side) + ``C_BODY``."""
-    N = spec.horizon
-    n_first, k_speed = built["n_first"], built["k_speed"]
-    n_path, n_term = built["n_path"], built["n_term"]
-    stage_of, local_of, row0 = [], [], []
-    for k in range(N + 1):
-        row0.append(len(stage_of))
-        skip = n_first if (0 < k < N and k >= k_speed) else 0
-        nck = n_first if k == 0 else (n_path - skip if k < N else n_term)
-        for i in range(nck):
-            stage_of.append(k)
-            local_of.append(skip + i)
-    row0.append(len(stage_of))
-    nr = built["nr"]
-    if len(stage_of) != nr:
-        raise AssertionError("row tables disagree with the formulation")
-    grp_lo, grp_hi = [-1] * nr, [-1] * nr
-    for r, grp, sign in built["slack_entries"]:
-        if sign > 0:
-            grp_lo[r] = grp
-        else:
-            grp_hi[r] = grp
-    out = ["\n/* ---- row tables of the sparse solver ---- */\n"]
-    out.append(_c_array("ROW_STAGE", "int", stage_of))
-    out.append(_c_array("ROW_LOCAL", "int", local_of))
-    out.append(_c_array("STAGE_ROW0", "int", row0))
-    out.append(_c_array("GRP_LO", "int", grp_lo))
-    out.append(_c_array("GRP_HI", "int", grp_hi))
-    body = C_BODY
-    return "".join(out) + body

@@ -1,0 +1,187 @@
+"""Settings of the NMPC expert: weight modes and the build-time configuration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from jaco_env.kinematics import THESIS_JOINT_HIGH_RAD, THESIS_JOINT_LOW_RAD
+from jaco_env.robot import SCENE_CAMERA
+from policies.nmpc.codegen import DEFAULT_FLAGS
+from policies.nmpc.ocp import NH, NHN
+from policies.references import ApproachConfig
+
+__all__ = ["MODE_PRESETS", "QP_SOLVERS", "ModeWeights", "NMPCConfig"]
+
+#: ``NMPCConfig.qp_solver`` choices.
+QP_SOLVERS = ("auto", "condensed", "riccati")
+
+
+@dataclass(frozen=True)
+class ModeWeights:
+    """Diagonal weights of one mode: stage ``W_k`` (18,) and terminal ``W_N`` (6,).
+
+    Block order (stage): EE position 3, quaternion error 3, EE linear velocity 3,
+    EE angular velocity 3, joint velocities 6; terminal: position 3, quaternion error 3.
+    """
+
+    stage: tuple[float, ...]
+    terminal: tuple[float, ...]
+
+    def __post_init__(self):
+        stage = tuple(float(w) for w in self.stage)
+        terminal = tuple(float(w) for w in self.terminal)
+        if len(stage) != NH or len(terminal) != NHN:
+            raise ValueError(f"need {NH} stage and {NHN} terminal weights")
+        if not all(math.isfinite(w) and w >= 0 for w in stage + terminal):
+            raise ValueError("weights must be finite and non-negative")
+        if max(stage + terminal) <= 0:
+            raise ValueError("at least one weight must be positive")
+        object.__setattr__(self, "stage", stage)
+        object.__setattr__(self, "terminal", terminal)
+
+    @classmethod
+    def from_blocks(
+        cls,
+        pos: float,
+        quat: float,
+        lin_vel: float,
+        ang_vel: float,
+        joint_vel: float,
+        pos_terminal: float,
+        quat_terminal: float,
+    ) -> ModeWeights:
+        """Weights from the per-block scalars used in the thesis (eqs. 4.7-4.9)."""
+        return cls(
+            stage=(pos,) * 3 + (quat,) * 3 + (lin_vel,) * 3 + (ang_vel,) * 3 + (joint_vel,) * 6,
+            terminal=(pos_terminal,) * 3 + (quat_terminal,) * 3,
+        )
+
+
+#: Named weight modes. The first three are the thesis values (eqs. 4.7-4.9);
+#: ``fingers`` holds the arm still; ``*_fast`` are tuned presets for this simulator
+#: (20 Hz control), compared against the thesis values in ``benchmarks/nmpc_timing``.
+MODE_PRESETS: dict[str, ModeWeights] = {
+    "position": ModeWeights.from_blocks(5e-4, 5e-1, 5e4, 1e2, 1e-8, 1e-6, 1e-3),
+    "orientation": ModeWeights.from_blocks(3e4, 5e-4, 1e2, 5e4, 1e-8, 1e-3, 1e-6),
+    "autonomous": ModeWeights.from_blocks(5e-4, 5e-4, 1e-3, 5e-3, 1e-8, 1e-6, 1e-6),
+    "fingers": ModeWeights.from_blocks(0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
+    "autonomous_fast": ModeWeights.from_blocks(1.0, 1.0, 2e-2, 5e-3, 1e-4, 1.0, 1.0),
+    "position_fast": ModeWeights.from_blocks(5e-4, 5e2, 5e4, 5e3, 1e-8, 1e-6, 1e-3),
+}
+
+
+#: Pre-grasp funnel of ``predict``: 0.12 m back along the grasp's z axis, sliding in
+#: as the lateral distance from that axis falls below 0.08 m (orientation ignored).
+DEFAULT_APPROACH = ApproachConfig(
+    distance_m=0.12, lateral_tolerance_m=0.12 / 1.5, angle_tolerance_rad=math.inf
+)
+
+
+@dataclass(frozen=True)
+class NMPCConfig:
+    """Build-time settings of ``NMPCExpert`` (changing one builds a new solver)."""
+
+    horizon: int = 10
+    """Number of shooting intervals N."""
+    ts_s: float = 0.1
+    """Shooting interval (s); the horizon spans ``horizon * ts_s``."""
+    model: str = "jacobian"
+    """``"jacobian"`` (thesis, 13 states, eq. 3.8) or ``"kinematic"`` (6 joint states)."""
+    control_dt_s: float = 0.05
+    """Time between two calls (s), used to shift the warm start; the env's control dt."""
+    default_mode: str = "autonomous_fast"
+    """Weight mode used until ``set_mode`` is called (the tuned autonomous preset)."""
+    joint_velocity_bounds: bool = True
+    """Bound the joint velocities inside the QP (hard bounds)."""
+    joint_velocity_limit_radps: float | tuple[float, ...] | None = None
+    """Optional tighter |theta_dot| limit(s) (rad/s); default: the actuators' ranges."""
+    joint_position_bounds: bool = True
+    """Soft boxes on the joint angles along the horizon."""
+    joint_low_rad: tuple[float, ...] = THESIS_JOINT_LOW_RAD
+    """Lower joint boxes (rad), thesis section 4.5.1."""
+    joint_high_rad: tuple[float, ...] = THESIS_JOINT_HIGH_RAD
+    """Upper joint boxes (rad), thesis section 4.5.1."""
+    ee_speed_bound: bool = True
+    """Soft bound on the EE linear speed (Euclidean norm)."""
+    ee_speed_max_mps: float = 0.4
+    """EE linear speed limit (m/s)."""
+    ee_angular_speed_bound: bool = True
+    """Soft bound on the EE angular speed (Euclidean norm)."""
+    ee_angular_speed_max_radps: float = 0.8
+    """EE angular speed limit (rad/s)."""
+    ground_bound: bool = True
+    """Soft lower bound on the EE height."""
+    ee_height_min_m: float = 0.05
+    """Minimum EE height above the ground plane z = 0 (m)."""
+    occlusion_bound: bool = True
+    """Soft visual-occlusion constraint (eq. 4.4) for the frames in ``occlusion_frames``."""
+    occlusion_radius_m: float = 0.03
+    """Cone radius r at the target (m); the thesis code used 0.03."""
+    occlusion_frames: tuple[int, ...] = (3, 5)
+    """DH frames kept out of the line of sight (3 = elbow, 5 = wrist)."""
+    camera_name: str = SCENE_CAMERA
+    """Camera whose position (read from the model) is the apex of the line of sight."""
+    scene_xml: str | None = None
+    """MJCF scene for actuator ranges and the camera; default ``jaco_env`` scene."""
+    slack_penalty: float = 1e3
+    """L1 penalty per unit slack, relative to the largest weight of the mode."""
+    slack_hessian: float = 1e-4
+    """Small quadratic slack weight (relative), keeps the QP strictly convex."""
+    levenberg_marquardt: float = 1e-5
+    """Levenberg-Marquardt term added to the control Hessian (thesis: 1e-5)."""
+    joint_accel_limit_radps2: float | None = 4.0
+    """Bound on the change of the applied command between calls (rad/s^2, hard, in
+    the QP); smooths servo transients that would overshoot the EE speed limits."""
+    speed_rows_stages: int | None = 1
+    """Put the EE speed rows only on the first stages k < this (None: all N). The
+    applied command is checked against the limits anyway; fewer rows make the
+    condensed back end's qpOASES hot starts much cheaper while the arm accelerates."""
+    speed_margin: float = 0.95
+    """Factor on the EE speed limits inside the NMPC, so the measured speed (servo
+    lag, linearisation) stays under the nominal limits."""
+    approach: ApproachConfig = DEFAULT_APPROACH
+    """Pre-grasp funnel of ``predict`` on a ``desired_goal``: the hand approaches the
+    grasp along its z axis from up to ``distance_m`` back, so it does not sweep
+    through the object it reaches (``distance_m=0`` disables it)."""
+    joystick_modes: tuple[str, str, str] = ("position", "orientation", "fingers")
+    """Weight modes ``predict`` uses for joystick modes 1, 2, 3 (``user_command``); the
+    thesis weights by default (e.g. ``("position_fast", "orientation", "fingers")``)."""
+    home_gain_per_s: float = 1.5
+    """Proportional gain of the joint-space homing motion on a home request (1/s)."""
+    cold_start_iterations: int = 3
+    """RTI iterations at the first call or after a reset (1 afterwards)."""
+    qp_solver: str = "auto"
+    """QP solver of each real-time iteration: ``"riccati"`` (sparse multiple-shooting
+    QP, ``policies.nmpc.riccati``; cost ~N, needs the compiled code; one L1 slack per
+    constraint row), ``"condensed"`` (states eliminated, hot-started dense qpOASES,
+    ``policies.nmpc.condensed``; cost ~N^3; one slack per constraint group) or
+    ``"auto"`` (``"riccati"`` when compiled, else ``"condensed"``). Both solve the
+    same QP whenever no soft constraint is violated."""
+    qp_max_iterations: int | None = None
+    """Maximum working-set changes of qpOASES per call (nWSR); None: ``max(200, 3 nz)``
+    with nz = 6N + 6 QP variables (a cold start at N = 40 needs up to ~200)."""
+    deceleration_factor: float = 0.5
+    """On solver failure the last command is multiplied by this factor."""
+    compile: bool = True
+    """Compile the generated C code (False: CasADi virtual machine, slow)."""
+    compiler: str = "gcc"
+    """C compiler executable."""
+    compile_flags: tuple[str, ...] = DEFAULT_FLAGS
+    """Compiler flags (must build a shared library)."""
+    cache_dir: str | None = None
+    """Compile cache directory; default ``$JACO_ENV_CACHE`` or ``~/.cache/jaco_env``."""
+
+    def __post_init__(self):
+        if self.model not in ("jacobian", "kinematic"):
+            raise ValueError(f"model must be 'jacobian' or 'kinematic', got {self.model!r}")
+        if self.horizon < 1 or self.ts_s <= 0 or self.control_dt_s <= 0:
+            raise ValueError("horizon, ts_s and control_dt_s must be positive")
+        if len(self.joint_low_rad) != 6 or len(self.joint_high_rad) != 6:
+            raise ValueError("joint boxes need six entries")
+        if len(self.joystick_modes) != 3:
+            raise ValueError("joystick_modes needs three mode names (modes 1, 2, 3)")
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}")
+        if not isinstance(self.approach, ApproachConfig):
+            raise TypeError("approach must be a policies.references.ApproachConfig")

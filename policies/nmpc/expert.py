@@ -1,0 +1,508 @@
+"""The thesis NMPC (chapter 3.3, 4.5, appendix B) as a policy object.
+
+``NMPCExpert.solve`` does one Gauss-Newton real-time iteration (RTI) of the problem
+in ``policies.nmpc.ocp`` per call: shift the previous solution, linearise
+(``QPBackend.prepare``), limit the rate of the first control, embed the measurement
+and solve the QP (``QPBackend.feedback``), apply the step, and filter the command
+into the joint-velocity and EE speed limits. The QP back end is picked by
+``NMPCConfig.qp_solver`` (``policies.nmpc.riccati`` or ``policies.nmpc.condensed``)
+and compiled with ``policies.nmpc.codegen``. ``predict`` answers the SB3 protocol on
+the ``jaco_env`` dict observations.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+
+import numpy as np
+
+from jaco_env import kinematics as kin
+from jaco_env.robot import STATE_DIM, STATE_LAYOUT
+from jaco_env.users.joystick import JoystickCommand
+from policies.homing import Homing
+from policies.nmpc import ocp
+from policies.nmpc.backend import QPBackend, RtiBuffers
+from policies.nmpc.build import make_backend, ocp_spec, robot_limits
+from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
+from policies.nmpc.ocp import NU, P_LAYOUT, SLACK_GROUPS
+from policies.nmpc.record import NMPCRecord
+from policies.observation import require_keys
+from policies.references import HoldReference, approach_target
+
+__all__ = ["NMPCExpert", "NMPCRecord"]
+
+#: Upper bound of the distance from the shoulder (joint 2 axis) to the tool, m.
+REACH_M = kin.D2 + kin.D3 + kin.D4 + kin.D5 + kin.D6 + kin.E2
+_SHOULDER_M = (0.0, 0.0, kin.D1)
+_OBS_KEYS = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref")
+
+
+def _finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        arr = arr.reshape(shape) if arr.size == math.prod(shape) else arr
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {np.shape(value)}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains NaN or inf: {arr}")
+    return arr
+
+
+class NMPCExpert:
+    """The thesis NMPC as a policy: ``solve`` for joint velocities, ``predict`` for SB3.
+
+    Args:
+        config: build settings; ``NMPCConfig()`` by default.
+
+    Attributes:
+        config: the settings.
+        last_record: ``NMPCRecord`` of the latest call (None before the first).
+        build_info: compile-cache information (``compiled``, ``cached``, ``path``,
+            ``build_s``, ``construct_s``, ``condensing``, ``qp_solver``).
+        qp_solver: QP back end in use, ``"riccati"`` or ``"condensed"``.
+        joint_vel_low, joint_vel_high: bounds every applied command satisfies (rad/s).
+        finger_vel_limit: |finger velocity| limit of ``predict`` (rad/s).
+        camera_pos_m: apex of the occlusion constraint's line of sight (3,), m.
+    """
+
+    def __init__(self, config: NMPCConfig | None = None):
+        t_start = time.perf_counter()
+        cfg = config if config is not None else NMPCConfig()
+        self.config = cfg
+        limits = robot_limits(cfg)
+        self.camera_pos_m = limits.camera_pos_m
+        self.joint_vel_low = limits.joint_vel_low
+        self.joint_vel_high = limits.joint_vel_high
+        self.finger_vel_limit = limits.finger_vel_limit
+        self._homing = Homing(
+            cfg.home_gain_per_s, limits.joint_vel_low, limits.joint_vel_high, limits.joint_limited
+        )
+        self._hold = HoldReference()
+        self._spec = ocp_spec(cfg, limits)
+        built = ocp.build(self._spec)
+        self.nx, self.nz, self.nr, self.ns = built.nx, built.nz, built.nr, built.ns
+        self._buf = RtiBuffers.zeros(cfg.horizon, built.nx, built.nz)
+        self._backend, info = make_backend(cfg, built, self._buf)
+        self.qp_solver = self._backend.name
+        self._X_tmp = np.zeros_like(self._buf.X)
+        self._U_tmp = np.zeros_like(self._buf.U)
+        self._shift = self._shift_matrices()
+        self._weight_cache: dict[ModeWeights, np.ndarray] = {}
+        self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
+        self._mode = ""
+        self.set_mode(cfg.default_mode)
+        self.last_record: NMPCRecord | None = None
+        self._last_command = np.zeros(NU)
+        self._batch_memory: dict[int, tuple] = {}
+        acc = cfg.joint_accel_limit_radps2
+        self._du_max = None if acc is None else acc * cfg.control_dt_s
+        self.reset()
+        info["construct_s"] = time.perf_counter() - t_start
+        self.build_info = info
+
+    @property
+    def backend(self) -> QPBackend:
+        """The QP back end (its interface and buffers; for tests and timing studies)."""
+        return self._backend
+
+    def _shift_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear-interpolation matrices that advance X and U by ``control_dt_s``."""
+        N = self.config.horizon
+        m = self.config.control_dt_s / self.config.ts_s
+
+        def mat(n):
+            s = np.zeros((n, n))
+            for k in range(n):
+                t = min(k + m, n - 1)
+                j = math.floor(t)
+                a = t - j
+                s[k, j] += 1 - a
+                if a > 0:
+                    s[k, j + 1] += a
+            return s
+
+        return mat(N + 1), mat(N)
+
+    # -- modes ---------------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        """Name of the current weight mode."""
+        return self._mode
+
+    @property
+    def modes(self) -> dict[str, ModeWeights]:
+        """All known weight modes (a copy)."""
+        return dict(self._modes)
+
+    def register_mode(self, name: str, weights: ModeWeights) -> None:
+        """Add (or replace) a named weight mode; takes effect without rebuilding."""
+        if not isinstance(weights, ModeWeights):
+            raise TypeError("weights must be a ModeWeights")
+        self._modes[name] = weights
+
+    def set_mode(self, name: str) -> None:
+        """Switch the weights to the mode ``name`` (parameters only)."""
+        if name not in self._modes:
+            raise KeyError(f"unknown mode {name!r}; known: {sorted(self._modes)}")
+        self._mode = name
+
+    # -- warm start ----------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the warm start: the next call starts cold, with a fresh QP solver."""
+        self._cold = True
+        self._last_command[:] = 0.0
+        self._hold.reset()
+        self._backend.reset()
+
+    def forget_warm_start(self, joint_velocities=None) -> None:
+        """Soft reset: the next call starts cold from the measured state, with no memory
+        of earlier calls (RTI guess, teleoperation hold pose), but keeps the QP solver,
+        which warm-starts from its previous active set (the QP is strictly convex, so
+        the solution is the same as after ``reset``, only cheaper).
+
+        Args:
+            joint_velocities: the measured joint velocities (6,), rad/s, taken as the
+                last command that the joint-acceleration limit refers to; zero if None
+                (as after ``reset``).
+        """
+        self._cold = True
+        if joint_velocities is None:
+            self._last_command[:] = 0.0
+        else:
+            self._last_command[:] = _finite("joint_velocities", joint_velocities, (6,))
+        self._hold.reset()
+
+    def warm_start_from(self, record: NMPCRecord) -> None:
+        """Continue from ``record`` (e.g. another expert's, with the other QP back end):
+        its prediction becomes the warm start and its command the last command, so the
+        next ``solve`` linearises where that expert's next call would."""
+        buf = self._buf
+        buf.X[:] = _finite("record.states", record.states, buf.X.shape)
+        buf.U[:] = _finite("record.controls", record.controls, buf.U.shape)
+        self._last_command[:] = _finite("record.command", record.command, (NU,))
+        self._cold = False
+
+    # -- solving -------------------------------------------------------------------
+    def _scaled_weights(self, weights: ModeWeights) -> np.ndarray:
+        """Stage + terminal weights and LM term divided by the largest weight.
+
+        Scaling the whole cost leaves the minimiser unchanged and keeps the QP well
+        conditioned, so one slack penalty suits every mode.
+        """
+        cached = self._weight_cache.get(weights)
+        if cached is None:
+            w = np.array(weights.stage + weights.terminal + (self.config.levenberg_marquardt,))
+            cached = w / max(max(weights.stage), max(weights.terminal))
+            self._weight_cache[weights] = cached
+        return cached
+
+    def _set_parameters(self, target_pose, twist_ref, weights: ModeWeights) -> None:
+        tgt = _finite("target_pose", target_pose, (7,))
+        tw = None if twist_ref is None else _finite("twist_ref", twist_ref, (6,))
+        ocp.write_parameters(self._buf.P, tgt, tw, self._scaled_weights(weights))
+
+    def _shift_guess(self) -> None:
+        sx, su = self._shift
+        buf = self._buf
+        np.matmul(sx, buf.X, out=self._X_tmp)
+        buf.X[:] = self._X_tmp
+        np.matmul(su, buf.U, out=self._U_tmp)
+        buf.U[:] = self._U_tmp
+
+    def _limit_rate(self) -> None:
+        """Intersect the bounds of the first control with last command +- a_max dt."""
+        du = self._du_max
+        rel = self._last_command - self._buf.U[0]
+        lo, hi = self._buf.lbz[:NU], self._buf.ubz[:NU]
+        np.maximum(lo, np.minimum(rel - du, hi), out=lo)
+        np.minimum(hi, np.maximum(rel + du, lo), out=hi)
+
+    def _speed_filter(self, u: np.ndarray) -> None:
+        """Scale ``u`` down (in place, direction kept) so that the EE speeds it gives
+        at the measured joints respect the limits exactly; the QP's RTI linearisation
+        of the norms alone can overshoot them by a few cm/s."""
+        sp = self._spec
+        if sp.ee_speed_max_mps is None and sp.ee_angular_speed_max_radps is None:
+            return
+        tw = u @ self._buf.jac_t
+        scale = 1.0
+        if sp.ee_speed_max_mps is not None:
+            v = math.sqrt(float(tw[0:3] @ tw[0:3]))
+            if v > sp.ee_speed_max_mps:
+                scale = sp.ee_speed_max_mps / v
+        if sp.ee_angular_speed_max_radps is not None:
+            w = math.sqrt(float(tw[3:6] @ tw[3:6]))
+            if w * scale > sp.ee_angular_speed_max_radps:
+                scale = sp.ee_angular_speed_max_radps / w
+        if scale < 1.0:
+            u *= scale
+
+    def prepare(self) -> None:
+        """Preparation phase alone: shift the warm start and linearise.
+
+        ``solve`` does it; it is public for timing studies (requires a previous
+        ``solve`` for the parameters and the warm start).
+        """
+        self._shift_guess()
+        self._backend.prepare()
+
+    def solve(
+        self,
+        qpos,
+        target_pose,
+        twist_ref=None,
+        mode: str | None = None,
+        weights: ModeWeights | None = None,
+    ) -> np.ndarray:
+        """One RTI step: joint velocities (6,) in rad/s for the measured joints.
+
+        Args:
+            qpos: measured joint angles (6,), rad.
+            target_pose: target EE pose (7,) = position (m) + quaternion (w, x, y, z).
+            twist_ref: reference EE twist (6,) = [linear m/s; angular rad/s] (user
+                input); zero if None.
+            mode: weight mode for this call only (default: the current mode).
+            weights: explicit weights for this call only (overrides ``mode``).
+
+        Returns:
+            Joint velocity command (6,), always within ``joint_vel_low/high``.
+
+        Raises:
+            ValueError: NaN/inf or badly shaped inputs.
+            KeyError: unknown mode.
+        """
+        t0 = time.perf_counter()
+        qpos = _finite("qpos", qpos, (6,))
+        if weights is None:
+            mode_name = self._mode if mode is None else mode
+            try:
+                weights = self._modes[mode_name]
+            except KeyError:
+                raise KeyError(f"unknown mode {mode_name!r}") from None
+        else:
+            mode_name = "custom"
+        self._set_parameters(target_pose, twist_ref, weights)
+        buf, backend = self._buf, self._backend
+        buf.qpos[:] = qpos
+        t_prep = t_fb = 0.0
+        if self._cold:
+            backend.measure()
+            buf.X[:] = buf.x_meas
+            buf.U[:] = 0.0
+            iterations = max(1, self.config.cold_start_iterations)
+        else:
+            iterations = 1
+            self._shift_guess()
+        ok = True
+        for it in range(iterations):
+            if it > 0:
+                t0 = time.perf_counter()
+            backend.prepare()
+            if self._du_max is not None:
+                self._limit_rate()
+            t1 = time.perf_counter()
+            ok = backend.feedback()
+            t2 = time.perf_counter()
+            t_prep += t1 - t0
+            t_fb += t2 - t1
+            if not ok:
+                break
+            backend.apply()
+        if ok:
+            u = buf.U[0].copy()
+            np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
+            self._speed_filter(u)
+            self._cold = False
+        else:
+            u = np.clip(
+                self.config.deceleration_factor * self._last_command,
+                self.joint_vel_low,
+                self.joint_vel_high,
+            )
+            self._cold = True
+            buf.dz[:] = 0.0
+        self._last_command[:] = u
+        self.last_record = self._solve_record(ok, u, mode_name, iterations, t_prep, t_fb)
+        return u
+
+    def _solve_record(self, ok, u, mode_name, iterations, t_prep, t_fb) -> NMPCRecord:
+        buf = self._buf
+        slack = buf.dz[NU * self.config.horizon :].tolist()
+        p_ref, q_ref = buf.P[P_LAYOUT["p_ref"]], buf.P[P_LAYOUT["q_ref"]]
+        pos_err = math.dist(buf.ee_pos.tolist(), p_ref.tolist())
+        ang_err = 2.0 * math.acos(min(abs(float(buf.ee_quat @ q_ref)), 1.0))
+        if not ok:
+            status = "solver_failed"
+        elif self._unreachable():
+            status = "target_unreachable"
+        elif max(slack, default=0.0) > 1e-6:
+            status = "slack_active"
+        else:
+            status = "ok"
+        return self._record(
+            u,
+            status=status,
+            success=ok,
+            rti_iterations=iterations,
+            qp_status=int(self._backend.status),
+            slack=dict(zip(SLACK_GROUPS, slack, strict=True)),
+            preparation_s=t_prep,
+            feedback_s=t_fb,
+            mode=mode_name,
+            pos_error_m=pos_err,
+            ang_error_rad=ang_err,
+            qp_restarted=self._backend.restarted,
+        )
+
+    def _record(self, u: np.ndarray, **fields) -> NMPCRecord:
+        """A record of command ``u`` with the current prediction."""
+        buf = self._buf
+        return NMPCRecord(command=u.copy(), states=buf.X.copy(), controls=buf.U.copy(), **fields)
+
+    def _unreachable(self) -> bool:
+        x, y, z = self._buf.P[P_LAYOUT["p_ref"]].tolist()
+        low = self._spec.ee_height_min_m
+        if low is not None and z < low - 1e-3:
+            return True
+        return math.dist((x, y, z), _SHOULDER_M) > REACH_M
+
+    def qp_iterations(self) -> int | None:
+        """Iterations of the latest QP: qpOASES working-set changes (reads solver
+        statistics; not free) or the Riccati solver's active-set passes."""
+        return self._backend.iterations()
+
+    # -- SB3 protocol ----------------------------------------------------------------
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """Stable-Baselines3 protocol on the ``jaco_env`` dict observations.
+
+        Reads the joint angles and EE pose from ``observation["observation"]``
+        (``STATE_LAYOUT``) and, when present:
+
+        - ``desired_goal`` (7,): the target pose, approached through the pre-grasp
+          funnel ``config.approach`` (``policies.references.approach_target``), as in
+          ``JacoReach-v0``;
+        - ``user_command`` (16,), ``jaco_env.users.joystick.COMMAND_LAYOUT`` (as in
+          ``JacoTeleop-v0`` / ``JacoSharedAutonomy-v0``): the twist is ``twist_ref``,
+          the finger velocity passes through, the joystick mode selects the weight
+          mode (``config.joystick_modes``) and a home request drives the joints home
+          (``policies.homing.Homing``, record status ``homing``). Without
+          ``desired_goal`` the target is the goal-free hold pose
+          (``policies.references.HoldReference``);
+        - ``twist_ref`` (6,) / ``finger_vel_ref`` (1,): optional overrides of the twist
+          and finger velocity.
+
+        Batches (leading dimension) are solved one by one, each with its own warm
+        start.
+
+        Returns:
+            ``(action, state)``: action (7,) or (B, 7) float32 = 6 joint velocities +
+            finger velocity; ``state`` is passed through.
+
+        Raises:
+            TypeError: not a dict observation.
+            KeyError: no ``observation``, or neither ``desired_goal`` nor
+                ``user_command``.
+            ValueError: malformed entries (e.g. a ``user_command`` without an active
+                mode).
+        """
+        require_keys(observation, ("observation",), "NMPCExpert.predict")
+        extra = {k: observation.get(k) for k in _OBS_KEYS}
+        if extra["desired_goal"] is None and extra["user_command"] is None:
+            raise KeyError(
+                "NMPCExpert.predict needs 'desired_goal' (a reach target) or "
+                f"'user_command' (teleoperation) in the observation, got {sorted(observation)}"
+            )
+        robot = np.asarray(observation["observation"], dtype=float)
+        if robot.ndim not in (1, 2) or robot.shape[-1] != STATE_DIM:
+            raise ValueError(
+                f"'observation' must have shape ({STATE_DIM},) or (B, {STATE_DIM}), "
+                f"got {robot.shape}"
+            )
+        if robot.ndim == 1:
+            if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+                self.reset()
+            return self._predict_one(robot, **extra), state
+        batch = robot.shape[0]
+        starts = (
+            np.zeros(batch, bool)
+            if episode_start is None
+            else np.asarray(episode_start, bool).reshape(batch)
+        )
+        out = np.zeros((batch, 7), dtype=np.float32)
+        for i in range(batch):
+            self._load_memory(i, reset=bool(starts[i]))
+            row = {k: None if v is None else np.asarray(v)[i] for k, v in extra.items()}
+            out[i] = self._predict_one(robot[i], **row)
+            self._batch_memory[i] = self._save_memory()
+        return out, state
+
+    def _predict_one(self, robot, desired_goal, user_command, twist_ref, finger_vel_ref):
+        qpos = robot[STATE_LAYOUT["qpos"]]
+        ee_pos, ee_quat = robot[STATE_LAYOUT["ee_pos"]], robot[STATE_LAYOUT["ee_quat"]]
+        twist = finger = mode = joystick_mode = None
+        if user_command is not None:
+            cmd = JoystickCommand.from_vector(user_command)
+            if cmd.home_request:
+                return self._action(self._home(qpos), 0.0)
+            twist, finger, joystick_mode = cmd.twist, cmd.finger_vel, cmd.mode
+            mode = self.config.joystick_modes[int(cmd.mode) - 1]
+        if twist_ref is not None:
+            twist = twist_ref
+        if finger_vel_ref is not None:
+            finger = finger_vel_ref
+        if desired_goal is not None:
+            goal = _finite("desired_goal", desired_goal, (7,))
+            target = approach_target(ee_pos, ee_quat, goal, self.config.approach)
+        else:
+            target = self._hold(ee_pos, ee_quat, joystick_mode)
+        return self._action(self.solve(qpos, target, twist, mode=mode), finger)
+
+    def _home(self, qpos) -> np.ndarray:
+        """Joint-space homing on a joystick home request (the NMPC restarts cold after)."""
+        u = self._homing.command(_finite("qpos", qpos, (6,)))
+        self.reset()
+        self._last_command[:] = u
+        self.last_record = self._record(
+            u,
+            status="homing",
+            success=True,
+            rti_iterations=0,
+            qp_status=0,
+            slack=dict.fromkeys(SLACK_GROUPS, 0.0),
+            preparation_s=0.0,
+            feedback_s=0.0,
+            mode="home",
+            pos_error_m=math.nan,
+            ang_error_rad=math.nan,
+        )
+        return u
+
+    def _action(self, u: np.ndarray, finger) -> np.ndarray:
+        f = 0.0 if finger is None else float(np.asarray(finger).reshape(-1)[0])
+        f = min(max(f, -self.finger_vel_limit), self.finger_vel_limit)
+        return np.append(u, f).astype(np.float32)
+
+    def _save_memory(self) -> tuple:
+        buf = self._buf
+        return (
+            buf.X.copy(),
+            buf.U.copy(),
+            buf.dz.copy(),
+            self._cold,
+            self._last_command.copy(),
+            copy.deepcopy(self._hold),
+            self._backend.save(),
+        )
+
+    def _load_memory(self, index: int, reset: bool) -> None:
+        mem = None if reset else self._batch_memory.get(index)
+        if mem is None:
+            self.reset()
+            return
+        buf = self._buf
+        buf.X[:], buf.U[:], buf.dz[:], self._cold, last, hold, saved = mem
+        self._last_command[:] = last
+        self._hold = copy.deepcopy(hold)
+        self._backend.load(saved)
