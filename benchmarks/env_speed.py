@@ -3,7 +3,9 @@
 Method: for each id, ``gymnasium.make(id)`` (with its standard wrappers), a warm-up,
 then ``--steps`` steps with pre-drawn uniform random actions, resetting on episode end
 (resets included in the time). The physics-only figure runs ``mj_step`` with the same
-frame skip on the same model; the environment's overhead is the difference.
+frame skip on the same model; the environment's overhead is the difference. ``vs reach``
+is each environment's steps/s over ``JacoReach-v0``'s in the same run (the cost of the
+simulated user and the joystick on top of the reaching task).
 
     python -m benchmarks.env_speed [--steps 20000] [--ids JacoReach-v0 ...] [--out DIR]
 """
@@ -21,6 +23,9 @@ import numpy as np
 
 import jaco_env
 from benchmarks._machine import machine_info, machine_line
+
+#: The id every other one's speed is compared with.
+REFERENCE_ID = "JacoReach-v0"
 
 
 def measure_env(env_id: str, steps: int, seed: int = 0, repeats: int = 3) -> dict[str, float]:
@@ -57,8 +62,8 @@ def measure_env(env_id: str, steps: int, seed: int = 0, repeats: int = 3) -> dic
     env_sps, phys_sps = max(env_rates), max(phys_rates)
     return {
         "steps_per_s": env_sps,
-        "real_time_factor": env_sps * base.control_dt,
-        "control_dt_s": base.control_dt,
+        "real_time_factor": env_sps * base.dt,
+        "control_dt_s": base.dt,
         "frame_skip": base.frame_skip,
         "physics_steps_per_s": phys_sps,
         "overhead_fraction_of_physics": (1.0 / env_sps - 1.0 / phys_sps) * phys_sps,
@@ -73,13 +78,21 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
 
     results = {env_id: measure_env(env_id, args.steps) for env_id in args.ids}
+    reach = results.get(REFERENCE_ID)
+    for r in results.values():
+        r["ratio_to_reach"] = r["steps_per_s"] / reach["steps_per_s"] if reach else None
     print(f"Environment speed, one process, random actions, no rendering; {args.steps} steps")
     print(f"Machine: {machine_line()}")
-    print(f"{'env':28s} {'steps/s':>9s} {'x real time':>12s} {'physics/s':>10s} {'overhead':>9s}")
+    print(
+        f"{'env':28s} {'steps/s':>9s} {'x real time':>12s} {'physics/s':>10s} {'overhead':>9s} "
+        f"{'vs reach':>9s}"
+    )
     for env_id, r in results.items():
+        ratio = "-" if r["ratio_to_reach"] is None else f"{r['ratio_to_reach']:.2f}"
         print(
             f"{env_id:28s} {r['steps_per_s']:9.0f} {r['real_time_factor']:12.0f} "
-            f"{r['physics_steps_per_s']:10.0f} {100 * r['overhead_fraction_of_physics']:8.1f}%"
+            f"{r['physics_steps_per_s']:10.0f} {100 * r['overhead_fraction_of_physics']:8.1f}% "
+            f"{ratio:>9s}"
         )
     report = {"machine": machine_info(), "steps": args.steps, "results": results}
     if args.out is not None:

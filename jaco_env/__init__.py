@@ -18,9 +18,6 @@ from gymnasium.envs.registration import register, registry
 #: Kinova's home pose of the six arm joints (rad).
 HOME_QPOS = np.array([4.8046852, 2.92482, 1.002, 4.2031852, 1.4458, 1.3233])
 HOME_QPOS.setflags(write=False)
-#: Kinova's retract pose (rad).
-RETRACT_QPOS = np.array([-1.56695, 2.6189, 0.4688, -1.6088, 0.0904, 1.741])
-RETRACT_QPOS.setflags(write=False)
 
 _ENVS = {
     "JacoReach-v0": ("jaco_env.envs.reach:JacoReachEnv", 300),
@@ -35,5 +32,5 @@ for _env_id, (_entry_point, _steps) in _ENVS.items():
     if _env_id not in registry:
         register(id=_env_id, entry_point=_entry_point, max_episode_steps=_steps)
 
-__all__ = ["ENV_IDS", "HOME_QPOS", "RETRACT_QPOS"]
+__all__ = ["ENV_IDS", "HOME_QPOS"]
 __version__ = "0.1.0"

@@ -31,6 +31,9 @@ STATE_LAYOUT = {
     "ee_twist": slice(22, 28),
 }
 STATE_DIM = 28
+#: The EE pose inside the state vector: ``ee_pos`` then ``ee_quat`` (7,), the
+#: environments' ``achieved_goal``.
+STATE_EE_POSE = slice(STATE_LAYOUT["ee_pos"].start, STATE_LAYOUT["ee_quat"].stop)
 
 #: Finite observation bounds (generous physical envelopes, not limits): rad for a
 #: continuous joint after many turns, rad/s, m, m/s and rad/s.
@@ -46,6 +49,19 @@ def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
     if idx.size and np.all(np.diff(idx) == 1):
         return slice(int(idx[0]), int(idx[-1]) + 1)
     return idx
+
+
+class _DataCopy:
+    """A named accessor (as dm_control's ``physics.named.data``): the property
+    ``robot.<name>`` is a copy of ``robot.data.<field>[robot.<index>]``."""
+
+    def __init__(self, field: str, index: str, doc: str):
+        self.field, self.index, self.__doc__ = field, index, doc
+
+    def __get__(self, robot: JacoRobot | None, owner: type | None = None):
+        if robot is None:
+            return self
+        return getattr(robot.data, self.field)[getattr(robot, self.index)].copy()
 
 
 def home_error(qpos: np.ndarray, joint_limited: np.ndarray) -> np.ndarray:
@@ -116,26 +132,11 @@ class JacoRobot:
             for i in np.flatnonzero(limited)
         ]
 
-    # -- reading -------------------------------------------------------------------
-    @property
-    def qpos(self) -> np.ndarray:
-        """Arm joint positions (6,), rad (a copy)."""
-        return self.data.qpos[self._qpos_idx].copy()
-
-    @property
-    def qvel(self) -> np.ndarray:
-        """Arm joint velocities (6,), rad/s (a copy)."""
-        return self.data.qvel[self._dof_idx].copy()
-
-    @property
-    def finger_qpos(self) -> np.ndarray:
-        """Finger joint positions (3,), rad; larger is more closed."""
-        return self.data.qpos[self._finger_idx].copy()
-
-    @property
-    def ee_pos(self) -> np.ndarray:
-        """End-effector (DH tool frame) position (3,), m, base frame."""
-        return self.data.site_xpos[self.ee_site].copy()
+    # -- reading (each a copy) -----------------------------------------------------
+    qpos = _DataCopy("qpos", "_qpos_idx", "Arm joint positions (6,), rad.")
+    qvel = _DataCopy("qvel", "_dof_idx", "Arm joint velocities (6,), rad/s.")
+    finger_qpos = _DataCopy("qpos", "_finger_idx", "Finger positions (3,), rad; larger is closed.")
+    ee_pos = _DataCopy("site_xpos", "ee_site", "EE (DH tool frame) position (3,), m, base frame.")
 
     @property
     def ee_rot(self) -> np.ndarray:
@@ -218,11 +219,24 @@ class JacoRobot:
 
         Values are clipped to the actuators' control ranges.
         """
-        ctrl = self.data.ctrl
-        ctrl[self._arm_ctrl] = np.clip(joint_vel, self.joint_vel_low, self.joint_vel_high)
-        ctrl[self._finger_ctrl] = min(
-            max(float(finger_vel), self.finger_vel_low), self.finger_vel_high
+        self.set_ctrl(
+            np.clip(joint_vel, self.joint_vel_low, self.joint_vel_high),
+            min(max(float(finger_vel), self.finger_vel_low), self.finger_vel_high),
         )
+
+    def set_ctrl(self, joint_vel: np.ndarray, finger_vel: float) -> None:
+        """Write the velocity-servo targets as given: no clipping, no checks.
+
+        For callers that validated the values already (the environments' action
+        contract); :meth:`command` is the checked setter.
+
+        Args:
+            joint_vel: six joint velocities (rad/s).
+            finger_vel: one velocity for all three fingers (rad/s, positive closes).
+        """
+        ctrl = self.data.ctrl
+        ctrl[self._arm_ctrl] = joint_vel
+        ctrl[self._finger_ctrl] = finger_vel
 
     def set_state(
         self,

@@ -1,17 +1,30 @@
-"""Reference teleoperation policy: the user's twist through damped least squares.
+"""Reference teleoperation policy: the user's twist through damped least squares; and
+the person-at-the-controls session, ``python -m policies.teleop --device keyboard``
+(or ``jaco-teleop``).
 
-Works on the observations of ``JacoTeleop-v0`` and ``JacoSharedAutonomy-v0`` (Dict
-with ``observation`` = robot state, ``user_command`` = ``COMMAND_LAYOUT`` vector) and
-answers the stable-baselines3 ``predict`` signature, so one evaluation loop serves it,
-the NMPC and learned assistants. It is pure teleoperation: no assistance.
+The policy works on the observations of ``JacoTeleop-v0`` and ``JacoSharedAutonomy-v0``
+(Dict with ``observation`` = robot state, ``user_command`` = ``COMMAND_LAYOUT`` vector)
+and answers the stable-baselines3 ``predict`` signature, so one evaluation loop serves
+it, the NMPC and learned assistants. It is pure teleoperation: no assistance.
+
+The session opens the MuJoCo viewer on ``JacoTeleop-v0`` (or another teleoperation id)
+with a person behind the thesis joystick interface, through the keyboard or a gamepad
+(``jaco_env.users.adapters``), and this policy turning the command into joint
+velocities; ``SESSION_KEYS`` lists the keys.
 """
 
 from __future__ import annotations
 
+import argparse
+import time
+
+import gymnasium as gym
 import numpy as np
 
+import jaco_env  # noqa: F401  (registers the ids)
 from jaco_env.kinematics import jacobian
 from jaco_env.robot import STATE_LAYOUT, JacoRobot, home_error, load_model
+from jaco_env.users.adapters import GamepadAdapter, KeyboardAdapter, PersonUser
 from jaco_env.users.joystick import COMMAND_LAYOUT
 
 
@@ -97,4 +110,79 @@ class TeleopPolicy:
         return (actions[0] if single else actions), state
 
 
-__all__ = ["TeleopPolicy", "scale_to_limits"]
+# -- a person at the controls -----------------------------------------------------------
+
+#: The keyboard layout, printed when a session starts.
+SESSION_KEYS = """Keyboard: arrows = stick (up = forward, left = left), U/O = twist CCW/CW,
+K = centre the stick, J = left button (mode 1 <-> 3, fingers), L = right button
+(mode 1 <-> 2, orientation), H = both buttons (home). Close the window to stop."""
+
+
+def run_session(env, policy, viewer, max_episodes: int | None = None, realtime: bool = True):
+    """The teleoperation loop: step the env with the policy's action, sync the viewer.
+
+    Args:
+        env: a teleoperation environment (unwrapped or wrapped) whose user is a person.
+        policy: SB3-style ``predict`` on its observations.
+        viewer: object with ``is_running()`` and ``sync()`` (``mujoco.viewer`` handle).
+        max_episodes: stop after this many episodes (None: until the window closes).
+        realtime: sleep so that one control step takes ``dt`` of wall time.
+
+    Returns:
+        List of the final ``info`` of each finished episode.
+    """
+    dt = env.unwrapped.dt
+    obs, _ = env.reset()
+    results = []
+    while viewer.is_running() and (max_episodes is None or len(results) < max_episodes):
+        start = time.monotonic()
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        viewer.sync()
+        if terminated or truncated:
+            results.append(info)
+            if info["is_success"]:
+                outcome = "success"
+            else:
+                outcome = "wrong goal" if info["is_wrong_goal"] else "time out"
+            print(
+                f"episode {len(results)}: {outcome} after {info['time_s']:.1f} s, "
+                f"{info['mode_switches']} mode switches"
+            )
+            obs, _ = env.reset()
+        if realtime:
+            time.sleep(max(0.0, dt - (time.monotonic() - start)))
+    return results
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Parse arguments, open the viewer and run the session until the window closes."""
+    parser = argparse.ArgumentParser(description="Drive the Jaco yourself in the MuJoCo viewer.")
+    parser.add_argument("--device", choices=("keyboard", "gamepad"), default="keyboard")
+    parser.add_argument("--env", default="JacoTeleop-v0", help="teleoperation env id")
+    parser.add_argument("--n-goals", type=int, default=None, help="candidate objects")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--dead-zone", type=float, default=0.05)
+    args = parser.parse_args(argv)
+
+    import mujoco.viewer
+
+    adapter = KeyboardAdapter() if args.device == "keyboard" else GamepadAdapter()
+    kwargs = {"user": PersonUser(adapter), "dead_zone": args.dead_zone}
+    if args.n_goals is not None:
+        kwargs["n_goals"] = args.n_goals
+    env = gym.make(args.env, **kwargs)
+    env.reset(seed=args.seed)
+    base = env.unwrapped
+    callback = adapter.key_callback if isinstance(adapter, KeyboardAdapter) else None
+    print(SESSION_KEYS)
+    with mujoco.viewer.launch_passive(base.model, base.data, key_callback=callback) as viewer:
+        run_session(env, TeleopPolicy(), viewer)
+    env.close()
+
+
+__all__ = ["SESSION_KEYS", "TeleopPolicy", "main", "run_session", "scale_to_limits"]
+
+
+if __name__ == "__main__":
+    main()

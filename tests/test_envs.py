@@ -5,14 +5,21 @@ contract and the action contract."""
 from __future__ import annotations
 
 import pickle
+import subprocess
+import sys
 import warnings
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 import jaco_env
+from jaco_env.envs.base import JacoBaseEnv
+from jaco_env.robot import STATE_LAYOUT
 
 ENV_IDS = jaco_env.ENV_IDS
 
@@ -122,11 +129,10 @@ def test_make_vec_with_two_envs(env_id):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_reward_is_sum_of_info_terms(env_id):
-    for obs, reward, info in _rollout(gym.make(env_id), seed=3)[1:]:
+    for _, reward, info in _rollout(gym.make(env_id), seed=3)[1:]:
         terms = {k: v for k, v in info.items() if k.startswith("reward_")}
         assert terms, "reward terms must be reported in info"
         assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
-        assert obs is not None
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -182,3 +188,108 @@ def test_headless_rendering(env_id, mode):
     else:
         assert frame.shape == (90, 160)
         assert 0.1 < float(frame.min()) < 3.0, "depth is metric"
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_dt_is_the_control_period(env_id):
+    env = gym.make(env_id, control_dt=0.1)
+    base = env.unwrapped
+    assert base.dt == pytest.approx(0.1) == base.frame_skip * base.model.opt.timestep
+    assert base.control_dt == base.dt
+    _, info = env.reset(seed=0)
+    for k in range(1, 4):
+        info = env.step(np.zeros(7))[-1]
+        assert info["time_s"] == pytest.approx(k * base.dt)
+        assert base.data.time == pytest.approx(k * base.dt)
+
+
+def test_jaco_env_imports_nothing_from_policies():
+    code = (
+        "import sys, pkgutil, importlib, gymnasium as gym, jaco_env\n"
+        "for m in pkgutil.walk_packages(jaco_env.__path__, 'jaco_env.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "for env_id in jaco_env.ENV_IDS:\n"
+        "    gym.make(env_id).reset(seed=0)\n"
+        "assert 'jaco_env.envs.teleop' in sys.modules\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'policies')\n"
+        "assert not bad, bad\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    result = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
+class _HoldStillEnv(JacoBaseEnv):
+    """A minimal task on the hooks: keep the EE where it started; ends after 3 steps."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        low, high = self.robot.state_bounds()
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(low, high, dtype=np.float64),
+                "start": spaces.Box(-3.0, 3.0, (3,), dtype=np.float64),
+            }
+        )
+        self.after_physics_calls: list[bool] = []
+
+    def _reset_task(self):
+        self.start = self.robot.ee_pos
+        self.steps = 0
+        self.after_physics_calls = []
+
+    def _task_obs(self, state):
+        return {"start": self.start.copy()}
+
+    def _evaluate(self, state) -> dict[str, Any]:
+        self.steps += 1
+        drift = float(np.linalg.norm(state[STATE_LAYOUT["ee_pos"]] - self.start))
+        return {"drift_m": drift, "is_success": drift < 0.01}
+
+    def _reward_terms(self, state, outcome):
+        return {"drift": -outcome["drift_m"], "alive": 0.5}
+
+    def _is_terminated(self, outcome):
+        return self.steps >= 3
+
+    def _after_physics(self, state, terminated):
+        self.after_physics_calls.append(terminated)
+
+    def _task_info(self, state):
+        return {"steps": self.steps}
+
+    def _reset_outcome(self, state):
+        return {"drift_m": 0.0, "is_success": True}, {"drift": 0.0, "alive": 0.0}
+
+
+def test_a_custom_task_fills_the_hooks():
+    env = _HoldStillEnv()
+    obs, info = env.reset(seed=0)
+    assert list(obs) == ["observation", "start"]
+    np.testing.assert_array_equal(obs["start"], obs["observation"][STATE_LAYOUT["ee_pos"]])
+    assert list(info)[:4] == ["drift_m", "is_success", "steps", "time_s"]
+    assert info["reward_alive"] == 0.0 and info["time_s"] == 0.0
+    assert {"ee_speed_mps", "violation_ground", "violation_speed"} <= set(info)
+    rewards, ends = [], []
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(np.full(7, 0.3))
+        rewards.append(reward)
+        ends.append(terminated)
+        assert not truncated
+        assert reward == pytest.approx(0.5 - info["drift_m"])
+        assert info["reward_drift"] == -info["drift_m"]
+    assert ends == [False, False, True]
+    assert env.after_physics_calls == [False, False, True]
+    assert info["steps"] == 3 and info["drift_m"] > 0.0 and rewards[-1] < rewards[0]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    assert not [str(w.message) for w in caught]
+
+
+def test_a_task_must_fill_the_reset_hook():
+    class _NoTask(JacoBaseEnv):
+        pass
+
+    with pytest.raises(NotImplementedError):
+        _NoTask().reset(seed=0)

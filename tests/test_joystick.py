@@ -21,10 +21,13 @@ from jaco_env.users.joystick import (
     BUTTON_RIGHT,
     COMMAND_DIM,
     COMMAND_LAYOUT,
+    JoystickCommand,
     JoystickConfig,
     JoystickInput,
     JoystickInterface,
     Mode,
+    ee2_frame,
+    vector_norm,
 )
 
 EYE = np.eye(3)
@@ -178,6 +181,80 @@ def test_command_vector_layout():
 def test_malformed_input_raises_clear_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         JoystickInput(**kwargs)
+
+
+def test_input_is_an_immutable_copy_of_what_was_given():
+    source = np.array([0.5, -0.25, 1.0])
+    inp = JoystickInput(axes=source, buttons=(True, False))
+    source[0] = 0.0
+    np.testing.assert_array_equal(inp.axes, [0.5, -0.25, 1.0])
+    with pytest.raises(ValueError):
+        inp.axes[0] = 0.1
+    # other types and a hair beyond full deflection take the checked path, same result
+    assert JoystickInput(axes=[0.5, -0.25, 1.0 + 1e-12], buttons=(1, np.bool_(False))) == inp
+    assert JoystickInput(axes=np.float32([0.5, -0.25, 1.0]), buttons=[True, False]) == inp
+
+
+@pytest.mark.parametrize("mode_button", [None, RIGHT, LEFT])
+def test_command_vector_round_trip(mode_button):
+    iface = JoystickInterface()
+    if mode_button is not None:
+        _press(iface, mode_button)
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    cmd = iface.step(JoystickInput(axes=[0.3, -0.6, 0.2], buttons=LEFT), rot)
+    back = JoystickCommand.from_vector(cmd.to_vector())
+    np.testing.assert_array_equal(back.twist, cmd.twist)
+    np.testing.assert_array_equal(back.axes, cmd.axes)
+    assert (back.finger_vel, back.mode, back.home_request, back.buttons) == (
+        cmd.finger_vel,
+        cmd.mode,
+        cmd.home_request,
+        cmd.buttons,
+    )
+    assert not back.mode_switched
+    np.testing.assert_array_equal(
+        JoystickCommand.from_vector(cmd.to_vector()[None]).twist, back.twist
+    )
+    _press(iface, BOTH)
+    assert JoystickCommand.from_vector(iface.step(JoystickInput(), rot).to_vector()).home_request
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda v: v[:-1], "shape"),
+        (lambda v: np.stack([v, v]), "shape"),
+        (lambda v: np.where(np.arange(COMMAND_DIM) == 3, np.nan, v), "NaN"),
+        (lambda v: np.where(np.arange(COMMAND_DIM) == 0, np.inf, v), "NaN or inf"),
+        (lambda v: np.where(np.isin(np.arange(COMMAND_DIM), [7, 8, 9]), 0.0, v), "no active mode"),
+    ],
+)
+def test_command_vector_decoding_errors(edit, message):
+    vector = JoystickInterface().step(JoystickInput(axes=[0, 1, 0]), EYE).to_vector()
+    with pytest.raises(ValueError, match=message):
+        JoystickCommand.from_vector(edit(vector))
+
+
+def test_vector_norm_is_numpys_to_the_bit():
+    rng = np.random.default_rng(3)
+    vectors = rng.standard_normal((2000, 6)) * rng.uniform(1e-6, 1e3, (2000, 1))
+    for v in vectors:
+        assert vector_norm(v[:3]) == float(np.linalg.norm(v[:3]))
+        assert vector_norm(v[::2]) == float(np.linalg.norm(v[::2]))  # strided: numpy's path
+    assert vector_norm([3, 4]) == 5.0
+
+
+def test_ee2_frame_is_the_intuitive_frame_read_only():
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        rot = q * np.sign(np.linalg.det(q))
+        frame = ee2_frame(rot)
+        np.testing.assert_array_equal(frame, intuitive_frame(rot))
+        np.testing.assert_array_equal(ee2_frame(rot, 0.5), intuitive_frame(rot, 0.5))
+        assert not frame.flags.writeable
+    with pytest.raises(ValueError, match="3, 3"):
+        ee2_frame(np.eye(4))
 
 
 def test_interface_rejects_non_input():

@@ -37,7 +37,7 @@ def test_goals_are_reachable_grasps_above_the_table():
         assert q is not None
         p, _ = forward_kinematics(q)
         np.testing.assert_allclose(p, goal[:3], atol=2e-3)
-        obj = env.data.mocap_pos[env._mocap[info["target_object"]]]
+        obj = env.data.body(info["target_object"]).xpos
         np.testing.assert_allclose(goal[:2], obj[:2])
 
 

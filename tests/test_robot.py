@@ -64,3 +64,27 @@ def test_camera_looks_at_the_table(robot):
     to_table = np.array([0.05, -0.55, 0.0]) - pos
     cos = forward @ to_table / np.linalg.norm(to_table)
     assert cos > 0.95
+
+
+def test_set_ctrl_writes_the_servo_targets_unclipped(robot):
+    robot.set_state(HOME_QPOS)
+    joint_vel = np.linspace(-2.0, 2.0, 6)  # beyond the actuators' ranges at both ends
+    robot.set_ctrl(joint_vel, -3.0)
+    np.testing.assert_array_equal(robot.data.ctrl[robot.arm_actuators], joint_vel)
+    np.testing.assert_array_equal(robot.data.ctrl[robot.finger_actuators], -3.0)
+    robot.command(joint_vel, -3.0)  # the checked setter clips the same values
+    np.testing.assert_array_equal(
+        robot.data.ctrl[robot.arm_actuators],
+        np.clip(joint_vel, robot.joint_vel_low, robot.joint_vel_high),
+    )
+    assert np.all(robot.data.ctrl[robot.finger_actuators] == robot.finger_vel_low)
+
+
+def test_named_readers_are_copies(robot):
+    robot.set_state(HOME_QPOS, finger_qpos=0.3)
+    for name in ("qpos", "qvel", "finger_qpos", "ee_pos"):
+        value = getattr(robot, name)
+        value += 1.0
+        assert not np.array_equal(getattr(robot, name), value), name
+    np.testing.assert_array_equal(robot.qpos, HOME_QPOS)
+    np.testing.assert_array_equal(robot.finger_qpos, [0.3] * 3)

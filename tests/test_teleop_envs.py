@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import jaco_env
+from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT, JoystickInput
 from jaco_env.users.models import UserModel
 from policies.teleop import TeleopPolicy
@@ -75,6 +76,20 @@ def test_shared_autonomy_hides_the_true_goal_unless_revealed():
     obs, info = oracle.reset(seed=0)
     goals = obs["candidate_goals"].reshape(4, 7)
     np.testing.assert_array_equal(obs["desired_goal"], goals[info["true_goal_index"]])
+
+
+def test_user_view_shows_the_state_and_protects_the_goals():
+    env = gym.make("JacoSharedAutonomy-v0", require_grasp=True).unwrapped
+    obs, info = env.reset(seed=4)
+    view = env.user_view()
+    robot = env.robot
+    np.testing.assert_array_equal(view.ee_pos, robot.ee_pos)
+    np.testing.assert_array_equal(view.ee_rot, robot.ee_rot)
+    np.testing.assert_array_equal(view.ee_quat, obs["observation"][STATE_LAYOUT["ee_quat"]])
+    np.testing.assert_array_equal(view.candidate_goals.ravel(), obs["candidate_goals"])
+    assert view.goal_index == info["true_goal_index"] and view.grasp and not view.homing
+    with pytest.raises(ValueError, match="read-only"):
+        view.candidate_goals[0, 0] = 1.0
 
 
 def test_true_goal_is_drawn_among_candidates():
@@ -205,8 +220,8 @@ class _FakeViewer:
 
 
 def test_person_session_loop_with_injected_key_events():
-    from jaco_env.teleop import run_session
     from jaco_env.users.adapters import KEY_UP, KeyboardAdapter, PersonUser
+    from policies.teleop import run_session
 
     keyboard = KeyboardAdapter(hold_s=1e9)
     env = gym.make("JacoTeleop-v0", user=PersonUser(keyboard))

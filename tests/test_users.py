@@ -35,7 +35,6 @@ def _view(goal_pos=(0.1, 0.0, 0.0), goal_quat=IDENTITY_QUAT, mode=Mode.POSITION,
         ee_quat=IDENTITY_QUAT,
         finger_qpos=np.full(3, 0.2),
         mode=mode,
-        goal=goals[0],
         candidate_goals=goals,
         goal_index=0,
         time_s=0.0,
@@ -108,7 +107,7 @@ def test_goal_directed_switches_modes_to_rotate_and_pays_time():
     quat = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
     inputs = [user.act(_view((0.1, 0, 0), quat)) for _ in range(6)]
     assert all(not np.any(i.axes) for i in inputs[:5]), "idle while deciding"
-    assert all(user.is_switching for _ in [0])
+    assert user.is_switching
     assert inputs[5].buttons == (False, True), "right button to reach mode 2"
     inp = user.act(_view((0.1, 0, 0), quat, mode=Mode.ORIENTATION))
     # EE2 at the identity: x2 = z0 x z2 degenerate -> x0; base z = z2 -> twist axis

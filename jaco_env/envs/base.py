@@ -1,9 +1,23 @@
 """Base class of the Jaco environments: loading, frame skip, rendering, seeding, the
-action contract, object placement with grasp poses, and violation flags.
+action contract, ``reset`` and ``step``, goal errors and the safety flags; the table with
+its objects and grasp poses is a :class:`jaco_env.envs.scene.TableScene`.
 
-A concrete environment writes only its task logic (observation extras, reward terms,
-termination) on top of :class:`JacoBaseEnv`, in the manner of Gymnasium's
-``MujocoEnv`` and panda-gym's robot/task split.
+``reset`` and ``step`` are written once, in :class:`JacoBaseEnv`; a task fills its
+hooks (as Gymnasium's ``MujocoEnv.reset`` calls ``reset_model`` and panda-gym's
+``RobotTaskEnv`` asks its task for the goal, the reward and success):
+
+``reset(seed)``
+    arm at the Kinova home pose plus seeded noise -> ``_reset_task()`` -> observation
+    and ``info`` of the initial state (``_reset_outcome``).
+``step(action)``
+    ``_check_action`` (raises before anything moves) -> servos and ``frame_skip``
+    physics substeps -> ``state`` (``robot.state_vector()``) -> ``outcome =
+    _evaluate(state)`` -> ``terms = _reward_terms(state, outcome)``, reward = their
+    sum -> ``terminated = _is_terminated(outcome)`` -> ``_after_physics(state, terminated)``
+    (e.g. a user's reaction to the new state) -> observation and ``info``.
+
+The observation is ``{"observation": state, **_task_obs(state)}``; ``info`` is
+``{**outcome, **_task_info(state), "time_s", safety flags, "reward_<name>": term}``.
 """
 
 from __future__ import annotations
@@ -11,7 +25,6 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -20,61 +33,38 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env import HOME_QPOS
-from jaco_env.kinematics import quat_angle, rotation_error
-from jaco_env.robot import SCENE_CAMERA, JacoRobot, load_model
+from jaco_env.envs.scene import TableScene, Workspace
+from jaco_env.kinematics import quat_angle
+from jaco_env.robot import SCENE_CAMERA, STATE_LAYOUT, JacoRobot, load_model
 
-#: Graspable objects of the scene (body and geom names in ``scene.xml``).
-OBJECT_NAMES = ("bottle", "cup", "box", "can", "jar")
-
-#: Joint boxes the thesis NMPC imposes (rad, section 4.5.1); sampled goals are
-#: reachable inside them.
-THESIS_JOINT_LOW = np.array([3.14, 2.50, 0.33, -6.28, -6.28, -6.28])
-THESIS_JOINT_HIGH = np.array([6.28, 5.46, 5.95, 6.28, 6.28, 6.28])
+# Entries of the robot-state vector the safety flags read.
+_QPOS = STATE_LAYOUT["qpos"]
+_EE_HEIGHT = STATE_LAYOUT["ee_pos"].start + 2
+_EE_LINEAR_VEL = slice(STATE_LAYOUT["ee_twist"].start, STATE_LAYOUT["ee_twist"].start + 3)
 
 
-@dataclass(frozen=True)
-class Workspace:
-    """Region of the work table where objects are placed, and how grasps are made."""
-
-    x_range_m: tuple[float, float] = (-0.40, 0.45)
-    """Object centre x range on the table (m, base frame)."""
-    y_range_m: tuple[float, float] = (-0.78, -0.35)
-    """Object centre y range (m); the table is in front of the arm, at -y."""
-    radius_range_m: tuple[float, float] = (0.50, 0.72)
-    """Horizontal distance of an object from the arm's axis (m)."""
-    min_separation_m: float = 0.16
-    """Minimum distance between two object centres (m)."""
-    min_azimuth_separation_rad: float = 0.3
-    """Minimum difference of azimuth between objects, so no object stands on the line
-    of approach to another or in the sweep of the arm reaching it."""
-    approach_yaw_noise_rad: float = 0.25
-    """Uniform noise on the approach direction around the radial one (rad)."""
-    min_grasp_height_m: float = 0.07
-    """Grasp height floor above the table (m), to keep the fingers clear of it."""
-
-
-def side_grasp_rotation(yaw_rad: float) -> np.ndarray:
-    """Rotation of a side grasp: hand z (approach) horizontal along ``yaw_rad``, hand y
-    up. At the Kinova home pose the hand has this form with a yaw of about -0.45 rad.
-
-    This is the thesis grasp for an upright object (perpendicular to its longest axis,
-    at the centroid, rotated 180 degrees about z for a natural grip).
-    """
-    z = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    y = np.array([0.0, 0.0, 1.0])
-    x = np.cross(y, z)
-    return np.stack([x, y, z], axis=1)
-
-
-def mat_to_quat(rot: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (MuJoCo's own)."""
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot, dtype=float).reshape(9))
-    return q if q[0] >= 0 else -q
+def _errors_to_goals(pose: list[float], goals: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
+    """``goal_errors`` of one pose against ``n`` goals: the numpy batch's arithmetic
+    (``norm`` and ``kinematics.quat_angle``: products, sums left to right, numpy's
+    arctan2), to the bit, with the per-goal work in plain floats."""
+    x, y, z, w, a, b, c = pose
+    pos, diff, total = [], [], []
+    for gx, gy, gz, gw, ga, gb, gc in goals:
+        dx, dy, dz = x - gx, y - gy, z - gz
+        pos.append(math.sqrt(dx * dx + dy * dy + dz * dz))
+        if w * gw + a * ga + b * gb + c * gc < 0.0:
+            gw, ga, gb, gc = -gw, -ga, -gb, -gc
+        dw, da, db, dc = w - gw, a - ga, b - gb, c - gc
+        diff.append(math.sqrt(dw * dw + da * da + db * db + dc * dc))
+        sw, sa, sb, sc = w + gw, a + ga, b + gb, c + gc
+        total.append(math.sqrt(sw * sw + sa * sa + sb * sb + sc * sc))
+    return np.array(pos), 4.0 * np.arctan2(np.array(diff), np.array(total))
 
 
 class JacoBaseEnv(gym.Env):
-    """Shared machinery of the Jaco environments.
+    """Shared machinery of the Jaco environments; ``reset`` and ``step`` call the task
+    hooks (module docstring). A subclass sets ``observation_space`` and overrides at
+    least ``_reset_task``, ``_evaluate`` and ``_reward_terms``.
 
     Args:
         control_dt: control period (s); 0.05 s (20 Hz) by default. Must be a multiple
@@ -85,12 +75,12 @@ class JacoBaseEnv(gym.Env):
         camera_name: camera used for ``rgb_array``/``depth_array``.
         home_noise_rad: standard deviation of the Gaussian noise added to the Kinova
             home pose at reset (rad).
+        workspace: where objects go on the table.
         success_position_m: position error under which a goal counts as reached (m).
         success_orientation_deg: orientation error under which a goal counts as
             reached (degrees).
         ground_height_m: EE height under which ``violation_ground`` is raised (m).
         max_ee_speed_mps: EE linear speed above which ``violation_speed`` is raised.
-        workspace: where objects go on the table.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -100,17 +90,18 @@ class JacoBaseEnv(gym.Env):
 
     def __init__(
         self,
+        *,
         control_dt: float = 0.05,
         render_mode: str | None = None,
         width: int = 640,
         height: int = 360,
         camera_name: str = SCENE_CAMERA,
         home_noise_rad: float = 0.02,
+        workspace: Workspace | None = None,
         success_position_m: float = 0.01,
         success_orientation_deg: float = 3.0,
         ground_height_m: float = 0.05,
         max_ee_speed_mps: float = 0.4,
-        workspace: Workspace | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -137,8 +128,8 @@ class JacoBaseEnv(gym.Env):
                 f"timestep {timestep} s"
             )
         self.frame_skip = frame_skip
-        self.control_dt = frame_skip * timestep
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
+        self._dt = frame_skip * timestep
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self._dt)}
         self.render_mode = render_mode
         self.width, self.height, self.camera_name = int(width), int(height), camera_name
         self.home_noise_rad = float(home_noise_rad)
@@ -146,7 +137,8 @@ class JacoBaseEnv(gym.Env):
         self.success_orientation_rad = math.radians(success_orientation_deg)
         self.ground_height_m = float(ground_height_m)
         self.max_ee_speed_mps = float(max_ee_speed_mps)
-        self.workspace = workspace or Workspace()
+        self.scene = TableScene(self.robot, workspace)
+        self.workspace = self.scene.workspace
 
         r = self.robot
         self.action_space = spaces.Box(
@@ -157,25 +149,93 @@ class JacoBaseEnv(gym.Env):
         self._act_low = self.action_space.low.astype(np.float64)
         self._act_high = self.action_space.high.astype(np.float64)
 
-        self._mocap = {n: int(self.model.body(n).mocapid[0]) for n in OBJECT_NAMES}
-        self._object_half_height = {n: self._half_height(n) for n in OBJECT_NAMES}
-        self._object_radius = {n: self._footprint_radius(n) for n in OBJECT_NAMES}
-        self._hidden_pos = np.array([0.0, 0.0, -2.0])
-        self._ik_data = mujoco.MjData(self.model)
         self._renderer = None
         self._time_s = 0.0
         self._last_violations: dict[str, bool] = {}
 
-    # -- model facts ---------------------------------------------------------------
-    def _half_height(self, name: str) -> float:
-        g = self.model.geom(name)
-        return float(g.size[2] if g.type[0] == mujoco.mjtGeom.mjGEOM_BOX else g.size[1])
+    @property
+    def dt(self) -> float:
+        """Control period (s): ``frame_skip`` physics timesteps (Gymnasium's
+        ``MujocoEnv.dt``)."""
+        return self._dt
 
-    def _footprint_radius(self, name: str) -> float:
-        g = self.model.geom(name)
-        if g.type[0] == mujoco.mjtGeom.mjGEOM_BOX:
-            return float(math.hypot(g.size[0], g.size[1]))
-        return float(g.size[0])
+    @property
+    def control_dt(self) -> float:
+        """The control period (s), the same as :attr:`dt`."""
+        return self._dt
+
+    # -- Gymnasium API -------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._reset_robot()
+        self._reset_task()
+        state = self.robot.state_vector()
+        outcome, terms = self._reset_outcome(state)
+        return self._get_obs(state), self._get_info(state, outcome, terms)
+
+    def step(self, action):
+        self._apply_action(self._check_action(action))
+        state = self.robot.state_vector()
+        outcome = self._evaluate(state)
+        terms = self._reward_terms(state, outcome)
+        terminated = self._is_terminated(outcome)
+        self._after_physics(state, terminated)
+        obs = self._get_obs(state)
+        info = self._get_info(state, outcome, terms)
+        return obs, float(sum(terms.values())), terminated, False, info
+
+    def _get_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {"observation": state, **self._task_obs(state)}
+
+    def _get_info(
+        self, state: np.ndarray, outcome: dict[str, Any], terms: dict[str, float]
+    ) -> dict[str, Any]:
+        info = {**outcome, **self._task_info(state), "time_s": self._time_s}
+        info.update(self.safety_info(state))
+        for name, value in terms.items():
+            info[f"reward_{name}"] = float(value)
+        return info
+
+    # -- the task's hooks ----------------------------------------------------------
+    def _reset_task(self) -> None:
+        """Set up the episode once the arm is at its seeded start: place objects, draw
+        goals, reset users; all randomness from ``self.np_random``."""
+        raise NotImplementedError
+
+    def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """Observation entries after ``observation`` (the robot state ``state``)."""
+        return {}
+
+    def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
+        """What the step achieved, measured right after the physics (e.g.
+        ``is_success``, errors): the first ``info`` entries, and what
+        ``_reward_terms`` and ``_is_terminated`` read."""
+        raise NotImplementedError
+
+    def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
+        """Named reward terms of the step; the reward is their sum, each is reported
+        in ``info`` as ``reward_<name>``."""
+        raise NotImplementedError
+
+    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
+        """Whether the episode ends at this step (Gymnasium's ``terminated``)."""
+        return False
+
+    def _after_physics(self, state: np.ndarray, terminated: bool) -> None:
+        """The rest of the world's turn once the step is scored, before the
+        observation is made (e.g. a simulated user reacting to the new state). It must
+        not move the simulation: the observation shows the state read after the
+        physics."""
+
+    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
+        """``info`` entries after the outcome, read after ``_after_physics``."""
+        return {}
+
+    def _reset_outcome(self, state: np.ndarray) -> tuple[dict[str, Any], dict[str, float]]:
+        """Outcome and reward terms that ``reset`` reports for the initial state; by
+        default those a step would report there."""
+        outcome = self._evaluate(state)
+        return outcome, self._reward_terms(state, outcome)
 
     # -- action contract -----------------------------------------------------------
     def _check_action(self, action) -> np.ndarray:
@@ -199,16 +259,14 @@ class JacoBaseEnv(gym.Env):
     def _apply_action(self, action: np.ndarray) -> None:
         """Command the servos (``action`` already clipped) and advance the physics by one
         control period."""
-        ctrl = self.data.ctrl
-        ctrl[self.robot._arm_ctrl] = action[:6]
-        ctrl[self.robot._finger_ctrl] = action[6]
+        self.robot.set_ctrl(action[:6], action[6])
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         # mj_step leaves positions of the last substep's start; refresh the kinematics
         # and velocities so the observation is consistent with qpos/qvel.
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
         mujoco.mj_comVel(self.model, self.data)
-        self._time_s += self.control_dt
+        self._time_s += self._dt
 
     # -- reset helpers -------------------------------------------------------------
     def _reset_robot(self) -> None:
@@ -217,118 +275,27 @@ class JacoBaseEnv(gym.Env):
         self.robot.set_state(q, finger_qpos=self.robot.finger_low + 0.05)
         self._time_s = 0.0
 
-    def _sample_objects(self, n: int, max_tries: int = 200) -> list[str]:
-        """Place ``n`` distinct, seeded-random objects on the table; hide the rest.
-
-        Returns:
-            The names of the placed objects, in placement order.
-        """
-        if not 1 <= n <= len(OBJECT_NAMES):
-            raise ValueError(f"number of objects must be in 1..{len(OBJECT_NAMES)}, got {n}")
-        ws = self.workspace
-        rng = self.np_random
-        names = [OBJECT_NAMES[i] for i in rng.permutation(len(OBJECT_NAMES))[:n]]
-        placed: list[np.ndarray] = []
-        for _ in range(max_tries):
-            placed.clear()
-            for _name in names:
-                for _ in range(max_tries):
-                    xy = np.array([rng.uniform(*ws.x_range_m), rng.uniform(*ws.y_range_m)])
-                    radius = float(np.hypot(*xy))
-                    if not ws.radius_range_m[0] <= radius <= ws.radius_range_m[1]:
-                        continue
-                    az = math.atan2(xy[1], xy[0])
-                    if all(
-                        np.linalg.norm(xy - p) >= ws.min_separation_m
-                        and abs(math.remainder(az - math.atan2(p[1], p[0]), math.tau))
-                        >= ws.min_azimuth_separation_rad
-                        for p in placed
-                    ):
-                        placed.append(xy)
-                        break
-                else:
-                    break
-            if len(placed) == n:
-                break
-        else:  # pragma: no cover - the workspace is large enough for five objects
-            raise RuntimeError("could not place the objects; the workspace is too small")
-        for name in OBJECT_NAMES:
-            self.data.mocap_pos[self._mocap[name]] = self._hidden_pos
-        for name, xy in zip(names, placed, strict=True):
-            z = self._object_half_height[name]
-            self.data.mocap_pos[self._mocap[name]] = (xy[0], xy[1], z)
-            self.data.mocap_quat[self._mocap[name]] = (1.0, 0.0, 0.0, 0.0)
-        mujoco.mj_forward(self.model, self.data)
-        return names
-
-    def grasp_pose(self, name: str, yaw_noise_rad: float = 0.0) -> np.ndarray:
-        """Grasp pose (7,) = position + quaternion (w first) of a placed object.
-
-        The hand approaches horizontally at the object's centroid (raised to the
-        workspace's minimum grasp height), pointing away from the arm's axis.
-        """
-        pos = self.data.mocap_pos[self._mocap[name]].copy()
-        pos[2] = max(pos[2], self.workspace.min_grasp_height_m)
-        yaw = math.atan2(pos[1], pos[0]) + yaw_noise_rad
-        return np.concatenate([pos, mat_to_quat(side_grasp_rotation(yaw))])
-
     def sample_scene(
         self, n: int, n_checked: int | None = None, max_tries: int = 50
     ) -> tuple[list[str], np.ndarray]:
-        """Place ``n`` objects and draw a grasp pose for each, the first ``n_checked``
-        (default all) checked reachable by IK.
+        """Place ``n`` seeded-random objects and draw a grasp pose for each, the first
+        ``n_checked`` (default all) IK-checked reachable (:meth:`TableScene.sample`).
 
         Returns:
-            Object names and their grasp poses (n, 7); a placement with an unreachable
-            checked grasp is drawn again.
+            Object names and their grasp poses (n, 7).
         """
-        noise = self.workspace.approach_yaw_noise_rad
-        n_checked = n if n_checked is None else n_checked
-        for _ in range(max_tries):
-            names = self._sample_objects(n)
-            poses = [self.grasp_pose(name, self.np_random.uniform(-noise, noise)) for name in names]
-            if all(self.solve_ik(p) is not None for p in poses[:n_checked]):
-                return names, np.array(poses)
-        raise RuntimeError(f"no reachable placement of {n} objects in {max_tries} tries")
+        return self.scene.sample(self.np_random, n, n_checked, max_tries)
+
+    def grasp_pose(self, name: str, yaw_noise_rad: float = 0.0) -> np.ndarray:
+        """Grasp pose (7,) of a placed object (:meth:`TableScene.grasp_pose`)."""
+        return self.scene.grasp_pose(name, yaw_noise_rad)
 
     def solve_ik(
-        self,
-        pose: np.ndarray,
-        q0: np.ndarray | None = None,
-        iterations: int = 150,
-        tol_m: float = 1e-3,
-        tol_rad: float = math.radians(0.5),
+        self, pose: np.ndarray, q0: np.ndarray | None = None, **kwargs
     ) -> np.ndarray | None:
-        """Damped-least-squares IK on MuJoCo's site Jacobian inside the thesis joint
-        boxes and the model's limits; ``None`` if the pose is not reached.
-
-        Uses a scratch ``MjData``; the simulation state is untouched.
-        """
-        m, d = self.model, self._ik_data
-        r = self.robot
-        low = np.maximum(THESIS_JOINT_LOW, r.joint_low)
-        high = np.minimum(THESIS_JOINT_HIGH, r.joint_high)
-        q = np.clip(HOME_QPOS if q0 is None else q0, low, high).astype(float)
-        target_p = np.asarray(pose[:3], dtype=float)
-        target_q = np.asarray(pose[3:7], dtype=float)
-        jp = np.zeros((3, m.nv))
-        jr = np.zeros((3, m.nv))
-        cur_q = np.empty(4)
-        for _ in range(iterations):
-            d.qpos[r.qpos_adr] = q
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            e_p = target_p - d.site_xpos[r.ee_site]
-            mujoco.mju_mat2Quat(cur_q, d.site_xmat[r.ee_site])
-            err_rot = rotation_error(target_q, cur_q)
-            if np.linalg.norm(e_p) < tol_m and np.linalg.norm(err_rot) < tol_rad:
-                return q
-            mujoco.mj_jacSite(m, d, jp, jr, r.ee_site)
-            jac = np.vstack([jp[:, r.dof_adr], jr[:, r.dof_adr]])
-            err = np.concatenate([e_p, err_rot])
-            step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
-            q = np.clip(q + np.clip(step, -0.3, 0.3), low, high)
-        return None
+        """Joint positions that reach ``pose`` inside the thesis joint boxes, ``None``
+        if none is found (:meth:`TableScene.solve_ik`; the simulation is untouched)."""
+        return self.scene.solve_ik(pose, q0, **kwargs)
 
     @staticmethod
     def pose_space(n: int | None = None) -> spaces.Box:
@@ -340,14 +307,12 @@ class JacoBaseEnv(gym.Env):
         return spaces.Box(-high, high, dtype=np.float64)
 
     # -- goals and safety ----------------------------------------------------------
-    def ee_pose(self) -> np.ndarray:
-        """Current EE pose (7,): position + unit quaternion, w first."""
-        return np.concatenate([self.robot.ee_pos, self.robot.ee_quat])
-
     def goal_errors(self, achieved: np.ndarray, desired: np.ndarray) -> tuple[Any, Any]:
         """Position (m) and orientation (rad) errors; works on (..., 7) batches."""
         achieved = np.asarray(achieved, dtype=float)
         desired = np.asarray(desired, dtype=float)
+        if achieved.shape == (7,) and desired.ndim == 2 and desired.shape[1] == 7:
+            return _errors_to_goals(achieved.tolist(), desired.tolist())
         pos = np.linalg.norm(achieved[..., :3] - desired[..., :3], axis=-1)
         ori = quat_angle(achieved[..., 3:7], desired[..., 3:7])
         return pos, ori
@@ -373,12 +338,12 @@ class JacoBaseEnv(gym.Env):
     def safety_info(self, state: np.ndarray) -> dict[str, Any]:
         """EE speed and the safety flags (ground, joint limits, EE speed) of a robot
         state vector (``jaco_env.robot.STATE_LAYOUT``)."""
-        vx, vy, vz = state[22:25].tolist()
+        vx, vy, vz = state[_EE_LINEAR_VEL].tolist()
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         return {
             "ee_speed_mps": speed,
-            "violation_ground": bool(state[17] < self.ground_height_m),
-            "violation_joint_limits": self.robot.joint_limit_violation(state[0:6]),
+            "violation_ground": bool(state[_EE_HEIGHT] < self.ground_height_m),
+            "violation_joint_limits": self.robot.joint_limit_violation(state[_QPOS]),
             "violation_speed": speed > self.max_ee_speed_mps,
         }
 

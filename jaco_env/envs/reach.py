@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
+from jaco_env.robot import STATE_EE_POSE
 
 
 class JacoReachEnv(JacoBaseEnv):
@@ -30,6 +31,10 @@ class JacoReachEnv(JacoBaseEnv):
     dense: ``position`` = -position error (m) and ``orientation`` =
     -``orientation_weight`` x orientation error (rad); sparse: ``success`` = -1 until
     reached, 0 once reached. ``compute_reward`` evaluates the same on batches (HER).
+
+    ``info``: ``is_success``, ``position_error_m``, ``orientation_error_rad``,
+    ``target_object``, ``time_s``, the safety flags (``JacoBaseEnv.safety_info``) and
+    the reward terms.
 
     Reset: Kinova home plus seeded Gaussian noise; ``n_objects`` objects placed at
     seeded-random spots of the table; the goal is the IK-checked reachable grasp pose of
@@ -71,27 +76,33 @@ class JacoReachEnv(JacoBaseEnv):
         self.target_object = ""
         self.objects: list[str] = []
 
-    # -- Gymnasium API -------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self._reset_robot()
+    # -- task ----------------------------------------------------------------------
+    def _reset_task(self) -> None:
         # Only the target's grasp must be reachable; the others are distractors.
         self.objects, poses = self.sample_scene(self.n_objects, n_checked=1)
         self.target_object = self.objects[0]
         self.goal = poses[0]
-        obs = self._get_obs()
-        return obs, self._get_info(obs)
 
-    def step(self, action):
-        a = self._check_action(action)
-        self._apply_action(a)
-        obs = self._get_obs()
-        info = self._get_info(obs)
-        reward = float(sum(v for k, v in info.items() if k.startswith("reward_")))
-        terminated = bool(self.terminate_on_success and info["is_success"])
-        return obs, reward, terminated, False, info
+    def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {"achieved_goal": state[STATE_EE_POSE].copy(), "desired_goal": self.goal.copy()}
 
-    # -- task ----------------------------------------------------------------------
+    def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
+        pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
+        return {
+            "is_success": pos < self.success_position_m and ori < self.success_orientation_rad,
+            "position_error_m": pos,
+            "orientation_error_rad": ori,
+        }
+
+    def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
+        return self._terms(outcome["position_error_m"], outcome["orientation_error_rad"])
+
+    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
+        return bool(self.terminate_on_success and outcome["is_success"])
+
+    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
+        return {"target_object": self.target_object}
+
     def _terms(self, pos_err, ori_err) -> dict[str, Any]:
         if self.reward_type == "sparse":
             reached = (pos_err < self.success_position_m) & (ori_err < self.success_orientation_rad)
@@ -113,25 +124,3 @@ class JacoReachEnv(JacoBaseEnv):
     def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
         """Reward of (batches of) achieved and desired goals, equal to ``step``'s."""
         return sum(self.reward_terms(achieved_goal, desired_goal).values())
-
-    def _get_obs(self) -> dict[str, np.ndarray]:
-        state = self.robot.state_vector()
-        return {
-            "observation": state,
-            "achieved_goal": state[15:22].copy(),
-            "desired_goal": self.goal.copy(),
-        }
-
-    def _get_info(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
-        pos, ori = self.pose_errors(obs["achieved_goal"], self.goal)
-        info: dict[str, Any] = {
-            "is_success": pos < self.success_position_m and ori < self.success_orientation_rad,
-            "position_error_m": pos,
-            "orientation_error_rad": ori,
-            "target_object": self.target_object,
-            "time_s": self._time_s,
-        }
-        info.update(self.safety_info(obs["observation"]))
-        for name, value in self._terms(pos, ori).items():
-            info[f"reward_{name}"] = value
-        return info

@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Any
 
 from jaco_env.envs.teleop import JacoTeleopEnv
-from jaco_env.users.models import UserModel
 
 
 class JacoSharedAutonomyEnv(JacoTeleopEnv):
@@ -23,21 +22,11 @@ class JacoSharedAutonomyEnv(JacoTeleopEnv):
     a wrong goal (``info["is_wrong_goal"]``, reward term ``wrong_goal``).
 
     Args:
-        user: user model name or instance (see ``JacoTeleopEnv``).
-        user_kwargs: keyword arguments of the user model.
         n_goals: candidate objects (2-5 is meaningful; default 3).
         reveal_goal: oracle variant, the user's goal in ``desired_goal``.
-        **kwargs: forwarded to :class:`JacoTeleopEnv`.
+        **kwargs: forwarded to :class:`JacoTeleopEnv` (``user``, ``user_kwargs``,
+            reward weights, ...).
     """
 
-    def __init__(
-        self,
-        user: str | UserModel = "goal_directed",
-        user_kwargs: dict[str, Any] | None = None,
-        n_goals: int = 3,
-        reveal_goal: bool = False,
-        **kwargs: Any,
-    ):
-        super().__init__(
-            user=user, user_kwargs=user_kwargs, n_goals=n_goals, reveal_goal=reveal_goal, **kwargs
-        )
+    def __init__(self, *, n_goals: int = 3, reveal_goal: bool = False, **kwargs: Any):
+        super().__init__(n_goals=n_goals, reveal_goal=reveal_goal, **kwargs)

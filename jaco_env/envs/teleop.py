@@ -13,19 +13,27 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from jaco_env.envs.base import OBJECT_NAMES, JacoBaseEnv
-from jaco_env.robot import STATE_LAYOUT, home_error
+from jaco_env.envs.base import JacoBaseEnv
+from jaco_env.envs.scene import OBJECT_NAMES
+from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT, home_error
 from jaco_env.users import make_user
+from jaco_env.users.core import UserModel, UserView
 from jaco_env.users.joystick import (
     JoystickCommand,
     JoystickConfig,
     JoystickInterface,
     neutral_command,
+    vector_norm,
 )
-from jaco_env.users.models import UserModel, UserView
 
 #: Body names of the hand's finger links, for the grasp test.
 FINGER_BODIES = (("finger1", "finger1_tip"), ("finger2", "finger2_tip"), ("finger3", "finger3_tip"))
+
+_QPOS = STATE_LAYOUT["qpos"]
+_FINGERS = STATE_LAYOUT["finger_qpos"]
+_EE_POS = STATE_LAYOUT["ee_pos"]
+_EE_QUAT = STATE_LAYOUT["ee_quat"]
+_EE_TWIST = STATE_LAYOUT["ee_twist"]
 
 
 class JacoTeleopEnv(JacoBaseEnv):
@@ -54,16 +62,17 @@ class JacoTeleopEnv(JacoBaseEnv):
 
     - ``success``: ``success_reward`` at the step the user's goal is reached.
     - ``wrong_goal``: ``-wrong_goal_penalty`` at the step another candidate is reached.
-    - ``time``: ``-time_cost_per_s * control_dt`` every step.
+    - ``time``: ``-time_cost_per_s * dt`` every step.
     - ``agreement``: ``agreement_weight`` x cosine between the EE twist achieved in the
       step and the user's commanded twist (each axis normalised by the joystick's full
       scale); 0 while the user commands no motion.
 
-    Episode ends (terminated) on success or a wrong goal. ``info`` also holds
-    ``true_goal_index``, errors to the true goal, ``mode_switches``, ``user_effort_s``
-    (integral of the stick deflection norm), ``user_idle_time_s``,
-    ``user_switch_time_s`` (time the user spent on mode switches), the user's mode and
-    home request, and the safety flags.
+    Episode ends (terminated) on success or a wrong goal. ``info``: ``is_success``,
+    ``is_wrong_goal``, ``true_goal_index`` and its ``target_object``, errors to the true
+    goal (``position_error_m``, ``orientation_error_rad``), ``user_mode``,
+    ``home_request``, ``mode_switches``, ``user_effort_s`` (integral of the stick
+    deflection norm), ``user_idle_time_s``, ``user_switch_time_s`` (time the user spent
+    on mode switches), ``time_s``, the safety flags and the reward terms.
 
     Args:
         user: name for :func:`jaco_env.users.make_user` or a ``UserModel`` instance
@@ -83,6 +92,9 @@ class JacoTeleopEnv(JacoBaseEnv):
         success_orientation_deg: orientation tolerance of a reach (degrees).
         **kwargs: forwarded to :class:`JacoBaseEnv`.
     """
+
+    #: Names of the reward terms, in ``info`` as ``reward_<name>``.
+    REWARD_TERMS = ("success", "wrong_goal", "time", "agreement")
 
     def __init__(
         self,
@@ -141,87 +153,125 @@ class JacoTeleopEnv(JacoBaseEnv):
             n: np.flatnonzero(self.model.geom_bodyid == self.model.body(n).id) for n in OBJECT_NAMES
         }
         self._finger_bodies = [{self.model.body(b).id for b in bodies} for bodies in FINGER_BODIES]
+        self._twist_scale = self.interface.config.twist_scale()
         self.objects: list[str] = []
         self.candidate_goals = np.zeros((self.n_goals, 7))
+        self._goals_seen = self.candidate_goals
         self.command: JoystickCommand = neutral_command()
         self._stats: dict[str, float] = {}
+        self._errors: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
 
-    # -- Gymnasium API -------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self._reset_robot()
+    # -- task ----------------------------------------------------------------------
+    def _reset_task(self) -> None:
         self.objects, self.candidate_goals = self.sample_scene(self.n_goals)
+        self._goals_seen = self.candidate_goals.view()
+        self._goals_seen.flags.writeable = False
         goal_index = int(self.np_random.integers(self.n_goals))
         self.interface.reset()
-        self.user.reset(
-            self.np_random, goal_index=goal_index, n_goals=self.n_goals, dt_s=self.control_dt
-        )
+        self.user.reset(self.np_random, goal_index=goal_index, n_goals=self.n_goals, dt_s=self.dt)
         self._stats = dict.fromkeys(
             ("user_effort_s", "user_idle_time_s", "user_switch_time_s"), 0.0
         )
         self.command = neutral_command()
-        self._user_turn()
-        obs = self._get_obs()
-        return obs, self._get_info(obs, dict.fromkeys(self._term_names(), 0.0))
+        self._user_turn(self.robot.state_vector())
 
-    def step(self, action):
-        a = self._check_action(action)
-        commanded = self.command
-        self._apply_action(a)
-        reached = self._reached()
-        goal = self.user.goal_index
-        success = bool(reached[goal])
-        wrong = bool(np.any(np.delete(reached, goal)))
-        terms = {
-            "success": self.success_reward if success else 0.0,
-            "wrong_goal": -self.wrong_goal_penalty if wrong else 0.0,
-            "time": -self.time_cost_per_s * self.control_dt,
-            "agreement": self.agreement_weight * self._agreement(commanded),
+    def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        obs = {
+            "candidate_goals": self.candidate_goals.flatten(),
+            "user_command": self.command.to_vector(),
         }
-        if not (success or wrong):
-            self._user_turn()
-        obs = self._get_obs()
-        info = self._get_info(obs, terms)
-        info["is_success"], info["is_wrong_goal"] = success, wrong
-        reward = float(sum(terms.values()))
-        return obs, reward, success or wrong, False, info
+        if self.reveal_goal:
+            obs["desired_goal"] = self.candidate_goals[self.user.goal_index].copy()
+        return obs
+
+    def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
+        reached = self._reached(state)
+        goal = self.user.goal_index
+        wrong = any(reached[:goal]) or any(reached[goal + 1 :])
+        return {"is_success": reached[goal], "is_wrong_goal": wrong}
+
+    def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
+        # self.command is still the one the step's action answered: the user's turn
+        # comes after the scoring.
+        return {
+            "success": self.success_reward if outcome["is_success"] else 0.0,
+            "wrong_goal": -self.wrong_goal_penalty if outcome["is_wrong_goal"] else 0.0,
+            "time": -self.time_cost_per_s * self._dt,
+            "agreement": self.agreement_weight * self._agreement(self.command, state),
+        }
+
+    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
+        return outcome["is_success"] or outcome["is_wrong_goal"]
+
+    def _after_physics(self, state: np.ndarray, terminated: bool) -> None:
+        if not terminated:
+            self._user_turn(state)
+
+    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
+        goal = self.user.goal_index
+        pos, ori = self._errors
+        command = self.command
+        return {
+            "true_goal_index": goal,
+            "target_object": self.objects[goal],
+            "position_error_m": float(pos[goal]),
+            "orientation_error_rad": float(ori[goal]),
+            "user_mode": int(command.mode),
+            "home_request": bool(command.home_request),
+            "mode_switches": int(self.interface.n_mode_switches),
+            **self._stats,
+        }
+
+    def _reset_outcome(self, state: np.ndarray) -> tuple[dict[str, Any], dict[str, float]]:
+        self._measure(state)
+        outcome = {"is_success": False, "is_wrong_goal": False}
+        return outcome, dict.fromkeys(self.REWARD_TERMS, 0.0)
 
     # -- the user's turn -----------------------------------------------------------
     def user_view(self) -> UserView:
         """What the user perceives now."""
-        r = self.robot
-        goal = self.user.goal_index
+        return self._user_view(self.robot.state_vector(), self._read_only(self.robot.ee_rot))
+
+    def _user_view(self, state: np.ndarray, ee_rot: np.ndarray) -> UserView:
         return UserView(
-            ee_pos=r.ee_pos,
-            ee_rot=r.ee_rot,
-            ee_quat=r.ee_quat,
-            finger_qpos=r.finger_qpos,
+            ee_pos=state[_EE_POS].copy(),
+            ee_rot=ee_rot,
+            ee_quat=state[_EE_QUAT].copy(),
+            finger_qpos=state[_FINGERS].copy(),
             mode=self.interface.mode,
-            goal=self.candidate_goals[goal].copy(),
-            candidate_goals=self.candidate_goals.copy(),
-            goal_index=goal,
+            candidate_goals=self._goals_seen,
+            goal_index=self.user.goal_index,
             time_s=self._time_s,
             homing=self.interface.homing,
             grasp=self.require_grasp,
         )
 
-    def _user_turn(self) -> None:
-        """Finish homing if the arm is home, let the user act, interpret the input."""
-        if self.interface.homing and self._is_home():
-            self.interface.home_reached()
-        joystick_input = self.user.act(self.user_view())
-        self.command = self.interface.step(joystick_input, self.robot.ee_rot)
-        dt = self.control_dt
-        deflection = float(np.linalg.norm(joystick_input.axes))
-        self._stats["user_effort_s"] += deflection * dt
-        self._stats["user_idle_time_s"] += dt if deflection == 0.0 else 0.0
-        self._stats["user_switch_time_s"] += dt if self.user.is_switching else 0.0
+    @staticmethod
+    def _read_only(array: np.ndarray) -> np.ndarray:
+        array.flags.writeable = False
+        return array
 
-    def _is_home(self) -> bool:
-        err = home_error(self.robot.qpos, self.robot.joint_limited)
+    def _user_turn(self, state: np.ndarray) -> None:
+        """Finish homing if the arm is home, let the user act, interpret the input."""
+        interface = self.interface
+        if interface.homing and self._is_home(state):
+            interface.home_reached()
+        # One read-only rotation for the user and the interface (the same EE2 frame).
+        ee_rot = self._read_only(self.robot.ee_rot)
+        joystick_input = self.user.act(self._user_view(state, ee_rot))
+        self.command = interface.step(joystick_input, ee_rot)
+        dt = self._dt
+        deflection = vector_norm(joystick_input.axes)
+        stats = self._stats
+        stats["user_effort_s"] += deflection * dt
+        stats["user_idle_time_s"] += dt if deflection == 0.0 else 0.0
+        stats["user_switch_time_s"] += dt if self.user.is_switching else 0.0
+
+    def _is_home(self, state: np.ndarray) -> bool:
+        err = home_error(state[_QPOS], self.robot.joint_limited)
         return bool(np.all(np.abs(err) < self.home_tolerance_rad))
 
-    # -- task ----------------------------------------------------------------------
+    # -- measurements --------------------------------------------------------------
     def fingers_on(self, name: str) -> int:
         """Number of fingers (0-3) in contact with object ``name``."""
         geoms = self._object_geoms[name]
@@ -234,58 +284,26 @@ class JacoTeleopEnv(JacoBaseEnv):
                 touching.update(i for i, f in enumerate(self._finger_bodies) if other in f)
         return len(touching)
 
-    def _reached(self) -> np.ndarray:
+    def _measure(self, state: np.ndarray) -> None:
+        """Errors (m, rad) of the EE pose to every candidate, for this step's scoring
+        and ``info`` (the user's goal may change in between; the EE does not)."""
+        self._errors = self.goal_errors(state[STATE_EE_POSE], self.candidate_goals)
+
+    def _reached(self, state: np.ndarray) -> list[bool]:
         """Per candidate: its grasp pose is reached (and grasped, with require_grasp)."""
-        reached = np.asarray(self.is_reached(self.ee_pose(), self.candidate_goals), dtype=bool)
-        if self.require_grasp:
-            grasped = np.array([self.fingers_on(n) >= 2 for n in self.objects])
-            reached &= grasped
-        return reached
+        self._measure(state)
+        pos, ori = self._errors
+        pos_tol, ori_tol = self.success_position_m, self.success_orientation_rad
+        return [
+            p < pos_tol and o < ori_tol and (not self.require_grasp or self.fingers_on(name) >= 2)
+            for p, o, name in zip(pos.tolist(), ori.tolist(), self.objects, strict=True)
+        ]
 
-    def _agreement(self, command: JoystickCommand) -> float:
+    def _agreement(self, command: JoystickCommand, state: np.ndarray) -> float:
         """Cosine between the achieved EE twist and the commanded one (normalised)."""
-        cfg = self.interface.config
-        scale = np.repeat([cfg.max_linear_speed_mps, cfg.max_angular_speed_rps], 3)
-        wanted = command.twist / scale
-        if not np.any(wanted):
+        if not any(command.twist.tolist()):  # no motion commanded (any() on floats is cheap)
             return 0.0
-        achieved = self.robot.ee_twist / scale
-        denom = float(np.linalg.norm(wanted) * np.linalg.norm(achieved))
+        wanted = command.twist / self._twist_scale
+        achieved = state[_EE_TWIST] / self._twist_scale
+        denom = vector_norm(wanted) * vector_norm(achieved)
         return float(wanted @ achieved / denom) if denom > 1e-12 else 0.0
-
-    @staticmethod
-    def _term_names() -> tuple[str, ...]:
-        return ("success", "wrong_goal", "time", "agreement")
-
-    def _get_obs(self) -> dict[str, np.ndarray]:
-        obs = {
-            "observation": self.robot.state_vector(),
-            "candidate_goals": self.candidate_goals.flatten(),
-            "user_command": self.command.to_vector(),
-        }
-        if self.reveal_goal:
-            obs["desired_goal"] = self.candidate_goals[self.user.goal_index].copy()
-        return obs
-
-    def _get_info(self, obs: dict[str, np.ndarray], terms: dict[str, float]) -> dict[str, Any]:
-        goal = self.user.goal_index
-        state = obs["observation"]
-        achieved = state[STATE_LAYOUT["ee_pos"].start : STATE_LAYOUT["ee_quat"].stop]
-        pos, ori = self.goal_errors(achieved, self.candidate_goals[goal])
-        info: dict[str, Any] = {
-            "is_success": False,
-            "is_wrong_goal": False,
-            "true_goal_index": goal,
-            "target_object": self.objects[goal],
-            "position_error_m": float(pos),
-            "orientation_error_rad": float(ori),
-            "user_mode": int(self.command.mode),
-            "home_request": bool(self.command.home_request),
-            "mode_switches": int(self.interface.n_mode_switches),
-            **self._stats,
-            "time_s": self._time_s,
-        }
-        info.update(self.safety_info(state))
-        for name in self._term_names():
-            info[f"reward_{name}"] = float(terms[name])
-        return info

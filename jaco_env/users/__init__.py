@@ -10,45 +10,23 @@ from __future__ import annotations
 
 import dataclasses
 
-from jaco_env.users.joystick import (
-    COMMAND_DIM,
-    COMMAND_LAYOUT,
-    JoystickCommand,
-    JoystickConfig,
-    JoystickInput,
-    JoystickInterface,
-    Mode,
-)
-from jaco_env.users.models import (
-    BoltzmannParams,
-    BoltzmannUser,
-    ColouredNoiseParams,
-    ColouredNoiseUser,
-    DirectionNoiseParams,
-    DirectionNoiseUser,
-    GoalDirectedParams,
-    GoalDirectedUser,
-    GoalSwitchingParams,
-    GoalSwitchingUser,
-    LaggyParams,
-    LaggyUser,
-    NoisyParams,
-    NoisyUser,
-    UserModel,
-    UserView,
-    UserWrapper,
-)
+from jaco_env.users import joystick, models
+from jaco_env.users import wrappers as _w
+from jaco_env.users.core import UserModel, UserWrapper
+from jaco_env.users.goal_directed import GoalDirectedParams, GoalDirectedUser
+from jaco_env.users.joystick import *  # noqa: F403  (the interface, its layout and modes)
+from jaco_env.users.models import *  # noqa: F403  (every user model and its parameters)
 
 BASE_USER = "goal_directed"
 
 #: Wrapper name -> (class, parameter dataclass).
 _WRAPPERS: dict[str, tuple[type[UserWrapper], type]] = {
-    "noisy": (NoisyUser, NoisyParams),
-    "laggy": (LaggyUser, LaggyParams),
-    "direction_noise": (DirectionNoiseUser, DirectionNoiseParams),
-    "coloured_noise": (ColouredNoiseUser, ColouredNoiseParams),
-    "boltzmann": (BoltzmannUser, BoltzmannParams),
-    "goal_switching": (GoalSwitchingUser, GoalSwitchingParams),
+    "noisy": (_w.NoisyUser, _w.NoisyParams),
+    "laggy": (_w.LaggyUser, _w.LaggyParams),
+    "direction_noise": (_w.DirectionNoiseUser, _w.DirectionNoiseParams),
+    "coloured_noise": (_w.ColouredNoiseUser, _w.ColouredNoiseParams),
+    "boltzmann": (_w.BoltzmannUser, _w.BoltzmannParams),
+    "goal_switching": (_w.GoalSwitchingUser, _w.GoalSwitchingParams),
 }
 
 #: Names ``make_user`` accepts on their own; any ``+``-join of wrapper names (optionally
@@ -113,32 +91,4 @@ def make_user(name: str = BASE_USER, **kwargs) -> UserModel:
     return user
 
 
-__all__ = [
-    "COMMAND_DIM",
-    "COMMAND_LAYOUT",
-    "USER_MODELS",
-    "BoltzmannParams",
-    "BoltzmannUser",
-    "ColouredNoiseParams",
-    "ColouredNoiseUser",
-    "DirectionNoiseParams",
-    "DirectionNoiseUser",
-    "GoalDirectedParams",
-    "GoalDirectedUser",
-    "GoalSwitchingParams",
-    "GoalSwitchingUser",
-    "JoystickCommand",
-    "JoystickConfig",
-    "JoystickInput",
-    "JoystickInterface",
-    "LaggyParams",
-    "LaggyUser",
-    "Mode",
-    "NoisyParams",
-    "NoisyUser",
-    "UserModel",
-    "UserView",
-    "UserWrapper",
-    "make_user",
-    "user_keywords",
-]
+__all__ = [*joystick.__all__, *models.__all__, "USER_MODELS", "make_user", "user_keywords"]

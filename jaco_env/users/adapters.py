@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaco_env.users.core import UserModel, UserView
 from jaco_env.users.joystick import (
     AXIS_FORWARD,
     AXIS_LEFT,
     AXIS_TWIST,
     JoystickInput,
 )
-from jaco_env.users.models import UserModel, UserView
 
 # GLFW key codes (what ``mujoco.viewer``'s ``key_callback`` receives).
 KEY_UP, KEY_DOWN, KEY_LEFT, KEY_RIGHT = 265, 264, 263, 262

@@ -17,6 +17,8 @@ Raw input (:class:`JoystickInput`) is three axes in [-1, 1] and two buttons. The
 from __future__ import annotations
 
 import enum
+import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +60,34 @@ def button_for_mode(current: Mode, target: Mode) -> int | None:
     raise AssertionError("every mode is one press from every other")  # pragma: no cover
 
 
+def vector_norm(v: np.ndarray) -> float:
+    """Euclidean norm of a vector, equal to the bit to ``float(np.linalg.norm(v))``.
+
+    For a contiguous 1-D float64 array it takes numpy's own path (the same BLAS dot,
+    then a square root) without ``norm``'s dispatch, which costs ten times the sum.
+    """
+    if type(v) is np.ndarray and v.ndim == 1 and v.dtype == np.float64 and v.flags.c_contiguous:
+        return math.sqrt(v.dot(v))
+    return float(np.linalg.norm(v))
+
+
+@functools.lru_cache(maxsize=4)
+def _ee2_frame(rotation: bytes, min_angle_rad: float) -> np.ndarray:
+    frame = intuitive_frame(np.frombuffer(rotation).reshape(3, 3), min_angle_rad)
+    frame.flags.writeable = False
+    return frame
+
+
+def ee2_frame(ee_rot: np.ndarray, min_angle_rad: float = EE2_MIN_ANGLE_RAD) -> np.ndarray:
+    """The intuitive frame EE2 (:func:`jaco_env.kinematics.intuitive_frame`) of an EE
+    rotation (3, 3), read-only and memoised by value: in one control step the simulated
+    user and the interface both need the frame of the same rotation."""
+    rot = np.ascontiguousarray(ee_rot, dtype=np.float64)
+    if rot.shape != (3, 3):
+        raise ValueError(f"ee_rot must be a (3, 3) rotation matrix, got shape {rot.shape}")
+    return _ee2_frame(rot.tobytes(), float(min_angle_rad))
+
+
 @dataclass(frozen=True, eq=False)
 class JoystickInput:
     """One sample of the raw joystick.
@@ -72,6 +102,25 @@ class JoystickInput:
     buttons: tuple[bool, bool] = (False, False)
 
     def __post_init__(self):
+        axes, buttons = self.axes, self.buttons
+        if (  # the common case, e.g. a simulated user's output: checked in plain floats
+            type(axes) is np.ndarray
+            and axes.shape == (3,)
+            and axes.dtype == np.float64
+            and type(buttons) is tuple
+            and len(buttons) == 2
+            and type(buttons[0]) is bool
+            and type(buttons[1]) is bool
+        ):
+            x, y, z = axes.tolist()
+            if -1.0 <= x <= 1.0 and -1.0 <= y <= 1.0 and -1.0 <= z <= 1.0:
+                axes = axes.copy()
+                axes.flags.writeable = False
+                object.__setattr__(self, "axes", axes)
+                return
+        self._check_and_store()
+
+    def _check_and_store(self) -> None:
         try:
             axes = np.array(self.axes, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -239,7 +288,7 @@ def apply_dead_zone(axes: np.ndarray, dead_zone: float) -> np.ndarray:
     """Radial dead zone: deflections of norm <= ``dead_zone`` give zero, the rest is
     rescaled so that the norm grows continuously from 0; the result has norm <= 1."""
     a = np.asarray(axes, dtype=np.float64)
-    n = float(np.linalg.norm(a))
+    n = vector_norm(a)
     if n <= dead_zone:
         return np.zeros(3)
     scale = min((n - dead_zone) / (1.0 - dead_zone), 1.0) / n
@@ -305,14 +354,16 @@ class JoystickInterface:
                 f"expected a JoystickInput, got {type(joystick_input).__name__}: {joystick_input!r}"
             )
         buttons = joystick_input.buttons
-        rising = tuple(b and not p for b, p in zip(buttons, self._prev_buttons, strict=True))
+        held_left, held_right = self._prev_buttons
+        rise_left = buttons[BUTTON_LEFT] and not held_left
+        rise_right = buttons[BUTTON_RIGHT] and not held_right
         self._prev_buttons = buttons
         switched = False
-        if not self.homing:
-            if all(buttons) and any(rising):
+        if not self.homing and (rise_left or rise_right):
+            if buttons[BUTTON_LEFT] and buttons[BUTTON_RIGHT]:
                 self.homing = True
-            elif any(rising):
-                pressed = BUTTON_RIGHT if rising[BUTTON_RIGHT] else BUTTON_LEFT
+            else:
+                pressed = BUTTON_RIGHT if rise_right else BUTTON_LEFT
                 self.mode = mode_after_press(self.mode, pressed)
                 self.n_mode_switches += 1
                 switched = True
@@ -324,7 +375,7 @@ class JoystickInterface:
             if self.mode == Mode.POSITION:
                 twist[:3] = cfg.max_linear_speed_mps * axes_to_linear(a)
             elif self.mode == Mode.ORIENTATION:
-                frame = intuitive_frame(np.asarray(ee_rot, dtype=float), cfg.ee2_min_angle_rad)
+                frame = ee2_frame(ee_rot, cfg.ee2_min_angle_rad)
                 twist[3:] = frame @ (cfg.max_angular_speed_rps * axes_to_angular_ee2(a))
             else:
                 finger_vel = cfg.max_finger_speed_rps * float(a[AXIS_LEFT])
@@ -369,7 +420,9 @@ __all__ = [
     "axes_to_angular_ee2",
     "axes_to_linear",
     "button_for_mode",
+    "ee2_frame",
     "linear_to_axes",
     "mode_after_press",
     "neutral_command",
+    "vector_norm",
 ]

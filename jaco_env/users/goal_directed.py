@@ -1,0 +1,151 @@
+"""The competent simulated user: a P-controller in the joystick's own axes that works
+one mode at a time and pays time to switch modes (Javdani et al. 2018; switching time
+after Herlant et al. 2016)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaco_env.kinematics import rotation_error
+from jaco_env.users.core import UserModel, UserView, clip_norm
+from jaco_env.users.joystick import (
+    AXIS_LEFT,
+    JoystickInput,
+    Mode,
+    angular_ee2_to_axes,
+    button_for_mode,
+    ee2_frame,
+    linear_to_axes,
+    vector_norm,
+)
+
+
+@dataclass(frozen=True)
+class GoalDirectedParams:
+    """Goal-directed user: a P-controller in the joystick's own axes (Javdani et al.
+    2018: ``u = clip_norm(10 (p_goal - p_ee), .)``) that works one mode at a time."""
+
+    position_gain_per_m: float = 10.0
+    """Stick deflection per metre of position error (Javdani et al. 2018 use 10)."""
+    orientation_gain_per_rad: float = 5.0
+    """Stick deflection per radian of orientation error (same 2 s^-1 closed-loop rate as
+    the position gain at the thesis scaling 0.2 m/s and 0.4 rad/s)."""
+    max_deflection: float = 1.0
+    """Largest stick deflection (norm) the user applies."""
+    position_done_m: float = 0.008
+    """Position error at which the user considers the translation done (m)."""
+    orientation_done_rad: float = 0.05
+    """Orientation error at which the user considers the rotation done (rad)."""
+    position_redo_m: float = 0.015
+    """Position error that makes a user who finished translating translate again (m)."""
+    orientation_redo_rad: float = 0.1
+    """Orientation error that makes a user who finished rotating rotate again (rad)."""
+    rotate_first_rad: float = 0.2
+    """Above this orientation error the user rotates before translating, away from the
+    objects (rad)."""
+    switch_time_s: float = 0.65
+    """Idle time before each mode-switch press: deciding, looking at the mode display
+    and reaching the button (s). Calibrated so that a reach needing a change of
+    orientation spends 15-20 % of its time switching (Herlant et al. 2016: 17.4 %)."""
+
+    def __post_init__(self):
+        for name, value in self.__dict__.items():
+            if not value >= 0.0:
+                raise ValueError(f"{name} must be non-negative, got {value}")
+        if not 0.0 < self.max_deflection <= 1.0:
+            raise ValueError(f"max_deflection must be in (0, 1], got {self.max_deflection}")
+
+
+class GoalDirectedUser(UserModel):
+    """Drives towards its goal one mode at a time and pays time to switch modes.
+
+    Strategy (mode 1 at the start): if the orientation is far off, switch to mode 2 and
+    rotate; then translate in mode 1; correct residual orientation in mode 2; with a
+    grasp task close the fingers in mode 3. Each switch is ``switch_time_s`` of idle
+    stick followed by one button press. The mode is read from the view, so presses
+    lost to lag or extra presses from noise are corrected.
+    """
+
+    def __init__(self, params: GoalDirectedParams | None = None):
+        self.params = params or GoalDirectedParams()
+        self._switch_steps = 0
+        self._pause_left = -1
+        self._switching = False
+
+    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
+        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
+        self._switch_steps = max(round(self.params.switch_time_s / dt_s), 0)
+        self._pause_left = -1
+        self._switching = False
+
+    @property
+    def is_switching(self) -> bool:
+        return self._switching
+
+    def errors(self, view: UserView) -> tuple[np.ndarray, np.ndarray]:
+        """Position error (3,), m, and rotation vector (3,), rad, to the user's goal."""
+        goal = np.asarray(view.candidate_goals[self._goal_index], dtype=float)
+        return goal[:3] - view.ee_pos, rotation_error(goal[3:7], view.ee_quat)
+
+    def desired_mode(self, view: UserView) -> Mode | None:
+        """The mode the user wants to be in; ``None`` when it has nothing left to do."""
+        return self._choose_mode(view, *self.errors(view))
+
+    def drive(self, view: UserView, mode: Mode) -> np.ndarray:
+        """Stick deflection (3,) that moves towards the goal in ``mode``."""
+        return self._deflection(view, mode, *self.errors(view))
+
+    def act(self, view: UserView) -> JoystickInput:
+        if view.homing:
+            self._pause_left, self._switching = -1, False
+            return JoystickInput()
+        e_pos, e_rot = self.errors(view)
+        target = self._choose_mode(view, e_pos, e_rot)
+        if target is None or target == view.mode:
+            self._pause_left, self._switching = -1, False
+            if target is None:
+                return JoystickInput()
+            return JoystickInput(axes=self._deflection(view, target, e_pos, e_rot))
+        self._switching = True
+        if self._pause_left < 0:
+            self._pause_left = self._switch_steps
+        if self._pause_left > 0:
+            self._pause_left -= 1
+            return JoystickInput()
+        self._pause_left = -1
+        return JoystickInput.press(button_for_mode(view.mode, target))
+
+    def _choose_mode(self, view: UserView, e_pos: np.ndarray, e_rot: np.ndarray) -> Mode | None:
+        p = self.params
+        pos, rot = vector_norm(e_pos), vector_norm(e_rot)
+        mode = view.mode
+        if mode == Mode.ORIENTATION and rot > p.orientation_done_rad:
+            return Mode.ORIENTATION
+        if mode == Mode.POSITION and pos > p.position_done_m and rot <= p.rotate_first_rad:
+            return Mode.POSITION
+        if rot > p.rotate_first_rad:
+            return Mode.ORIENTATION
+        if pos > p.position_redo_m:
+            return Mode.POSITION
+        if rot > p.orientation_redo_rad:
+            return Mode.ORIENTATION
+        return Mode.FINGERS if view.grasp else None
+
+    def _deflection(
+        self, view: UserView, mode: Mode, e_pos: np.ndarray, e_rot: np.ndarray
+    ) -> np.ndarray:
+        p = self.params
+        if mode == Mode.POSITION:
+            axes = linear_to_axes(p.position_gain_per_m * e_pos)
+        elif mode == Mode.ORIENTATION:
+            frame = ee2_frame(view.ee_rot)
+            axes = angular_ee2_to_axes(frame.T @ (p.orientation_gain_per_rad * e_rot))
+        else:
+            axes = np.zeros(3)
+            axes[AXIS_LEFT] = 1.0
+        return clip_norm(axes, p.max_deflection)
+
+
+__all__ = ["GoalDirectedParams", "GoalDirectedUser"]
