@@ -92,6 +92,11 @@
                         fromto="0 0 -0.01 0 0 -0.085"/>
                   <site name="ee" pos="0 0 -0.1687" quat="0 0.7071068 0.7071068 0" size="0.01"
                         rgba="0.2 0.8 0.2 0.6" group="4"/>
+                  <!-- Red calibration marker (thesis 4.2) at the tool point, held between the
+                       fingers: a site, so no mass, inertia or contact; group 5 is hidden
+                       unless a camera capture shows it. -->
+                  <site name="calibration_marker" type="sphere" pos="0 0 -0.1687" size="0.015"
+                        rgba="0.9 0.05 0.05 1" group="5"/>
                   <body name="finger1" pos="0.00279 0.03126 -0.11467"
                         quat="0.24396 -0.63159 -0.38818 0.62521" gravcomp="1">
                     <inertial pos="0.022 0 0" mass="0.0255204" diaginertia="1.2e-6 6e-6 6e-6"/>

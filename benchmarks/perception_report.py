@@ -1,0 +1,416 @@
+"""Summary, report and figures of ``benchmarks.perception``."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from jaco_env.perception.calibration import CALIBRATION_QPOS
+from jaco_env.perception.cloud import depth_to_points, transform_points
+from jaco_env.perception.grasp import quat_to_mat
+
+#: The refined method's condition every target is read in: noisy depth and the noisy
+#: four-point calibration, the chain as a robot would run it.
+TARGET_CONDITION = "full_chain"
+
+
+def _stats(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"median": None, "p95": None, "mean": None, "max": None, "n": 0}
+    return {
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+        "mean": float(v.mean()),
+        "max": float(v.max()),
+        "n": int(v.size),
+    }
+
+
+def summarise(rows: list[dict], cal_rows: list[dict]) -> dict:
+    """The summary of the scene rows (one per object x condition x method) and the
+    calibration rows (one per trial x method)."""
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["method"], r["condition"])].append(r)
+    pos, ori, found, seg, timing, by_k = (defaultdict(dict) for _ in range(6))
+    for (method, cond), rs in groups.items():
+        hit = [r for r in rs if r["found"]]
+        pos[method][cond] = _stats(r["position_mm"] for r in hit)
+        ori[method][cond] = _stats(r["orientation_deg"] for r in hit)
+        per_object = defaultdict(list)
+        for r in rs:
+            per_object[r["object"]].append(r["found"])
+        scenes = defaultdict(list)
+        for r in rs:
+            scenes[r["scene"]].append(r)
+        found[method][cond] = {
+            "overall": float(np.mean([r["found"] for r in rs])),
+            "min_per_object": float(min(np.mean(v) for v in per_object.values())),
+            "per_object": {k: float(np.mean(v)) for k, v in sorted(per_object.items())},
+            "scenes_all_found": float(
+                np.mean([all(r["found"] for r in s) for s in scenes.values()])
+            ),
+            "extra_clusters_per_scene": float(
+                np.mean([s[0]["extra_clusters"] for s in scenes.values()])
+            ),
+        }
+        seg[method][cond] = {
+            "purity": _stats(r["purity"] for r in hit),
+            "coverage": _stats(r["coverage"] for r in hit),
+        }
+        frames = [s[0] for s in scenes.values()]
+        stages = [k[3:] for k in frames[0] if k.startswith("ms_")]
+        timing[method][cond] = {k: _stats(f["ms_" + k] for f in frames) for k in stages}
+        by_k[method][cond] = {
+            str(k): _stats(f["ms_total"] for f in frames if f["n_objects"] == k)
+            for k in range(1, 6)
+        }
+    cal_mm, cal_deg = {}, {}
+    for method in sorted({r["method"] for r in cal_rows}):
+        rs = [r for r in cal_rows if r["method"] == method]
+        cal_mm[method] = {
+            "centroid": _stats(r["centroid_mm"] for r in rs),
+            "objects": _stats(r["objects_mm"] for r in rs),
+            "objects_max": _stats(r["objects_max_mm"] for r in rs),
+            "residual": _stats(r["residual_mm"] for r in rs),
+        }
+        cal_deg[method] = _stats(r["rotation_deg"] for r in rs)
+    summary = {
+        "grasp_position_error_mm": dict(pos),
+        "grasp_orientation_error_deg": dict(ori),
+        "calibration_error_mm": cal_mm,
+        "calibration_error_deg": cal_deg,
+        "objects_found_ratio": dict(found),
+        "segmentation": dict(seg),
+        "pipeline_ms": dict(timing),
+        "pipeline_ms_by_objects": dict(by_k),
+    }
+    summary["targets"] = check_targets(summary)
+    return summary
+
+
+def check_targets(s: dict) -> list[dict]:
+    """Every target with its value, bound, margin and whether it is met."""
+    c = TARGET_CONDITION
+    out = []
+
+    def add(name, value, bound, method, upper=True):
+        margin = (bound - value) if upper else (value - bound)
+        out.append(
+            {
+                "target": name,
+                "method": method,
+                "value": value,
+                "bound": bound,
+                "met": bool(margin >= 0),
+                "margin": margin,
+            }
+        )
+
+    for m in ("kabsch", "frame_construction"):
+        add(
+            "calibration at the points' centroid, p95 (mm) <=",
+            s["calibration_error_mm"][m]["centroid"]["p95"],
+            3.0,
+            m,
+        )
+        add(
+            "calibration at the objects, p95 of the mean (mm) <=",
+            s["calibration_error_mm"][m]["objects"]["p95"],
+            6.0,
+            m,
+        )
+        add("calibration rotation, p95 (deg) <=", s["calibration_error_deg"][m]["p95"], 1.0, m)
+    for m in ("refined", "zapata_impata"):
+        add(
+            "every object found, worst object (share of scenes) >=",
+            s["objects_found_ratio"][m][c]["min_per_object"],
+            0.98,
+            m,
+            upper=False,
+        )
+        add("grasp position median (mm) <=", s["grasp_position_error_mm"][m][c]["median"], 5.0, m)
+        add("grasp position p95 (mm) <=", s["grasp_position_error_mm"][m][c]["p95"], 12.0, m)
+        add(
+            "grasp orientation median (deg) <=",
+            s["grasp_orientation_error_deg"][m][c]["median"],
+            5.0,
+            m,
+        )
+        add(
+            "pipeline per frame, median (ms, one core) <=",
+            s["pipeline_ms"][m][c]["total"]["median"],
+            20.0,
+            m,
+        )
+    return out
+
+
+def _header(*columns: str) -> list[str]:
+    """The two header lines of a markdown table."""
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
+def _f(x, digits=1) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def report_markdown(s: dict, figures: bool = True) -> str:
+    """The benchmark's report (markdown)."""
+    run = s["run"]
+    lines = [
+        "# Perception benchmark: D435 -> point cloud -> grasp -> robot frame",
+        "",
+        f"`python -m benchmarks.perception` ({run['args']['scenes']} scenes, "
+        f"{run['args']['calibrations']} calibrations, {run['args']['width']} x "
+        f"{run['args']['height']}, seed {run['args']['seed']}), {run['seconds']} s. Machine: "
+        f"{run['machine']}; timings: {run['timing']}.",
+        "",
+        "## Targets",
+        "",
+        f"Scene targets are read on the refined method in the `{TARGET_CONDITION}` condition "
+        "(noisy D435 depth and the noisy four-point calibration); the faithful method "
+        "and the frame construction are checked against the same bounds beside it.",
+        "",
+        "| target | method | value | bound | margin | met |",
+        "|---|---|---|---|---|---|",
+    ]
+    for t in s["targets"]:
+        lines.append(
+            f"| {t['target']} | {t['method']} | {_f(t['value'], 2)} | {t['bound']} | "
+            f"{_f(t['margin'], 2)} | {'yes' if t['met'] else '**no**'} |"
+        )
+    lines += [
+        "",
+        "## Grasp errors (against `JacoBaseEnv.grasp_pose`, radial approach)",
+        "",
+        "Orientation is the geodesic angle, the smaller over the 180-degree flip about "
+        "the closing axis.",
+        "",
+        *_header(
+            "method",
+            "condition",
+            "found",
+            "position median / p95 / max (mm)",
+            "orientation median / p95 (deg)",
+        ),
+    ]
+    for m, conds in s["grasp_position_error_mm"].items():
+        for c, p in conds.items():
+            o = s["grasp_orientation_error_deg"][m][c]
+            fr = s["objects_found_ratio"][m][c]
+            lines.append(
+                f"| {m} | {c} | {fr['overall']:.3f} (worst {fr['min_per_object']:.3f}) | "
+                f"{_f(p['median'])} / {_f(p['p95'])} / {_f(p['max'])} | "
+                f"{_f(o['median'])} / {_f(o['p95'])} |"
+            )
+    lines += [
+        "",
+        "## Segmentation against MuJoCo's segmentation render",
+        "",
+        "Purity: share of a cluster's pixels on its object; coverage: its pixels over the "
+        "object's visible pixels (the bottom 2 cm go with the table plane).",
+        "",
+        *_header(
+            "method",
+            "condition",
+            "scenes all found",
+            "extra clusters / scene",
+            "purity median",
+            "coverage median",
+        ),
+    ]
+    for m, conds in s["segmentation"].items():
+        for c, v in conds.items():
+            fr = s["objects_found_ratio"][m][c]
+            lines.append(
+                f"| {m} | {c} | {fr['scenes_all_found']:.3f} | "
+                f"{fr['extra_clusters_per_scene']:.2f} | "
+                f"{_f(v['purity']['median'], 3)} | {_f(v['coverage']['median'], 3)} |"
+            )
+    lines += ["", "## Calibration (1 px click noise, five clicks per point)", ""]
+    lines += _header(
+        "method",
+        "centroid median / p95 (mm)",
+        "objects mean median / p95 (mm)",
+        "objects max p95 (mm)",
+        "rotation median / p95 (deg)",
+    )
+    for m, v in s["calibration_error_mm"].items():
+        d = s["calibration_error_deg"][m]
+        lines.append(
+            f"| {m} | {_f(v['centroid']['median'], 2)} / {_f(v['centroid']['p95'], 2)} | "
+            f"{_f(v['objects']['median'], 2)} / {_f(v['objects']['p95'], 2)} | "
+            f"{_f(v['objects_max']['p95'], 2)} | {_f(d['median'], 2)} / {_f(d['p95'], 2)} |"
+        )
+    lines += ["", f"## Time per frame by stage (ms, median, `{TARGET_CONDITION}`)", ""]
+    lines += [
+        "CPU time of the thread (the machine is shared, so the elapsed `wall` time also "
+        "counts other processes); the render is excluded.",
+        "",
+    ]
+    stages = list(next(iter(s["pipeline_ms"].values()))[TARGET_CONDITION])
+    lines += ["| method | " + " | ".join(stages) + " |", "|---" * (len(stages) + 1) + "|"]
+    for m, conds in s["pipeline_ms"].items():
+        st = conds[TARGET_CONDITION]
+        lines.append(f"| {m} | " + " | ".join(_f(st[k]["median"], 2) for k in stages) + " |")
+    lines += ["", "Total by number of objects (ms, median):", ""]
+    lines += ["| method | 1 | 2 | 3 | 4 | 5 |", "|---|---|---|---|---|---|"]
+    for m, conds in s["pipeline_ms_by_objects"].items():
+        lines.append(
+            f"| {m} | "
+            + " | ".join(_f(conds[TARGET_CONDITION][str(k)]["median"], 1) for k in range(1, 6))
+            + " |"
+        )
+    lines += ["", "## Method", "", METHOD_TEXT, "", "## Limits and phase 2", "", LIMITS_TEXT]
+    if figures:
+        lines += [
+            "",
+            "![Fig. 4-1: calibration](fig4_1_calibration.png)",
+            "",
+            "![Fig. 4-2: estimated grasp](fig4_2_grasp.png)",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+METHOD_TEXT = """\
+- **Camera**: `jaco_env.perception.D435Camera` on `scene_camera` (MuJoCo fovy 42 deg,
+  fx = fy = (H / 2) / tan(fovy / 2)); RGB, depth aligned to it and MuJoCo's segmentation
+  (ground truth, for scoring only). Depth noise: Intel's stereo RMS formula
+  sigma_z = z^2 x 0.08 / (f_px x 0.050 m) as a standard deviation, f_px of the 848 px,
+  87 deg depth imager (3.6 mm at 1 m), 1 mm quantisation, 0.2-10 m range, stereo
+  shadow left of foreground edges, both pixels of every depth step over 3 %.
+- **Scene step** (both methods): decimation 2, crop to the table's work volume in the
+  robot frame (through the calibration), seeded RANSAC plane (50 iterations, 0.02 m),
+  points above it, 4 mm voxel grid, Euclidean clusters (0.01 m, cKDTree +
+  connected components). The refined method also merges clusters whose footprints on
+  the table touch (an occluder or a grazing top splits an object).
+- **Faithful grasp** (`zapata_impata`, Zapata-Impata et al. 2019 as their GeoGrasp code
+  computes it, in the optical frame): statistical outlier removal (50, 1 sd), PCA
+  centroid and axis on a 15 mm voxel grid, cutting plane 7 mm, initial pair across the
+  view, candidate areas, r1 / r2 ranking (1.5 / 1.0, rejection < 1), pose z = closing
+  line, x = z x axis, then the thesis's 180 deg about z; then optical -> base.
+- **Refined grasp** (`refined`): a capped vertical cylinder, and an upright box when
+  the cylinder's wall residuals carry a four-fold harmonic, fitted by robust
+  Gauss-Newton (Cauchy) to the points' distances to the surface; each point belongs to
+  the top or the wall by where its camera ray crosses the top (depth noise runs along
+  rays), a narrower part on top (a bottle's neck) is left out, and the silhouette's
+  unoccluded edges, widened by the one edge pixel the camera loses, anchor the width.
+  Grasp at half the fitted height on the axis, approach from the arm's axis.
+- **Goal convention**: hand z = approach (horizontal), hand y = up, x = closing line;
+  the method's frame (z' closing, y' axis) maps as R_hand = R' R_y(+90 deg); grasp
+  heights raised to 0.07 m as the environments do.
+- **Calibration** (thesis 4.2): the red marker site at the tool point, four arm poses
+  (three at z = 0.15 m, one at 0.40 m), five clicks per point (1 px noise, depth of a
+  new noisy frame at the clicked pixel, the marker's 15 mm radius added along the ray),
+  the robot point from forward kinematics; Kabsch least squares and the thesis's frame
+  construction (origin p1, x to p2, z normal to (p1, p2, p3) toward p4).
+"""
+
+
+LIMITS_TEXT = """\
+- The truth is the environments' grasp (`grasp_pose`: the body centre raised to 0.07 m,
+  approach straight out from the arm's axis). The faithful method approaches along the
+  camera's line of sight and grasps the visible surface above the middle, hence its
+  errors; the refined method adopts the environments' approach, so its orientation
+  error measures the axis (the table normal) and the centre, not a choice of side.
+- The refined fit assumes objects standing upright on the table, cylinders or boxes.
+  An object whose silhouette is cut by an occluder on one side loses the width anchor:
+  in tuning, a box seen face-on behind the bottle was off by about 4 cm.
+- The arm is not removed from the cloud: it stays out of the work volume at reset.
+- `closed_loop_success` is null: phase 2 puts the chain in the loop
+  (`gym.make(ID, goal_source="camera")`), the NMPC's line-of-sight constraint through
+  the calibration, and the reaching benchmark.
+"""
+
+
+def figure_calibration(frame, calibration, marker_cam, marker_robot, path) -> None:
+    """Fig. 4-1: (a) the RGB view with the marker, (b) the point cloud in the robot
+    frame with the four calibration points (clicked, mapped; and by kinematics)."""
+    fig = plt.figure(figsize=(13, 5.2))
+    ax = fig.add_subplot(1, 2, 1)
+    ax.imshow(frame.rgb)
+    ax.set_title("(a) RGB view: the red marker at calibration pose 1")
+    ax.axis("off")
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d", computed_zorder=False)
+    pts, pix = depth_to_points(frame.depth_m, frame.intrinsics, 2, calibration.base_from_optical)
+    keep = ((pts[:, 0] > -0.5) & (pts[:, 0] < 0.6) & (pts[:, 1] > -0.95) & (pts[:, 1] < 0.3)) & (
+        (pts[:, 2] > -0.02) & (pts[:, 2] < 0.6)
+    )
+    colours = frame.rgb.reshape(-1, 3)[pix[keep]] / 255.0
+    ax3.scatter(*pts[keep].T, c=colours, s=0.6, depthshade=False, zorder=1)
+    mapped = transform_points(calibration.base_from_link, marker_cam)
+    ax3.scatter(
+        *marker_robot.T,
+        s=90,
+        facecolors="none",
+        edgecolors="k",
+        linewidths=1.5,
+        label="marker by kinematics",
+        zorder=3,
+    )
+    ax3.scatter(*mapped.T, s=40, c="r", marker="x", label="mean of 5 clicks, calibrated", zorder=4)
+    for i, p in enumerate(marker_robot):
+        ax3.text(p[0], p[1], p[2] + 0.04, f"p{i + 1}", fontsize=10, zorder=5)
+    camera = calibration.base_from_optical[:3, 3]
+    ax3.view_init(elev=35, azim=float(np.degrees(np.arctan2(camera[1] + 0.5, camera[0]))))
+    ax3.set_box_aspect((1.1, 1.25, 0.6))
+    ax3.set_title(f"(b) point cloud, robot frame ({len(CALIBRATION_QPOS)} calibration points)")
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    ax3.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure_grasp(results: dict, name: str, true_goal: np.ndarray, viewpoint, path) -> None:
+    """Fig. 4-2: one object's cloud with each method's grasp frame and contacts, seen
+    from the camera's side; the true grasp frame dashed."""
+    fig = plt.figure(figsize=(12, 5.8))
+    sight = np.asarray(true_goal[:3]) - np.asarray(viewpoint)
+    azimuth = float(np.degrees(np.arctan2(-sight[1], -sight[0])))
+    for k, (method, result) in enumerate(results.items()):
+        obj = result.by_name().get(name)
+        ax = fig.add_subplot(1, len(results), k + 1, projection="3d")
+        if obj is None:
+            ax.set_title(f"{method}: {name} not found")
+            continue
+        p = obj.points_m
+        ax.scatter(*p.T, s=3, c="0.55", alpha=0.5, depthshade=False)
+        for goal, style, width in ((obj.goal, "-", 2.5), (true_goal, "--", 1.2)):
+            rot = quat_to_mat(goal[3:])
+            for axis, colour in zip(range(3), "rgb", strict=True):
+                end = goal[:3] + 0.06 * rot[:, axis]
+                ax.plot(*np.stack([goal[:3], end]).T, style, c=colour, lw=width)
+        ax.scatter(*obj.contacts_m.T, s=70, c="m", marker="D", label="contacts")
+        ax.scatter(*obj.goal[:3], s=40, c="k", label="grasp point")
+        pos_mm = np.linalg.norm(obj.goal[:3] - true_goal[:3]) * 1e3
+        ax.set_title(
+            f"{method}: {name}, {pos_mm:.1f} mm from the true grasp\n"
+            "hand x red, y green, z (approach) blue; dashed: truth",
+            fontsize=10,
+        )
+        lo, hi = p.min(axis=0), p.max(axis=0)
+        mid, half = (lo + hi) / 2, max(hi - lo) / 2 + 0.04
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_zlim(max(mid[2] - half, 0.0), mid[2] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=20, azim=azimuth)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+__all__ = ["check_targets", "figure_calibration", "figure_grasp", "report_markdown", "summarise"]
