@@ -2,7 +2,8 @@
 
 Thesis chapter 5 layout: 5-1 / 5-5 3-D EE trajectory with the occlusion cone, 5-2 EE
 error, 5-3 / 5-7 joint positions and velocities, 5-4 / 5-6 EE velocity against its
-reference, 5-8 feedback step time; plus belief and alpha over time for the assisted
+reference, 5-5b EE height against the ground constraint, 5-8 feedback step time; the
+command-step latency against the control rate; plus belief and alpha over time for the assisted
 policies and intent-prediction accuracy against normalised time. Each ``fig_*``
 function writes one PNG and returns its (closed) Figure, whose lines hold the data.
 """
@@ -142,6 +143,44 @@ def fig_ee_velocity(trace: EpisodeTrace, path: Path, title: str) -> Figure:
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("time (s)")
     return _save(fig, path, title)
+
+
+def fig_ee_height(trace: EpisodeTrace, path: Path, title: str, min_height_m: float) -> Figure:
+    """EE height over time against the ground constraint (fig 5-5b)."""
+    z = trace.ee_pos[:, 2]
+    t = _time(trace, len(z))
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, z, color="tab:blue", label="EE height")
+    ax.axhline(min_height_m, color="tab:red", linestyle="--", label="ground constraint")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("z (m)")
+    ax.legend(fontsize=7)
+    return _save(fig, path, title)
+
+
+def fig_latency(
+    rates_hz, mean_s, max_s, path: Path, band_s: tuple[float, float] | None = None
+) -> Figure:
+    """Command-step latency (mean and worst case, ms) against the control rate, with
+    an optional reported band (e.g. the thesis's 200-250 ms at 10 Hz)."""
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    r = np.asarray(rates_hz, dtype=float)
+    ax.plot(r, np.asarray(mean_s) * 1e3, marker="o", label="mean over steps")
+    ax.plot(r, np.asarray(max_s) * 1e3, marker="s", linestyle="--", label="worst step")
+    if band_s is not None:
+        ax.fill_between(
+            [r.min() * 0.9, r.min() * 1.1],
+            band_s[0] * 1e3,
+            band_s[1] * 1e3,
+            color="tab:gray",
+            alpha=0.3,
+            label="reported",
+        )
+    ax.set_xscale("log")
+    ax.set_xlabel("control rate (Hz)")
+    ax.set_ylabel("latency to 90 % of the commanded speed (ms)")
+    ax.legend(fontsize=7)
+    return _save(fig, path, "Command-step latency")
 
 
 def fig_step_time(traces: dict[str, EpisodeTrace], path: Path) -> Figure:

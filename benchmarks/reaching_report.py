@@ -3,7 +3,8 @@
 Pure functions of the episode rows and their summary, so each can be checked on a
 hand-made summary: :func:`summarise` (mean and bootstrap CI per policy x user x
 metric), :func:`check_targets` (each target met or missed, and by how much, for the
-best arbitration of each user) and :func:`report_markdown`.
+best arbitration of each user, against the stronger teleoperation baseline of that
+user, :func:`teleop_baseline`) and :func:`report_markdown`.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ TABLE_COLUMNS = {
 LABELS = ("policy", "user", "seed")
 #: The reference every assisted policy is compared with.
 TELEOP = "teleop"
+#: The teleoperation baselines: the NMPC tracking the user's twist (``teleop``) and the
+#: thesis's scheme (``thesis_teleop``, section 5.2); each user's assisted policies are
+#: judged against the stronger of those in the summary (:func:`teleop_baseline`).
+TELEOP_BASELINES = (TELEOP, "thesis_teleop")
 
 
 #: Targets of each user's best arbitration: least success share, largest wrong-goal
@@ -74,11 +79,31 @@ def _check(target: str, value: float, threshold: float, met, miss: str) -> dict:
     }
 
 
+def teleop_baseline(summary: dict, user: str) -> str | None:
+    """The stronger of the :data:`TELEOP_BASELINES` in ``summary`` for ``user``: higher
+    success, then shorter mean time to goal, then lower user effort (ties: the first
+    listed); None when neither is there."""
+    cands = [b for b in TELEOP_BASELINES if b in summary and user in summary[b]]
+    if not cands:
+        return None
+
+    def key(b):
+        s = summary[b][user]
+        t, e = s["time_to_goal_s"]["mean"], s["user_effort_s"]["mean"]
+        return (s["success"]["mean"], -(t if t == t else math.inf), -(e if e == e else math.inf))
+
+    return max(cands, key=key)
+
+
 def targets_for(summary: dict, user: str, policy: str, limit_s: float) -> list[dict]:
-    """The per-user targets of one assisted policy against teleoperation. When
-    teleoperation never succeeds its time to goal is censored at the episode limit
-    ``limit_s``, so the time gain is a lower bound."""
-    s, t = summary[policy][user], summary[TELEOP][user]
+    """The per-user targets of one assisted policy against the stronger teleoperation
+    baseline (:func:`teleop_baseline`). When that baseline never succeeds its time to
+    goal is censored at the episode limit ``limit_s``, so the time gain is a lower
+    bound."""
+    base = teleop_baseline(summary, user)
+    if base is None:
+        raise KeyError(f"no teleoperation baseline ({TELEOP_BASELINES}) for user {user!r}")
+    s, t = summary[policy][user], summary[base][user]
     succ, succ_t = s["success"]["mean"], t["success"]["mean"]
     time_b, time_t = s["time_to_goal_s"]["mean"], t["time_to_goal_s"]["mean"]
     if time_t != time_t:  # teleop never reached the goal: censored at the limit
@@ -91,14 +116,14 @@ def targets_for(summary: dict, user: str, policy: str, limit_s: float) -> list[d
     time_min, eff_min = TARGETS["time_gain_min"], TARGETS["effort_gain_min"]
     checks = [
         _check(
-            "beats teleop on success",
+            f"beats {base} on success",
             succ - succ_t,
             0.0,
             succ > succ_t or (succ == succ_t == 1.0),
-            f"{100 * (succ_t - succ):.1f} points below teleop",
+            f"{100 * (succ_t - succ):.1f} points below {base}",
         ),
         _check(
-            "beats teleop on time to goal",
+            f"beats {base} on time to goal",
             time_gain,
             0.0,
             time_gain > 0,
@@ -133,14 +158,15 @@ def targets_for(summary: dict, user: str, policy: str, limit_s: float) -> list[d
             f"{100 * (eff_min - eff_gain):.1f} points short ({100 * eff_gain:.1f} %)",
         ),
     ]
-    return [{"user": user, "policy": policy, **c} for c in checks]
+    return [{"user": user, "policy": policy, "baseline": base, **c} for c in checks]
 
 
 def best_arbitration(summary: dict, user: str, candidates, limit_s: float = math.inf) -> str | None:
     """The assisted policy meeting the most targets for ``user``; ties broken by higher
-    success, then shorter time to goal. None without teleoperation or a candidate."""
+    success, then shorter time to goal. None without a teleoperation baseline or a
+    candidate."""
     cands = [c for c in candidates if c in summary and user in summary[c]]
-    if not cands or TELEOP not in summary:
+    if not cands or teleop_baseline(summary, user) is None:
         return None
 
     def key(c):
@@ -175,8 +201,6 @@ def check_targets(summary: dict, users, candidates, limit_s: float = math.inf) -
                 ),
             }
         )
-    if TELEOP not in summary:
-        return checks
     for user in users:
         best = best_arbitration(summary, user, candidates, limit_s)
         if best is not None:
@@ -204,30 +228,56 @@ def _pair(t: dict, b: dict, key: str, scale: float = 1.0, digits: int = 1) -> st
 
 
 def headline_table(summary: dict, checks: list[dict]) -> list[str]:
-    """Markdown lines: per user, teleoperation against the best arbitration (the
-    policy the target checks chose for that user)."""
+    """Markdown lines: per user, the teleoperation baseline against the best
+    arbitration (the policy the target checks chose for that user). With both
+    baselines in the summary, the table names the stronger one per user and shows
+    both baselines' success and time to goal."""
     best_of = {c["user"]: c["policy"] for c in checks if c["user"] != "all"}
-    if TELEOP not in summary:
+    present = [b for b in TELEOP_BASELINES if b in summary]
+    if not present:
         return []
+    both = len(present) > 1
+    head = "| user | best | success (%) teleop -> best | time to goal (s) | effort (s) "
+    head += "| wrong goal (%) |"
+    if both:
+        head = "| user | baseline | best | success (%) baseline -> best | time to goal (s) "
+        head += (
+            "| effort (s) | wrong goal (%) | "
+            + " | ".join(f"{b}: success (%), time (s)" for b in present)
+            + " |"
+        )
     lines = [
         "## Headline: teleoperation vs the best arbitration",
         "",
-        "| user | best | success (%) teleop -> best | time to goal (s) | effort (s) "
-        "| wrong goal (%) |",
-        "|---|---|---|---|---|---|",
+        head,
+        "|---" * (head.count("|") - 1) + "|",
     ]
-    for user, t in summary[TELEOP].items():
-        best = best_of.get(user)
-        if best is None:
+    users = list(dict.fromkeys(u for b in present for u in summary[b]))
+    for user in users:
+        best, base = best_of.get(user), teleop_baseline(summary, user)
+        if best is None or base is None:
             continue
-        b = summary[best][user]
-        lines.append(
-            f"| {user} | {best} | {_pair(t, b, 'success', 100, 0)} | "
-            f"{_pair(t, b, 'time_to_goal_s')} | {_pair(t, b, 'user_effort_s', 1.0, 2)} | "
-            f"{_pair(t, b, 'wrong_goal', 100, 0)} |"
-        )
+        t, b = summary[base][user], summary[best][user]
+        cells = [user, *([base] if both else []), best]
+        cells += [
+            _pair(t, b, "success", 100, 0),
+            _pair(t, b, "time_to_goal_s"),
+            _pair(t, b, "user_effort_s", 1.0, 2),
+            _pair(t, b, "wrong_goal", 100, 0),
+        ]
+        if both:
+            for name in present:
+                s = summary[name].get(user)
+                cells.append("-" if s is None else _baseline_cell(s))
+        lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Time to goal: mean over successful episodes only.", ""]
     return lines
+
+
+def _baseline_cell(stats: dict) -> str:
+    """``success %, time s`` of one baseline's means."""
+    succ, t = stats["success"]["mean"], stats["time_to_goal_s"]["mean"]
+    return f"{100 * succ:.0f}, {'-' if t != t else f'{t:.1f}'}"
 
 
 def method_text(env) -> str:
@@ -261,7 +311,9 @@ def _targets_section(checks: list[dict]) -> list[str]:
         "## Targets",
         "",
         "Per user, the targets are checked for the best arbitration: the one meeting the "
-        "most targets, ties broken by success, then time to goal.",
+        "most targets, ties broken by success, then time to goal; it is compared with the "
+        "stronger teleoperation baseline of that user (teleop or thesis_teleop where both "
+        "ran: higher success, then shorter time to goal).",
         "",
         "| user | policy | target | value | met | missed by |",
         "|---|---|---|---|---|---|",

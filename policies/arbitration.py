@@ -17,6 +17,11 @@ Argall write alpha for the robot's share; here their robot share is ``1 - alpha`
 - :class:`HindsightAssist`: the belief-weighted twist toward every goal is added to the
   user's twist, and one NMPC tracks the sum.
 
+The line of sight the NMPC keeps (alpha of thesis eq. 4.4, not the share) is to the
+predicted goal (``NMPCExpert.occlusion_target``) wherever the robot has a share; the
+user's side of a policy blend and cost blending at alpha = 1, which know no goal, keep
+it to the hold pose, as teleoperation does.
+
 In policy and cost blending, while ``alpha < 1`` the user's part is the user's twist
 with the hold pose re-latched at the current pose every step: a pose held since the
 last mode switch would pull against the robot's part and stall the arm short of the
@@ -292,7 +297,9 @@ class CostBlending(Arbitration):
             context.hold.reset()  # no pull toward a stale pose while assisting
         hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
         target = _lerp_pose(robot.target(obs, context.goal), hold, alpha)
-        u = expert.solve(obs.qpos, target, obs.twist, weights=weights)
+        # the robot's share keeps the predicted goal in view; alpha = 1 is teleoperation
+        obj = expert.occlusion_target(context.goal) if alpha < 1.0 else None
+        u = expert.solve(obs.qpos, target, obs.twist, weights=weights, occlusion_target_m=obj)
         return _nmpc_step(expert, u, alpha, obs.twist)
 
 
@@ -346,5 +353,6 @@ class HindsightAssist(Arbitration):
         ref[:3] = clip_norm(ref[:3], TWIST_SCALE[0])
         ref[3:] = clip_norm(ref[3:], TWIST_SCALE[3])
         hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
-        u = expert.solve(obs.qpos, hold, ref, weights=self.track_weights)
+        obj = expert.occlusion_target(context.goal)
+        u = expert.solve(obs.qpos, hold, ref, weights=self.track_weights, occlusion_target_m=obj)
         return _nmpc_step(expert, u, self.user_share(obs.twist, assist), ref)

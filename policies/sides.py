@@ -1,7 +1,13 @@
 """The two sides of an arbitration, each an NMPC-driven policy with the SB3 ``predict``
 protocol: the user's side, :class:`NMPCTeleopPolicy` (the teleoperation baseline), and
 the robot's side, :class:`AutonomousPolicy` (the oracle baseline when it is given the
-true goal)."""
+true goal); and the thesis's teleoperation scheme, :class:`ThesisTeleopPolicy`.
+
+The object of the occlusion constraint's line of sight (alpha, thesis eq. 4.4) is the
+goal where one is known (``NMPCExpert.occlusion_target``): the reached goal for
+:class:`AutonomousPolicy` (in an arbitration, the predicted goal), the revealed goal
+for :class:`ThesisTeleopPolicy`; goal-free :class:`NMPCTeleopPolicy` keeps the line of
+sight to its hold pose, the hand, since it knows no object."""
 
 from __future__ import annotations
 
@@ -13,7 +19,7 @@ from policies.nmpc_expert import NMPCExpert
 from policies.observation import ParsedObservation, is_episode_start, parse_observation
 from policies.references import ApproachConfig, HoldReference, approach_target
 
-__all__ = ["AutonomousPolicy", "NMPCTeleopPolicy", "solve_times"]
+__all__ = ["AutonomousPolicy", "NMPCTeleopPolicy", "ThesisTeleopPolicy", "solve_times"]
 
 
 def solve_times(expert: NMPCExpert) -> tuple[float, float]:
@@ -56,10 +62,11 @@ class _NMPCSide:
         """Status of the NMPC's last solve (``NMPCRecord.status``)."""
         return self.expert.last_record.status
 
-    def _solve(self, obs: ParsedObservation, target: np.ndarray, mode: str) -> np.ndarray:
+    def _solve(self, obs: ParsedObservation, target: np.ndarray, mode: str, obj=None) -> np.ndarray:
         """One NMPC step toward ``target`` (7,) with the user's twist as the velocity
-        reference, in weight mode ``mode``; records its times."""
-        u = self.expert.solve(obs.qpos, target, obs.twist, mode=mode)
+        reference, in weight mode ``mode``, keeping the line of sight to ``obj`` (3,), m
+        (None: to ``target``); records its times."""
+        u = self.expert.solve(obs.qpos, target, obs.twist, mode=mode, occlusion_target_m=obj)
         self.last_solve_time_s, self.last_feedback_time_s = solve_times(self.expert)
         return u
 
@@ -99,8 +106,13 @@ class NMPCTeleopPolicy(_NMPCSide):
             return self.home(obs.qpos)
         if relatch:
             self._hold.reset()
-        target = self._hold(obs.ee_pos, obs.ee_quat, obs.mode)
-        return self._solve(obs, target, self.modes[obs.mode])
+        target, obj = self._reference(obs)
+        return self._solve(obs, target, self.modes[obs.mode], obj)
+
+    def _reference(self, obs: ParsedObservation) -> tuple[np.ndarray, np.ndarray | None]:
+        """Pose reference (7,) and line-of-sight object (3,) or None of one step: the
+        hold pose, and no object (the line of sight to the hold pose)."""
+        return self._hold(obs.ee_pos, obs.ee_quat, obs.mode), None
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 protocol: ``(action (7,) float32, state)``."""
@@ -140,8 +152,10 @@ class AutonomousPolicy(_NMPCSide):
         return approach_target(obs.ee_pos, obs.ee_quat, goal, self.approach)
 
     def joint_velocities(self, obs: ParsedObservation, goal: np.ndarray) -> np.ndarray:
-        """Joint velocities (6,), rad/s, of the reach toward ``goal`` (7,)."""
-        return self._solve(obs, self.target(obs, goal), self.robot_mode)
+        """Joint velocities (6,), rad/s, of the reach toward ``goal`` (7,), keeping the
+        camera's line of sight to the goal object (``NMPCExpert.occlusion_target``)."""
+        obj = self.expert.occlusion_target(goal)
+        return self._solve(obs, self.target(obs, goal), self.robot_mode, obj)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 protocol: ``(action (7,) float32, state)``; needs ``desired_goal``."""
@@ -154,3 +168,31 @@ class AutonomousPolicy(_NMPCSide):
             )
         u = self.home(obs.qpos) if obs.home else self.joint_velocities(obs, obs.desired_goal)
         return np.append(u, 0.0).astype(np.float32), state
+
+
+class ThesisTeleopPolicy(NMPCTeleopPolicy):
+    """Teleoperated reaching as in the thesis (section 5.2): in joystick mode 1 the
+    NMPC tracks the user's linear twist with the mode-1 weights while its orientation
+    reference is the goal's grasp orientation, so the controller turns the hand toward
+    the grasp and the user need not switch modes. Modes 2 and 3 and homing are those
+    of :class:`NMPCTeleopPolicy`; the line of sight kept is the goal object's.
+
+    :meth:`predict` needs the goal as ``desired_goal`` (the env must reveal it:
+    ``reveal_goal=True``; later a perceived grasp).
+
+    Args:
+        expert: the NMPC this policy owns; its ``config.joystick_modes`` give the
+            weights (the thesis's with ``NMPCConfig.thesis()``).
+    """
+
+    def _reference(self, obs: ParsedObservation) -> tuple[np.ndarray, np.ndarray | None]:
+        """The hold pose with, in mode 1, the goal's orientation; the goal object."""
+        goal = obs.desired_goal
+        if goal is None:
+            raise ValueError(
+                "ThesisTeleopPolicy needs 'desired_goal' (make the env with reveal_goal=True)"
+            )
+        target = self._hold(obs.ee_pos, obs.ee_quat, obs.mode)
+        if obs.mode == Mode.POSITION:
+            target[3:7] = goal[3:7]
+        return target, self.expert.occlusion_target(goal)

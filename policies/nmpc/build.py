@@ -34,7 +34,8 @@ class RobotLimits:
     joint_limited: np.ndarray
     """Which joints have position limits (6,), bool."""
     camera_pos_m: np.ndarray
-    """Position of ``cfg.camera_name`` (3,), m."""
+    """Position of ``cfg.camera_name`` (3,), m: the default apex of the line of sight
+    (a run-time parameter, ``NMPCExpert.set_camera_position``)."""
 
 
 def robot_limits(cfg: NMPCConfig) -> RobotLimits:
@@ -75,7 +76,6 @@ def ocp_spec(cfg: NMPCConfig, limits: RobotLimits) -> OcpSpec:
         ee_height_min_m=cfg.ee_height_min_m if cfg.ground_bound else None,
         occlusion_radius_m=cfg.occlusion_radius_m if cfg.occlusion_bound else None,
         occlusion_frames=tuple(cfg.occlusion_frames),
-        camera_pos_m=tuple(float(c) for c in limits.camera_pos_m),
         slack_penalty=cfg.slack_penalty,
         slack_hessian=cfg.slack_hessian,
         speed_rows_stages=cfg.speed_rows_stages,

@@ -11,10 +11,12 @@ from policies.nmpc.codegen import DEFAULT_FLAGS
 from policies.nmpc.ocp import NH, NHN
 from policies.references import ApproachConfig
 
-__all__ = ["MODE_PRESETS", "QP_SOLVERS", "ModeWeights", "NMPCConfig"]
+__all__ = ["MODE_PRESETS", "OCCLUSION_TARGETS", "QP_SOLVERS", "ModeWeights", "NMPCConfig"]
 
 #: ``NMPCConfig.qp_solver`` choices.
 QP_SOLVERS = ("auto", "condensed", "riccati")
+#: ``NMPCConfig.occlusion_target`` choices.
+OCCLUSION_TARGETS = ("goal", "reference")
 
 
 @dataclass(frozen=True)
@@ -121,7 +123,14 @@ class NMPCConfig:
     occlusion_frames: tuple[int, ...] = (3, 5)
     """DH frames kept out of the line of sight (3 = elbow, 5 = wrist)."""
     camera_name: str = SCENE_CAMERA
-    """Camera whose position (read from the model) is the apex of the line of sight."""
+    """Camera whose position (read from the model) is the default apex of the line of
+    sight; a run-time parameter (``NMPCExpert.set_camera_position``)."""
+    occlusion_target: str = "goal"
+    """alpha of the occlusion constraint where the goal object is known (autonomous
+    reaching, a revealed or predicted goal): ``"goal"``, its grasp position (thesis
+    eq. 4.4 and its code: the object), or ``"reference"``, the tracking reference (the
+    funnel's approach point up to ``approach.distance_m`` back). Goal-free
+    teleoperation always uses the reference, the hold pose (no object is known)."""
     scene_xml: str | None = None
     """MJCF scene for actuator ranges and the camera; default ``jaco_env`` scene."""
     slack_penalty: float = 1e3
@@ -185,3 +194,44 @@ class NMPCConfig:
             raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}")
         if not isinstance(self.approach, ApproachConfig):
             raise TypeError("approach must be a policies.references.ApproachConfig")
+        if self.occlusion_target not in OCCLUSION_TARGETS:
+            raise ValueError(
+                f"occlusion_target must be one of {OCCLUSION_TARGETS}, "
+                f"got {self.occlusion_target!r}"
+            )
+
+    @classmethod
+    def thesis(cls, **overrides) -> NMPCConfig:
+        """The thesis's configuration (sections 3.3.2 and 4.5, appendix B), ``overrides``
+        applied on top.
+
+        10 Hz control with the sampling time equal to the control period (0.1 s), N =
+        10; the thesis weights (``autonomous`` by default, eqs. 4.7-4.9 on the joystick
+        modes); |theta_dot| <= 0.8 rad/s as in the text (the thesis's code used 0.35),
+        capped by the actuators' ranges (0.628 rad/s on joints 1-3); |v_ee| <= 0.4 m/s
+        and |w_ee| <= 0.8 rad/s on every stage, at the nominal limits (no margin); EE
+        height >= 0.05 m; the occlusion cone of radius 0.03 m around the line of sight
+        to the goal object; no joint-acceleration limit and no pre-grasp funnel (the
+        thesis tracks the grasp pose itself). What still differs from the thesis is
+        listed in ``docs/thesis_deviations.md``.
+        """
+        values = {
+            "horizon": 10,
+            "ts_s": 0.1,
+            "control_dt_s": 0.1,
+            "default_mode": "autonomous",
+            "joint_velocity_limit_radps": 0.8,
+            "speed_rows_stages": None,
+            "speed_margin": 1.0,
+            "ee_speed_max_mps": 0.4,
+            "ee_angular_speed_max_radps": 0.8,
+            "ee_height_min_m": 0.05,
+            "occlusion_radius_m": 0.03,
+            "occlusion_target": "goal",
+            "joint_accel_limit_radps2": None,
+            "approach": ApproachConfig(distance_m=0.0),
+            "joystick_modes": ("position", "orientation", "fingers"),
+            "levenberg_marquardt": 1e-5,
+        }
+        values.update(overrides)
+        return cls(**values)

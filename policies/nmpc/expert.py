@@ -26,6 +26,7 @@ from policies.nmpc import ocp
 from policies.nmpc.backend import QPBackend, RtiBuffers
 from policies.nmpc.build import make_backend, ocp_spec, robot_limits
 from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
+from policies.nmpc.numerics import finite, shift_matrices, speed_filter
 from policies.nmpc.ocp import NU, P_LAYOUT, SLACK_GROUPS
 from policies.nmpc.record import NMPCRecord
 from policies.observation import require_keys
@@ -37,17 +38,6 @@ __all__ = ["NMPCExpert", "NMPCRecord"]
 REACH_M = kin.D2 + kin.D3 + kin.D4 + kin.D5 + kin.D6 + kin.E2
 _SHOULDER_M = (0.0, 0.0, kin.D1)
 _OBS_KEYS = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref")
-
-
-def _finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != shape:
-        arr = arr.reshape(shape) if arr.size == math.prod(shape) else arr
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {np.shape(value)}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or inf: {arr}")
-    return arr
 
 
 class NMPCExpert:
@@ -64,7 +54,6 @@ class NMPCExpert:
         qp_solver: QP back end in use, ``"riccati"`` or ``"condensed"``.
         joint_vel_low, joint_vel_high: bounds every applied command satisfies (rad/s).
         finger_vel_limit: |finger velocity| limit of ``predict`` (rad/s).
-        camera_pos_m: apex of the occlusion constraint's line of sight (3,), m.
     """
 
     def __init__(self, config: NMPCConfig | None = None):
@@ -72,7 +61,6 @@ class NMPCExpert:
         cfg = config if config is not None else NMPCConfig()
         self.config = cfg
         limits = robot_limits(cfg)
-        self.camera_pos_m = limits.camera_pos_m
         self.joint_vel_low = limits.joint_vel_low
         self.joint_vel_high = limits.joint_vel_high
         self.finger_vel_limit = limits.finger_vel_limit
@@ -88,7 +76,8 @@ class NMPCExpert:
         self.qp_solver = self._backend.name
         self._X_tmp = np.zeros_like(self._buf.X)
         self._U_tmp = np.zeros_like(self._buf.U)
-        self._shift = self._shift_matrices()
+        self._shift = shift_matrices(cfg.horizon, cfg.control_dt_s, cfg.ts_s)
+        self.set_camera_position(limits.camera_pos_m)
         self._weight_cache: dict[ModeWeights, np.ndarray] = {}
         self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
         self._mode = ""
@@ -107,23 +96,26 @@ class NMPCExpert:
         """The QP back end (its interface and buffers; for tests and timing studies)."""
         return self._backend
 
-    def _shift_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """Linear-interpolation matrices that advance X and U by ``control_dt_s``."""
-        N = self.config.horizon
-        m = self.config.control_dt_s / self.config.ts_s
+    # -- line of sight (eq. 4.4) ------------------------------------------------------
+    @property
+    def camera_pos_m(self) -> np.ndarray:
+        """Apex of the occlusion constraint's line of sight (3,), m, base frame (a copy)."""
+        return self._buf.P[P_LAYOUT["camera"]].copy()
 
-        def mat(n):
-            s = np.zeros((n, n))
-            for k in range(n):
-                t = min(k + m, n - 1)
-                j = math.floor(t)
-                a = t - j
-                s[k, j] += 1 - a
-                if a > 0:
-                    s[k, j + 1] += a
-            return s
+    def set_camera_position(self, pos_m) -> None:
+        """Move the apex of the line of sight to ``pos_m`` (3,), m, in the base frame
+        (e.g. a calibrated camera pose); a parameter, so it takes effect at the next
+        ``solve`` without a rebuild. The default is the MJCF camera ``config.camera_name``.
+        """
+        self._buf.P[P_LAYOUT["camera"]] = finite("camera position", pos_m, (3,))
 
-        return mat(N + 1), mat(N)
+    def occlusion_target(self, goal) -> np.ndarray | None:
+        """alpha of eq. 4.4 for a known goal object ``goal`` (grasp pose (7,) or
+        position (3,), m): its position when ``config.occlusion_target == "goal"``, else
+        None (``solve`` then protects the line of sight to its tracking reference)."""
+        if self.config.occlusion_target != "goal":
+            return None
+        return finite("goal", np.asarray(goal, dtype=float).reshape(-1)[:3], (3,))
 
     # -- modes ---------------------------------------------------------------------
     @property
@@ -171,7 +163,7 @@ class NMPCExpert:
         if joint_velocities is None:
             self._last_command[:] = 0.0
         else:
-            self._last_command[:] = _finite("joint_velocities", joint_velocities, (6,))
+            self._last_command[:] = finite("joint_velocities", joint_velocities, (6,))
         self._hold.reset()
 
     def warm_start_from(self, record: NMPCRecord) -> None:
@@ -179,9 +171,9 @@ class NMPCExpert:
         its prediction becomes the warm start and its command the last command, so the
         next ``solve`` linearises where that expert's next call would."""
         buf = self._buf
-        buf.X[:] = _finite("record.states", record.states, buf.X.shape)
-        buf.U[:] = _finite("record.controls", record.controls, buf.U.shape)
-        self._last_command[:] = _finite("record.command", record.command, (NU,))
+        buf.X[:] = finite("record.states", record.states, buf.X.shape)
+        buf.U[:] = finite("record.controls", record.controls, buf.U.shape)
+        self._last_command[:] = finite("record.command", record.command, (NU,))
         self._cold = False
 
     # -- solving -------------------------------------------------------------------
@@ -198,10 +190,11 @@ class NMPCExpert:
             self._weight_cache[weights] = cached
         return cached
 
-    def _set_parameters(self, target_pose, twist_ref, weights: ModeWeights) -> None:
-        tgt = _finite("target_pose", target_pose, (7,))
-        tw = None if twist_ref is None else _finite("twist_ref", twist_ref, (6,))
-        ocp.write_parameters(self._buf.P, tgt, tw, self._scaled_weights(weights))
+    def _set_parameters(self, target_pose, twist_ref, weights: ModeWeights, obj) -> None:
+        tgt = finite("target_pose", target_pose, (7,))
+        tw = None if twist_ref is None else finite("twist_ref", twist_ref, (6,))
+        obj = None if obj is None else finite("occlusion_target_m", obj, (3,))
+        ocp.write_parameters(self._buf.P, tgt, tw, self._scaled_weights(weights), obj)
 
     def _shift_guess(self) -> None:
         sx, su = self._shift
@@ -219,26 +212,6 @@ class NMPCExpert:
         np.maximum(lo, np.minimum(rel - du, hi), out=lo)
         np.minimum(hi, np.maximum(rel + du, lo), out=hi)
 
-    def _speed_filter(self, u: np.ndarray) -> None:
-        """Scale ``u`` down (in place, direction kept) so that the EE speeds it gives
-        at the measured joints respect the limits exactly; the QP's RTI linearisation
-        of the norms alone can overshoot them by a few cm/s."""
-        sp = self._spec
-        if sp.ee_speed_max_mps is None and sp.ee_angular_speed_max_radps is None:
-            return
-        tw = u @ self._buf.jac_t
-        scale = 1.0
-        if sp.ee_speed_max_mps is not None:
-            v = math.sqrt(float(tw[0:3] @ tw[0:3]))
-            if v > sp.ee_speed_max_mps:
-                scale = sp.ee_speed_max_mps / v
-        if sp.ee_angular_speed_max_radps is not None:
-            w = math.sqrt(float(tw[3:6] @ tw[3:6]))
-            if w * scale > sp.ee_angular_speed_max_radps:
-                scale = sp.ee_angular_speed_max_radps / w
-        if scale < 1.0:
-            u *= scale
-
     def prepare(self) -> None:
         """Preparation phase alone: shift the warm start and linearise.
 
@@ -255,6 +228,7 @@ class NMPCExpert:
         twist_ref=None,
         mode: str | None = None,
         weights: ModeWeights | None = None,
+        occlusion_target_m=None,
     ) -> np.ndarray:
         """One RTI step: joint velocities (6,) in rad/s for the measured joints.
 
@@ -265,6 +239,10 @@ class NMPCExpert:
                 input); zero if None.
             mode: weight mode for this call only (default: the current mode).
             weights: explicit weights for this call only (overrides ``mode``).
+            occlusion_target_m: the object the camera must keep seeing (3,), m, base
+                frame: alpha of the occlusion constraint (eq. 4.4; the thesis code's
+                object position). None: the target position, so the line of sight to
+                the tracked pose is kept (e.g. the hold pose of goal-free teleoperation).
 
         Returns:
             Joint velocity command (6,), always within ``joint_vel_low/high``.
@@ -274,7 +252,7 @@ class NMPCExpert:
             KeyError: unknown mode.
         """
         t0 = time.perf_counter()
-        qpos = _finite("qpos", qpos, (6,))
+        qpos = finite("qpos", qpos, (6,))
         if weights is None:
             mode_name = self._mode if mode is None else mode
             try:
@@ -283,7 +261,7 @@ class NMPCExpert:
                 raise KeyError(f"unknown mode {mode_name!r}") from None
         else:
             mode_name = "custom"
-        self._set_parameters(target_pose, twist_ref, weights)
+        self._set_parameters(target_pose, twist_ref, weights, occlusion_target_m)
         buf, backend = self._buf, self._backend
         buf.qpos[:] = qpos
         t_prep = t_fb = 0.0
@@ -313,7 +291,8 @@ class NMPCExpert:
         if ok:
             u = buf.U[0].copy()
             np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
-            self._speed_filter(u)
+            sp = self._spec
+            speed_filter(u, buf.jac_t, sp.ee_speed_max_mps, sp.ee_angular_speed_max_radps)
             self._cold = False
         else:
             u = np.clip(
@@ -382,14 +361,16 @@ class NMPCExpert:
 
         - ``desired_goal`` (7,): the target pose, approached through the pre-grasp
           funnel ``config.approach`` (``policies.references.approach_target``), as in
-          ``JacoReach-v0``;
+          ``JacoReach-v0``; its position is the object of the line of sight
+          (:meth:`occlusion_target`);
         - ``user_command`` (16,), ``jaco_env.users.joystick.COMMAND_LAYOUT`` (as in
           ``JacoTeleop-v0`` / ``JacoSharedAutonomy-v0``): the twist is ``twist_ref``,
           the finger velocity passes through, the joystick mode selects the weight
           mode (``config.joystick_modes``) and a home request drives the joints home
           (``policies.homing.Homing``, record status ``homing``). Without
           ``desired_goal`` the target is the goal-free hold pose
-          (``policies.references.HoldReference``);
+          (``policies.references.HoldReference``), which is also the object of the
+          line of sight (no object is known: the camera keeps seeing the hand);
         - ``twist_ref`` (6,) / ``finger_vel_ref`` (1,): optional overrides of the twist
           and finger velocity.
 
@@ -441,7 +422,7 @@ class NMPCExpert:
     def _predict_one(self, robot, desired_goal, user_command, twist_ref, finger_vel_ref):
         qpos = robot[STATE_LAYOUT["qpos"]]
         ee_pos, ee_quat = robot[STATE_LAYOUT["ee_pos"]], robot[STATE_LAYOUT["ee_quat"]]
-        twist = finger = mode = joystick_mode = None
+        twist = finger = mode = joystick_mode = obj = None
         if user_command is not None:
             cmd = JoystickCommand.from_vector(user_command)
             if cmd.home_request:
@@ -453,15 +434,17 @@ class NMPCExpert:
         if finger_vel_ref is not None:
             finger = finger_vel_ref
         if desired_goal is not None:
-            goal = _finite("desired_goal", desired_goal, (7,))
+            goal = finite("desired_goal", desired_goal, (7,))
             target = approach_target(ee_pos, ee_quat, goal, self.config.approach)
+            obj = self.occlusion_target(goal)
         else:
             target = self._hold(ee_pos, ee_quat, joystick_mode)
-        return self._action(self.solve(qpos, target, twist, mode=mode), finger)
+        u = self.solve(qpos, target, twist, mode=mode, occlusion_target_m=obj)
+        return self._action(u, finger)
 
     def _home(self, qpos) -> np.ndarray:
         """Joint-space homing on a joystick home request (the NMPC restarts cold after)."""
-        u = self._homing.command(_finite("qpos", qpos, (6,)))
+        u = self._homing.command(finite("qpos", qpos, (6,)))
         self.reset()
         self._last_command[:] = u
         self.last_record = self._record(

@@ -26,7 +26,10 @@ NU = 6
 NH = 18
 #: Terminal residual hN (eq. 3.12): [p_ee 3, dq 3].
 NHN = 6
-#: Parameter vector layout.
+#: Parameter vector layout: the tracking reference (pose, twist), the weights, the
+#: Levenberg-Marquardt term, and the two points of the line of sight (eq. 4.4): the
+#: object it must reach (``p_obj``, the thesis code's ``OnlineData prx, pry, prz``)
+#: and its apex, the camera (``camera``), both in the base frame (m).
 P_LAYOUT = {
     "p_ref": slice(0, 3),
     "q_ref": slice(3, 7),
@@ -35,8 +38,10 @@ P_LAYOUT = {
     "w_stage": slice(13, 31),
     "w_term": slice(31, 37),
     "lm": slice(37, 38),
+    "p_obj": slice(38, 41),
+    "camera": slice(41, 44),
 }
-NP = 38
+NP = 44
 #: State layout of the ``"jacobian"`` model (the ``"kinematic"`` one has ``theta`` only).
 X_LAYOUT = {"theta": slice(0, 6), "p_ee": slice(6, 9), "q_ee": slice(9, 13)}
 #: Slack groups: each is one L1 slack shared by its rows over the horizon.
@@ -60,7 +65,6 @@ class OcpSpec:
     ee_height_min_m: float | None
     occlusion_radius_m: float | None
     occlusion_frames: tuple[int, ...]
-    camera_pos_m: tuple[float, float, float]
     slack_penalty: float
     slack_hessian: float
     speed_rows_stages: int | None = None
@@ -113,8 +117,11 @@ class Ocp:
         return self.stage_fn, self.term_fn, self.meas_fn
 
 
-def write_parameters(p: np.ndarray, target_pose: np.ndarray, twist_ref, weights) -> None:
-    """Fill the parameter vector ``p`` (NP,) in place, laid out as ``P_LAYOUT``.
+def write_parameters(
+    p: np.ndarray, target_pose: np.ndarray, twist_ref, weights, occlusion_target=None
+) -> None:
+    """Fill the parameter vector ``p`` (NP,) in place, laid out as ``P_LAYOUT``, all
+    but ``camera`` (set once, ``NMPCExpert.set_camera_position``).
 
     Args:
         p: the parameter vector.
@@ -122,11 +129,14 @@ def write_parameters(p: np.ndarray, target_pose: np.ndarray, twist_ref, weights)
             normalised here.
         twist_ref: reference twist (6,) [m/s; rad/s], or None for zero.
         weights: stage (NH), terminal (NHN) and Levenberg-Marquardt (1) weights.
+        occlusion_target: the object the camera must see (3,), m; None: the target
+            position (the line of sight to the tracked pose).
 
     Raises:
         ValueError: the target quaternion has zero norm.
     """
     p[P_LAYOUT["p_ref"]] = target_pose[0:3]
+    p[P_LAYOUT["p_obj"]] = target_pose[0:3] if occlusion_target is None else occlusion_target
     q = p[P_LAYOUT["q_ref"]]
     q[:] = target_pose[3:7]
     nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -235,7 +245,7 @@ def _constraints(m: _Model, spec: OcpSpec, stage: str):
             vals.append(spec.ee_height_min_m - m.p_ee[2])
             lo.append(-inf), hi.append(0.0), slk.append([(2, -1.0)])
         if spec.occlusion_radius_m is not None:
-            cam = ca.DM(spec.camera_pos_m)
+            cam = m.camera
             alpha = m.occlusion_target - cam
             for i in spec.occlusion_frames:
                 beta = m.joints[i - 1] - cam
@@ -269,7 +279,8 @@ def build(spec: OcpSpec) -> Ocp:
     N, nx = spec.horizon, spec.nx
     m = _Model(spec)
     par = ca.SX.sym("p", NP)
-    m.occlusion_target = par[P_LAYOUT["p_ref"]]
+    m.occlusion_target = par[P_LAYOUT["p_obj"]]
+    m.camera = par[P_LAYOUT["camera"]]
     p_ref, q_ref = par[P_LAYOUT["p_ref"]], par[P_LAYOUT["q_ref"]]
     v_ref, w_ref = par[P_LAYOUT["v_ref"]], par[P_LAYOUT["w_ref"]]
     w_stage, w_term = par[P_LAYOUT["w_stage"]], par[P_LAYOUT["w_term"]]
