@@ -6,14 +6,18 @@ object with the faithful method of Zapata-Impata et al. (2019) and the refined o
 in three conditions: an ideal camera with the true calibration, the noisy camera with
 the true calibration, and the whole chain (noisy camera, the noisy four-point click
 calibration). Separately, seeded runs of the calibration measure its error for the
-Kabsch fit and the thesis's frame construction. Writes into ``--out``:
-``summary.json``, ``report.md``, ``scenes.csv`` and the thesis's figures 4-1 and 4-2.
+Kabsch fit and the thesis's frame construction. In closed loop, the NMPC reaches the
+perceived goal of ``JacoReach-v0`` with ``goal_source="camera"`` (its line of sight
+from the calibrated camera), judged against the true grasp, each episode paired with
+the same NMPC on the ground-truth goal of the same seed. Writes into ``--out``:
+``summary.json``, ``report.md``, ``scenes.csv``, ``closed_loop.csv`` and the thesis's
+figures 4-1 and 4-2.
 
     python -m benchmarks.perception --quick --out /tmp/perception   # about a minute
     taskset -c 1 python -m benchmarks.perception                    # the full run
 
-Tuning used scene seeds 1000-1039 and calibration seeds 1000-1029, never the
-benchmark's defaults (scene seeds from 0, calibration seeds from 0).
+Tuning used scene seeds 1000-1039 and calibration seeds 1000-1029, the closed loop was
+tried on seeds 1000-1009, never the benchmark's defaults (seeds from 0).
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from tqdm import tqdm
 import jaco_env
 from benchmarks._args import parse_args
 from benchmarks._machine import machine_line
+from benchmarks.perception_loop import run_closed_loop, summarise_closed_loop
 from benchmarks.perception_report import (
     figure_calibration,
     figure_grasp,
@@ -86,8 +91,14 @@ class Args:
     """Times each frame goes through the chain for the timings (the median is kept)."""
     cpu: int = 1
     """Pin the process to this CPU core for the timings (-1: leave it as started)."""
+    closed_loop_episodes: int = 50
+    """Closed-loop episodes (seeds seed + i), each also run on the ground-truth goal."""
+    closed_loop_calibrations: int = 10
+    """The closed-loop episodes take the first this many Kabsch calibrations in turn."""
+    closed_loop_steps: int = 300
+    """Steps of a closed-loop episode (15 s at 20 Hz); it does not end on success."""
     quick: bool = False
-    """Smoke test: 10 scenes, 5 calibrations, one timing repeat."""
+    """Smoke test: 10 scenes, 5 calibrations, one timing repeat, 4 closed-loop episodes."""
     figures: bool = True
     """Draw the thesis's figures 4-1 and 4-2."""
 
@@ -176,6 +187,13 @@ def run_scene(i: int, envs, camera, calibrations, args: Args, stride: int) -> li
     return rows
 
 
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=sorted({k for r in rows for k in r}))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def _pin(cpu: int) -> str:
     if cpu < 0 or not hasattr(os, "sched_setaffinity"):
         return "not pinned"
@@ -206,7 +224,7 @@ def main(argv: list[str] | None = None) -> dict:
     """Run the benchmark; returns the summary."""
     args = parse_args(Args, argv)
     if args.quick:
-        args = replace(args, scenes=10, calibrations=5, timing_repeats=1)
+        args = replace(args, scenes=10, calibrations=5, timing_repeats=1, closed_loop_episodes=4)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     pinned = _pin(args.cpu)
@@ -229,8 +247,12 @@ def main(argv: list[str] | None = None) -> dict:
         rows.extend(run_scene(i, envs, camera, kabsch_fits, args, stride))
     for env in envs.values():
         env.close()
-    summary = summarise(rows, cal_rows)
-    summary["closed_loop_success"] = None  # phase 2: the chain in the reaching loop
+    loop_rows = run_closed_loop(
+        kabsch_fits[: max(1, args.closed_loop_calibrations)],
+        [args.seed + i for i in range(args.closed_loop_episodes)],
+        args.closed_loop_steps,
+    )
+    summary = summarise(rows, cal_rows, summarise_closed_loop(loop_rows))
     summary["run"] = {
         "args": asdict(args),
         "machine": machine_line(),
@@ -238,17 +260,17 @@ def main(argv: list[str] | None = None) -> dict:
         "seconds": round(time.time() - start, 1),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    with open(out / "scenes.csv", "w", newline="") as f:
-        keys = sorted({k for r in rows for k in r})
-        writer = csv.DictWriter(f, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
+    _write_csv(out / "scenes.csv", rows)
+    _write_csv(out / "closed_loop.csv", loop_rows)
     if args.figures:
         _figure_scene(model, camera, args, kabsch_fits[0], out)
     camera.close()
     (out / "report.md").write_text(report_markdown(summary, args.figures))
     print((out / "report.md").read_text().split("\n## ")[1])
-    print(f"wrote {out}/summary.json, report.md, scenes.csv in {summary['run']['seconds']} s")
+    print(
+        f"wrote {out}/summary.json, report.md, scenes.csv, closed_loop.csv in "
+        f"{summary['run']['seconds']} s"
+    )
     return summary
 
 

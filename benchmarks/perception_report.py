@@ -19,7 +19,8 @@ from jaco_env.perception.grasp import quat_to_mat
 TARGET_CONDITION = "full_chain"
 
 
-def _stats(values) -> dict:
+def value_stats(values) -> dict:
+    """Median, p95, mean, max and count of the finite values (None when none are)."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
     if v.size == 0:
         return {"median": None, "p95": None, "mean": None, "max": None, "n": 0}
@@ -32,17 +33,18 @@ def _stats(values) -> dict:
     }
 
 
-def summarise(rows: list[dict], cal_rows: list[dict]) -> dict:
-    """The summary of the scene rows (one per object x condition x method) and the
-    calibration rows (one per trial x method)."""
+def summarise(rows: list[dict], cal_rows: list[dict], closed_loop: dict | None = None) -> dict:
+    """The summary of the scene rows (one per object x condition x method), the
+    calibration rows (one per trial x method) and the closed-loop summary
+    (``benchmarks.perception_loop.summarise_closed_loop``)."""
     groups = defaultdict(list)
     for r in rows:
         groups[(r["method"], r["condition"])].append(r)
     pos, ori, found, seg, timing, by_k = (defaultdict(dict) for _ in range(6))
     for (method, cond), rs in groups.items():
         hit = [r for r in rs if r["found"]]
-        pos[method][cond] = _stats(r["position_mm"] for r in hit)
-        ori[method][cond] = _stats(r["orientation_deg"] for r in hit)
+        pos[method][cond] = value_stats(r["position_mm"] for r in hit)
+        ori[method][cond] = value_stats(r["orientation_deg"] for r in hit)
         per_object = defaultdict(list)
         for r in rs:
             per_object[r["object"]].append(r["found"])
@@ -61,26 +63,26 @@ def summarise(rows: list[dict], cal_rows: list[dict]) -> dict:
             ),
         }
         seg[method][cond] = {
-            "purity": _stats(r["purity"] for r in hit),
-            "coverage": _stats(r["coverage"] for r in hit),
+            "purity": value_stats(r["purity"] for r in hit),
+            "coverage": value_stats(r["coverage"] for r in hit),
         }
         frames = [s[0] for s in scenes.values()]
         stages = [k[3:] for k in frames[0] if k.startswith("ms_")]
-        timing[method][cond] = {k: _stats(f["ms_" + k] for f in frames) for k in stages}
+        timing[method][cond] = {k: value_stats(f["ms_" + k] for f in frames) for k in stages}
         by_k[method][cond] = {
-            str(k): _stats(f["ms_total"] for f in frames if f["n_objects"] == k)
+            str(k): value_stats(f["ms_total"] for f in frames if f["n_objects"] == k)
             for k in range(1, 6)
         }
     cal_mm, cal_deg = {}, {}
     for method in sorted({r["method"] for r in cal_rows}):
         rs = [r for r in cal_rows if r["method"] == method]
         cal_mm[method] = {
-            "centroid": _stats(r["centroid_mm"] for r in rs),
-            "objects": _stats(r["objects_mm"] for r in rs),
-            "objects_max": _stats(r["objects_max_mm"] for r in rs),
-            "residual": _stats(r["residual_mm"] for r in rs),
+            "centroid": value_stats(r["centroid_mm"] for r in rs),
+            "objects": value_stats(r["objects_mm"] for r in rs),
+            "objects_max": value_stats(r["objects_max_mm"] for r in rs),
+            "residual": value_stats(r["residual_mm"] for r in rs),
         }
-        cal_deg[method] = _stats(r["rotation_deg"] for r in rs)
+        cal_deg[method] = value_stats(r["rotation_deg"] for r in rs)
     summary = {
         "grasp_position_error_mm": dict(pos),
         "grasp_orientation_error_deg": dict(ori),
@@ -91,8 +93,37 @@ def summarise(rows: list[dict], cal_rows: list[dict]) -> dict:
         "pipeline_ms": dict(timing),
         "pipeline_ms_by_objects": dict(by_k),
     }
+    if closed_loop:
+        summary["closed_loop"] = closed_loop
+    summary["closed_loop_success"] = closed_loop["camera"]["success"] if closed_loop else None
     summary["targets"] = check_targets(summary)
     return summary
+
+
+def target(name: str, value: float, bound: float, method: str, upper: bool = True) -> dict:
+    """One target: ``value`` against ``bound`` (an upper bound unless ``upper`` is False)."""
+    margin = (bound - value) if upper else (value - bound)
+    return {
+        "target": name,
+        "method": method,
+        "value": value,
+        "bound": bound,
+        "met": bool(margin >= 0),
+        "margin": margin,
+    }
+
+
+def closed_loop_targets(loop: dict) -> list[dict]:
+    """The closed-loop targets: 95 % of the episodes end within 2 cm of the true grasp,
+    95 % within 1 s of the ground-truth run's time to 2 cm."""
+    shares = {
+        "episodes ending within 2 cm of the true grasp": loop["camera"]["success"],
+        "within 1 s of the ground-truth run's time to 2 cm": loop["within_time"],
+    }
+    return [
+        target(f"closed loop: {k} (share) >=", v, 0.95, "refined", upper=False)
+        for k, v in shares.items()
+    ]
 
 
 def check_targets(s: dict) -> list[dict]:
@@ -100,18 +131,8 @@ def check_targets(s: dict) -> list[dict]:
     c = TARGET_CONDITION
     out = []
 
-    def add(name, value, bound, method, upper=True):
-        margin = (bound - value) if upper else (value - bound)
-        out.append(
-            {
-                "target": name,
-                "method": method,
-                "value": value,
-                "bound": bound,
-                "met": bool(margin >= 0),
-                "margin": margin,
-            }
-        )
+    def add(*args, **kwargs):
+        out.append(target(*args, **kwargs))
 
     for m in ("kabsch", "frame_construction"):
         add(
@@ -149,6 +170,8 @@ def check_targets(s: dict) -> list[dict]:
             20.0,
             m,
         )
+    if s.get("closed_loop"):
+        out += closed_loop_targets(s["closed_loop"])
     return out
 
 
@@ -268,7 +291,8 @@ def report_markdown(s: dict, figures: bool = True) -> str:
             + " | ".join(_f(conds[TARGET_CONDITION][str(k)]["median"], 1) for k in range(1, 6))
             + " |"
         )
-    lines += ["", "## Method", "", METHOD_TEXT, "", "## Limits and phase 2", "", LIMITS_TEXT]
+    lines += _closed_loop_lines(s.get("closed_loop"), run["args"])
+    lines += ["", "## Method", "", METHOD_TEXT, "", "## Limits", "", LIMITS_TEXT]
     if figures:
         lines += [
             "",
@@ -277,6 +301,53 @@ def report_markdown(s: dict, figures: bool = True) -> str:
             "![Fig. 4-2: estimated grasp](fig4_2_grasp.png)",
         ]
     return "\n".join(lines) + "\n"
+
+
+def _closed_loop_lines(loop: dict | None, args: dict) -> list[str]:
+    """The closed-loop section of the report (none without closed-loop episodes)."""
+    if not loop:
+        return []
+    lines = [
+        "",
+        "## Closed loop: the NMPC reaching perceived goals",
+        "",
+        f'`JacoReach-v0` with `goal_source="camera"` (noisy D435, refined method, one of '
+        f"{loop['calibrations']} Kabsch calibrations), `NMPCExpert(NMPCConfig()).predict` "
+        "with the line of sight from the calibrated camera "
+        "(`NMPCExpert.set_camera_position(env.unwrapped.camera_position_m)`), "
+        f"{args['closed_loop_steps']} steps without early end, {loop['episodes']} seeds from "
+        f"{args['seed']}; each seed also run on the ground-truth goal. Judged against "
+        '`info["true_goal_pose"]`: success = ending within 2 cm of the true grasp point; '
+        "time = the first time within 2 cm.",
+        "",
+        *_header(
+            "goals",
+            "ends within 2 cm",
+            "env is_success (1 cm, 3 deg)",
+            "final error median / max (mm)",
+            "final orientation median / max (deg)",
+            "time to 2 cm median / max (s)",
+        ),
+    ]
+    for src, label in (("camera", "perceived"), ("truth", "ground truth")):
+        v = loop[src]
+        lines.append(
+            f"| {label} | {v['success']:.3f} | {v['env_is_success']:.3f} | "
+            f"{_f(v['final_mm']['median'])} / {_f(v['final_mm']['max'])} | "
+            f"{_f(v['final_deg']['median'], 2)} / {_f(v['final_deg']['max'], 2)} | "
+            f"{_f(v['reached_s']['median'], 2)} / {_f(v['reached_s']['max'], 2)} |"
+        )
+    dt, seen = loop["dt_s"], loop["goal_seen_mm"]
+    lines += [
+        "",
+        f"Time to 2 cm, perceived minus ground truth: median {_f(dt['median'], 2)} s, "
+        f"max |dt| {_f(loop['abs_dt_s']['max'], 2)} s; {loop['within_time']:.3f} of the "
+        f"episodes within 1 s. Perceived goal at reset: {_f(seen['median'])} mm median, "
+        f"{_f(seen['max'])} mm max from the true grasp point; goal found in "
+        f"{loop['goal_found']:.3f} of the episodes; calibrated camera position "
+        f"{_f(loop['camera_position_mm']['median'])} mm median from the MJCF camera.",
+    ]
+    return lines
 
 
 METHOD_TEXT = """\
@@ -323,10 +394,12 @@ LIMITS_TEXT = """\
 - The refined fit assumes objects standing upright on the table, cylinders or boxes.
   An object whose silhouette is cut by an occluder on one side loses the width anchor:
   in tuning, a box seen face-on behind the bottle was off by about 4 cm.
-- The arm is not removed from the cloud: it stays out of the work volume at reset.
-- `closed_loop_success` is null: phase 2 puts the chain in the loop
-  (`gym.make(ID, goal_source="camera")`), the NMPC's line-of-sight constraint through
-  the calibration, and the reaching benchmark.
+- The arm is not removed from the cloud: it stays out of the work volume at reset,
+  when the environments perceive (once per reset: the objects are static).
+- In the loop (`jaco_env.envs.goals`), the approach side of a perceived grasp is the
+  task's seeded offset from the radial approach, as the true grasp's; the slots are
+  ordered by pairing with the true objects (5 cm gate), extra clusters are dropped and
+  a missed object's slot holds the EE pose at reset.
 """
 
 
@@ -413,4 +486,13 @@ def figure_grasp(results: dict, name: str, true_goal: np.ndarray, viewpoint, pat
     plt.close(fig)
 
 
-__all__ = ["check_targets", "figure_calibration", "figure_grasp", "report_markdown", "summarise"]
+__all__ = [
+    "check_targets",
+    "closed_loop_targets",
+    "figure_calibration",
+    "figure_grasp",
+    "report_markdown",
+    "summarise",
+    "target",
+    "value_stats",
+]

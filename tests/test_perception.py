@@ -368,3 +368,36 @@ def test_perceive_grasps_end_to_end(model, camera, scene):
     assert result.timings_ms["total"] > 0 and result.goals().shape == (3, 7)
     with pytest.raises(ValueError, match="method"):
         perceive_grasps(frame, calibration, "geograsp")
+
+
+def test_closed_loop_summary_and_targets():
+    from benchmarks.perception_loop import summarise_closed_loop
+    from benchmarks.perception_report import closed_loop_targets
+
+    def row(i, final_mm, camera_s, truth_s):
+        out = {"episode": i, "seed": i, "calibration": i % 2, "camera_mm": 3.0}
+        for src, s in (("camera", camera_s), ("truth", truth_s)):
+            out.update(
+                {
+                    f"{src}_final_mm": final_mm if src == "camera" else 1.0,
+                    f"{src}_final_deg": 0.3,
+                    f"{src}_is_success": final_mm < 10.0,
+                    f"{src}_reached_s": s,
+                    f"{src}_goal_seen_mm": 2.0,
+                    f"{src}_goal_found": True,
+                }
+            )
+        return out
+
+    rows = [
+        row(0, 2.0, 3.0, 3.0),
+        row(1, 2.5, 3.1, 3.0),
+        row(2, 25.0, None, 3.2),
+        row(3, 3.0, 5.0, 3.0),
+    ]
+    loop = summarise_closed_loop(rows)
+    assert loop["camera"]["success"] == 0.75 and loop["truth"]["success"] == 1.0
+    assert loop["within_time"] == 0.5  # one never reached 2 cm, one 2 s late
+    assert loop["abs_dt_s"]["max"] == pytest.approx(2.0) and loop["calibrations"] == 2
+    assert [t["met"] for t in closed_loop_targets(loop)] == [False, False]
+    assert all(t["met"] for t in closed_loop_targets(summarise_closed_loop(rows[:2])))

@@ -18,6 +18,11 @@ hooks (as Gymnasium's ``MujocoEnv.reset`` calls ``reset_model`` and panda-gym's
 
 The observation is ``{"observation": state, **_task_obs(state)}``; ``info`` is
 ``{**outcome, **_task_info(state), "time_s", safety flags, "reward_<name>": term}``.
+
+The goals a task shows come from its goal source (``goal_source=``,
+:mod:`jaco_env.envs.goals`): the true grasp poses, or those the simulated D435 and the
+perception chain find at reset (:meth:`JacoBaseEnv.observe_goals`); a task judges
+success against the true ones either way.
 """
 
 from __future__ import annotations
@@ -33,9 +38,12 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env import HOME_QPOS
+from jaco_env.envs.goals import ObservedGoals, make_goal_source
 from jaco_env.envs.scene import TableScene, Workspace
 from jaco_env.kinematics import quat_angle
-from jaco_env.robot import SCENE_CAMERA, STATE_LAYOUT, JacoRobot, load_model
+from jaco_env.perception.calibration import CameraCalibration
+from jaco_env.perception.pipeline import PerceptionResult
+from jaco_env.robot import SCENE_CAMERA, STATE_EE_POSE, STATE_LAYOUT, JacoRobot, load_model
 
 # Entries of the robot-state vector the safety flags read.
 _QPOS = STATE_LAYOUT["qpos"]
@@ -81,6 +89,14 @@ class JacoBaseEnv(gym.Env):
             reached (degrees).
         ground_height_m: EE height under which ``violation_ground`` is raised (m).
         max_ee_speed_mps: EE linear speed above which ``violation_speed`` is raised.
+        goal_source: ``"ground_truth"`` (the observed goals are the true grasp poses)
+            or ``"camera"`` (perceived at each reset by the simulated D435 through the
+            calibration; :mod:`jaco_env.envs.goals`).
+        calibration: camera source only: a ``CameraCalibration`` or the path of its
+            JSON file; None runs the four-point click calibration at construction.
+        calibration_seed: camera source only: seed of that calibration (int >= 0).
+        perception_method: camera source only: ``"refined"`` or ``"zapata_impata"``.
+        camera_noise: camera source only: D435 depth noise (False: ideal depth).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -102,6 +118,11 @@ class JacoBaseEnv(gym.Env):
         success_orientation_deg: float = 3.0,
         ground_height_m: float = 0.05,
         max_ee_speed_mps: float = 0.4,
+        goal_source: str = "ground_truth",
+        calibration: CameraCalibration | str | os.PathLike | None = None,
+        calibration_seed: int = 0,
+        perception_method: str = "refined",
+        camera_noise: bool = True,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -139,6 +160,9 @@ class JacoBaseEnv(gym.Env):
         self.max_ee_speed_mps = float(max_ee_speed_mps)
         self.scene = TableScene(self.robot, workspace)
         self.workspace = self.scene.workspace
+        self.goal_source = make_goal_source(
+            goal_source, self.model, calibration, calibration_seed, perception_method, camera_noise
+        )
 
         r = self.robot
         self.action_space = spaces.Box(
@@ -164,9 +188,28 @@ class JacoBaseEnv(gym.Env):
         """The control period (s), the same as :attr:`dt`."""
         return self._dt
 
+    @property
+    def camera_position_m(self) -> np.ndarray:
+        """Position (3,) of the scene camera in the base frame (m) as the robot knows it:
+        calibrated with ``goal_source="camera"``, the MJCF's otherwise (the apex of the
+        NMPC's line of sight, ``NMPCExpert.set_camera_position``)."""
+        return self.goal_source.camera_position_m
+
+    @property
+    def calibration(self) -> CameraCalibration | None:
+        """The camera calibration the perceived goals go through (None: ground truth)."""
+        return self.goal_source.calibration
+
+    @property
+    def last_perception(self) -> PerceptionResult | None:
+        """What the camera found at the latest reset (None: ground truth)."""
+        return self.goal_source.last_result
+
     # -- Gymnasium API -------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if seed is not None or not self.goal_source.seeded:
+            self.goal_source.reseed(self.np_random_seed)  # draws nothing from np_random
         self._reset_robot()
         self._reset_task()
         state = self.robot.state_vector()
@@ -286,6 +329,19 @@ class JacoBaseEnv(gym.Env):
         """
         return self.scene.sample(self.np_random, n, n_checked, max_tries)
 
+    def observe_goals(self, names: list[str], true_poses: np.ndarray) -> ObservedGoals:
+        """The goals the policy is shown for the placed objects ``names`` with true
+        grasp poses ``true_poses`` (n, 7), slot i for object i: the truth itself, or
+        the camera's perception of the scene now (a missing object's slot holds the
+        EE pose; ``ObservedGoals.found``).
+
+        Raises:
+            RuntimeError: the camera finds no object on the table.
+        """
+        offsets = [self.scene.approach_yaw_rad.get(n, 0.0) for n in names]
+        placeholder = self.robot.state_vector()[STATE_EE_POSE]
+        return self.goal_source.observe(self.data, names, true_poses, offsets, placeholder)
+
     def grasp_pose(self, name: str, yaw_noise_rad: float = 0.0) -> np.ndarray:
         """Grasp pose (7,) of a placed object (:meth:`TableScene.grasp_pose`)."""
         return self.scene.grasp_pose(name, yaw_noise_rad)
@@ -372,6 +428,7 @@ class JacoBaseEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self.goal_source.close()
 
     def __getstate__(self):
         state = self.__dict__.copy()

@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
+from jaco_env.envs.goals import ObservedGoals
 from jaco_env.robot import STATE_EE_POSE
 
 
@@ -20,7 +21,8 @@ class JacoReachEnv(JacoBaseEnv):
       joint positions (6, rad), joint velocities (6, rad/s), finger positions (3, rad),
       EE position (3, m), EE quaternion (4, w first), EE twist (6, [m/s; rad/s], base).
     - ``achieved_goal`` (7,): EE pose, position + unit quaternion (w first).
-    - ``desired_goal`` (7,): grasp pose of the target object.
+    - ``desired_goal`` (7,): grasp pose of the target object: the true one, or the
+      perceived one with ``goal_source="camera"`` (:mod:`jaco_env.envs.goals`).
 
     Action: Box(7) = six joint velocities (rad/s, bounds from the actuators' control
     ranges) and one finger velocity (rad/s, positive closes). Out-of-range values are
@@ -31,10 +33,15 @@ class JacoReachEnv(JacoBaseEnv):
     dense: ``position`` = -position error (m) and ``orientation`` =
     -``orientation_weight`` x orientation error (rad); sparse: ``success`` = -1 until
     reached, 0 once reached. ``compute_reward`` evaluates the same on batches (HER).
+    The reward, success and errors are judged against the true goal: with perceived
+    goals ``compute_reward(achieved, info["true_goal_pose"], info)`` is the step's
+    reward, while ``desired_goal`` gives the reward toward what the policy saw.
 
-    ``info``: ``is_success``, ``position_error_m``, ``orientation_error_rad``,
-    ``target_object``, ``time_s``, the safety flags (``JacoBaseEnv.safety_info``) and
-    the reward terms.
+    ``info``: ``is_success``, ``position_error_m``, ``orientation_error_rad`` (to the
+    true goal), ``target_object`` and ``goal_object`` (its name), ``true_goal_pose``
+    (7,), ``goal_found`` (False: the camera missed the target and ``desired_goal`` is
+    the EE pose at reset), ``objects_not_found`` (names), ``time_s``, the safety flags
+    (``JacoBaseEnv.safety_info``) and the reward terms.
 
     Reset: Kinova home plus seeded Gaussian noise; ``n_objects`` objects placed at
     seeded-random spots of the table; the goal is the IK-checked reachable grasp pose of
@@ -73,8 +80,11 @@ class JacoReachEnv(JacoBaseEnv):
             }
         )
         self.goal = np.zeros(7)
+        """True grasp pose (7,) of the target: what success is judged against."""
         self.target_object = ""
         self.objects: list[str] = []
+        self.observed: ObservedGoals | None = None
+        """What the latest reset showed of the placed objects (target first)."""
 
     # -- task ----------------------------------------------------------------------
     def _reset_task(self) -> None:
@@ -82,9 +92,18 @@ class JacoReachEnv(JacoBaseEnv):
         self.objects, poses = self.sample_scene(self.n_objects, n_checked=1)
         self.target_object = self.objects[0]
         self.goal = poses[0]
+        self.observed = self.observe_goals(self.objects, poses)
+
+    @property
+    def observed_goal(self) -> np.ndarray:
+        """``desired_goal`` (7,): the true goal, or the camera's view of it."""
+        return self.observed.poses[0] if self.observed.perceived else self.goal
 
     def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        return {"achieved_goal": state[STATE_EE_POSE].copy(), "desired_goal": self.goal.copy()}
+        return {
+            "achieved_goal": state[STATE_EE_POSE].copy(),
+            "desired_goal": self.observed_goal.copy(),
+        }
 
     def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
         pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
@@ -101,7 +120,13 @@ class JacoReachEnv(JacoBaseEnv):
         return bool(self.terminate_on_success and outcome["is_success"])
 
     def _task_info(self, state: np.ndarray) -> dict[str, Any]:
-        return {"target_object": self.target_object}
+        return {
+            "target_object": self.target_object,
+            "goal_object": self.target_object,
+            "true_goal_pose": self.goal.copy(),
+            "goal_found": bool(self.observed.found[0]),
+            "objects_not_found": self.observed.not_found,
+        }
 
     def _terms(self, pos_err, ori_err) -> dict[str, Any]:
         if self.reward_type == "sparse":

@@ -73,6 +73,9 @@ class TableScene:
         self._half_height = {n: self._geom_half_height(n) for n in OBJECT_NAMES}
         self._hidden_pos = np.array([0.0, 0.0, -2.0])
         self._ik_data = mujoco.MjData(self.model)
+        self.approach_yaw_rad: dict[str, float] = {}
+        """Approach offset from the radial (rad) of each object's grasp in the latest
+        :meth:`sample`: the task's choice of side, which a perceived grasp shares."""
 
     def _geom_half_height(self, name: str) -> float:
         g = self.model.geom(name)
@@ -140,14 +143,17 @@ class TableScene:
 
         Returns:
             Object names and their grasp poses (n, 7); a placement with an unreachable
-            checked grasp is drawn again.
+            checked grasp is drawn again. Each grasp's approach offset from the radial
+            (rad) is kept in :attr:`approach_yaw_rad`.
         """
         noise = self.workspace.approach_yaw_noise_rad
         n_checked = n if n_checked is None else n_checked
         for _ in range(max_tries):
             names = self.place_objects(rng, n)
-            poses = [self.grasp_pose(name, rng.uniform(-noise, noise)) for name in names]
+            offsets = [rng.uniform(-noise, noise) for _ in names]
+            poses = [self.grasp_pose(name, o) for name, o in zip(names, offsets, strict=True)]
             if all(self.solve_ik(p) is not None for p in poses[:n_checked]):
+                self.approach_yaw_rad = dict(zip(names, offsets, strict=True))
                 return names, np.array(poses)
         raise RuntimeError(f"no reachable placement of {n} objects in {max_tries} tries")
 

@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
+from jaco_env.envs.goals import ObservedGoals
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT, home_error
 from jaco_env.users import make_user
@@ -50,7 +51,9 @@ class JacoTeleopEnv(JacoBaseEnv):
 
     - ``observation`` (28,): robot state, ``jaco_env.robot.STATE_LAYOUT``.
     - ``candidate_goals`` (7 n_goals,): grasp poses (position m + quaternion w first)
-      of the candidate objects, flattened row by row (goal i at ``7i:7i+7``).
+      of the candidate objects, flattened row by row (goal i at ``7i:7i+7``): the true
+      ones, or those perceived with ``goal_source="camera"``
+      (:mod:`jaco_env.envs.goals`; a missed object's slot holds the EE pose at reset).
     - ``user_command`` (16,): ``jaco_env.users.COMMAND_LAYOUT``: user twist (6, base
       frame, [m/s; rad/s]), finger velocity (rad/s), mode one-hot (3), home request,
       raw axes (3), raw buttons (2).
@@ -67,9 +70,12 @@ class JacoTeleopEnv(JacoBaseEnv):
       step and the user's commanded twist (each axis normalised by the joystick's full
       scale); 0 while the user commands no motion.
 
-    Episode ends (terminated) on success or a wrong goal. ``info``: ``is_success``,
-    ``is_wrong_goal``, ``true_goal_index`` and its ``target_object``, errors to the true
-    goal (``position_error_m``, ``orientation_error_rad``), ``user_mode``,
+    Episode ends (terminated) on success or a wrong goal, both judged against the true
+    grasp poses whatever the goal source; the simulated user, like a person, sees the
+    real objects. ``info``: ``is_success``, ``is_wrong_goal``, ``true_goal_index`` and
+    its ``target_object`` = ``goal_object``, its ``true_goal_pose`` (7,), errors to it
+    (``position_error_m``, ``orientation_error_rad``), ``candidate_found`` (n_goals,
+    bool: the slot holds a perceived object), ``objects_not_found``, ``user_mode``,
     ``home_request``, ``mode_switches``, ``user_effort_s`` (integral of the stick
     deflection norm), ``user_idle_time_s``, ``user_switch_time_s`` (time the user spent
     on mode switches), ``time_s``, the safety flags and the reward terms.
@@ -156,7 +162,10 @@ class JacoTeleopEnv(JacoBaseEnv):
         self._twist_scale = self.interface.config.twist_scale()
         self.objects: list[str] = []
         self.candidate_goals = np.zeros((self.n_goals, 7))
+        """True grasp poses (n_goals, 7): what success and wrong goals are judged on."""
         self._goals_seen = self.candidate_goals
+        self.observed: ObservedGoals | None = None
+        """What the latest reset showed the assistant of the candidates."""
         self.command: JoystickCommand = neutral_command()
         self._stats: dict[str, float] = {}
         self._errors: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
@@ -166,6 +175,7 @@ class JacoTeleopEnv(JacoBaseEnv):
         self.objects, self.candidate_goals = self.sample_scene(self.n_goals)
         self._goals_seen = self.candidate_goals.view()
         self._goals_seen.flags.writeable = False
+        self.observed = self.observe_goals(self.objects, self.candidate_goals)
         goal_index = int(self.np_random.integers(self.n_goals))
         self.interface.reset()
         self.user.reset(self.np_random, goal_index=goal_index, n_goals=self.n_goals, dt_s=self.dt)
@@ -175,13 +185,19 @@ class JacoTeleopEnv(JacoBaseEnv):
         self.command = neutral_command()
         self._user_turn(self.robot.state_vector())
 
+    @property
+    def observed_goals(self) -> np.ndarray:
+        """``candidate_goals`` (n_goals, 7): the true poses, or the camera's view."""
+        return self.observed.poses if self.observed.perceived else self.candidate_goals
+
     def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        goals = self.observed_goals
         obs = {
-            "candidate_goals": self.candidate_goals.flatten(),
+            "candidate_goals": goals.flatten(),
             "user_command": self.command.to_vector(),
         }
         if self.reveal_goal:
-            obs["desired_goal"] = self.candidate_goals[self.user.goal_index].copy()
+            obs["desired_goal"] = goals[self.user.goal_index].copy()
         return obs
 
     def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
@@ -214,6 +230,10 @@ class JacoTeleopEnv(JacoBaseEnv):
         return {
             "true_goal_index": goal,
             "target_object": self.objects[goal],
+            "goal_object": self.objects[goal],
+            "true_goal_pose": self.candidate_goals[goal].copy(),
+            "candidate_found": self.observed.found.copy(),
+            "objects_not_found": self.observed.not_found,
             "position_error_m": float(pos[goal]),
             "orientation_error_rad": float(ori[goal]),
             "user_mode": int(command.mode),

@@ -8,6 +8,9 @@ the grasp pose of Zapata-Impata et al. (2019) and the four-point camera calibrat
     result = perceive_grasps(camera.capture(data, rng), calibration, rng=rng)
     result.goals()                                   # (n, 7) grasp goals, base frame
 
+In the loop, ``gym.make(ID, goal_source="camera")`` shows an environment's policy the
+grasps this chain perceives at each reset (:mod:`jaco_env.envs.goals`).
+
 NumPy and SciPy only.
 """
 
