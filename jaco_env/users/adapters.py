@@ -26,23 +26,40 @@ from jaco_env.users.joystick import (
 # GLFW key codes (what ``mujoco.viewer``'s ``key_callback`` receives).
 KEY_UP, KEY_DOWN, KEY_LEFT, KEY_RIGHT = 265, 264, 263, 262
 
+# The MuJoCo viewer binds nearly every letter to a display option: the layout uses
+# letters whose option lives in ``MjvOption`` (the session puts it back after each
+# key) and none of the rendering ones (S, W, R, L, K, G, /, comma), which it cannot.
+
 #: Default keyboard layout: key code -> (axis, value) for the stick.
 DEFAULT_AXIS_KEYS: dict[int, tuple[int, float]] = {
     KEY_UP: (AXIS_FORWARD, 1.0),
     KEY_DOWN: (AXIS_FORWARD, -1.0),
     KEY_LEFT: (AXIS_LEFT, 1.0),
     KEY_RIGHT: (AXIS_LEFT, -1.0),
-    ord("U"): (AXIS_TWIST, 1.0),
-    ord("O"): (AXIS_TWIST, -1.0),
+    ord("Q"): (AXIS_TWIST, 1.0),
+    ord("E"): (AXIS_TWIST, -1.0),
 }
-#: Default keyboard layout: key code -> buttons it presses (left, right).
+#: Default keyboard layout: key code -> buttons it presses (left, right). ``L`` is the
+#: right button of the first layout, still accepted (in the viewer it also toggles
+#: additive rendering, so the help names ``X``).
 DEFAULT_BUTTON_KEYS: dict[int, tuple[bool, bool]] = {
-    ord("J"): (True, False),
-    ord("L"): (False, True),
+    ord("Z"): (True, False),
+    ord("X"): (False, True),
     ord("H"): (True, True),
+    ord("L"): (False, True),
 }
 #: Key that centres the stick at once.
-KEY_STOP = ord("K")
+KEY_STOP = ord("C")
+
+#: The default layout in words: (keys, what they do), for help texts.
+KEYBOARD_HELP: tuple[tuple[str, str], ...] = (
+    ("Arrows", "stick: up = forward, left = left"),
+    ("Q / E", "twist: counter-clockwise / clockwise"),
+    ("Z", "left button: mode 1 <-> 3 (fingers)"),
+    ("X", "right button: mode 1 <-> 2 (orientation)"),
+    ("H", "both buttons: home"),
+    ("C", "centre the stick"),
+)
 
 
 class KeyboardAdapter:
@@ -50,9 +67,9 @@ class KeyboardAdapter:
 
     A window system reports presses and auto-repeats but not releases, so a stick
     key deflects its axis fully for ``hold_s`` after its last press or repeat;
-    holding the key keeps the axis deflected, the opposite key or ``K`` centres it.
+    holding the key keeps the axis deflected, the opposite key or ``C`` centres it.
     A button key presses its button(s) for exactly one poll (one rising edge); ``H``
-    presses both (home).
+    presses both (home). :data:`KEYBOARD_HELP` describes the default layout.
 
     Args:
         hold_s: how long a key press deflects the stick (s); longer than the
@@ -78,6 +95,11 @@ class KeyboardAdapter:
         self._axis_until = np.full(3, -np.inf)
         self._pending: list[tuple[bool, bool]] = []
         self._pressed_last = False
+
+    @property
+    def keys(self) -> frozenset[int]:
+        """Every key code of the layout (stick, buttons and the centring key)."""
+        return frozenset((*self.axis_keys, *self.button_keys, KEY_STOP))
 
     def key_callback(self, keycode: int) -> None:
         """Handle one key press or auto-repeat (unknown keys are ignored)."""
@@ -185,10 +207,15 @@ class PersonUser(UserModel):
     def __getstate__(self):
         raise TypeError("a PersonUser holds a live input device and cannot be pickled")
 
+    def __deepcopy__(self, memo):
+        # One person, one device: a copy (e.g. of the env spec by gymnasium) shares them.
+        return self
+
 
 __all__ = [
     "DEFAULT_AXIS_KEYS",
     "DEFAULT_BUTTON_KEYS",
+    "KEYBOARD_HELP",
     "KEY_STOP",
     "GamepadAdapter",
     "GamepadLayout",
