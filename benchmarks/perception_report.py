@@ -180,6 +180,14 @@ def _header(*columns: str) -> list[str]:
     return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
 
 
+def _by_method_condition(s: dict, key: str):
+    """(method, condition, value, objects-found ratios) of each entry of the method ->
+    condition table ``s[key]``, in its order."""
+    for m, conds in s[key].items():
+        for c, v in conds.items():
+            yield m, c, v, s["objects_found_ratio"][m][c]
+
+
 def _f(x, digits=1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -224,15 +232,13 @@ def report_markdown(s: dict, figures: bool = True) -> str:
             "orientation median / p95 (deg)",
         ),
     ]
-    for m, conds in s["grasp_position_error_mm"].items():
-        for c, p in conds.items():
-            o = s["grasp_orientation_error_deg"][m][c]
-            fr = s["objects_found_ratio"][m][c]
-            lines.append(
-                f"| {m} | {c} | {fr['overall']:.3f} (worst {fr['min_per_object']:.3f}) | "
-                f"{_f(p['median'])} / {_f(p['p95'])} / {_f(p['max'])} | "
-                f"{_f(o['median'])} / {_f(o['p95'])} |"
-            )
+    for m, c, p, fr in _by_method_condition(s, "grasp_position_error_mm"):
+        o = s["grasp_orientation_error_deg"][m][c]
+        lines.append(
+            f"| {m} | {c} | {fr['overall']:.3f} (worst {fr['min_per_object']:.3f}) | "
+            f"{_f(p['median'])} / {_f(p['p95'])} / {_f(p['max'])} | "
+            f"{_f(o['median'])} / {_f(o['p95'])} |"
+        )
     lines += [
         "",
         "## Segmentation against MuJoCo's segmentation render",
@@ -249,14 +255,12 @@ def report_markdown(s: dict, figures: bool = True) -> str:
             "coverage median",
         ),
     ]
-    for m, conds in s["segmentation"].items():
-        for c, v in conds.items():
-            fr = s["objects_found_ratio"][m][c]
-            lines.append(
-                f"| {m} | {c} | {fr['scenes_all_found']:.3f} | "
-                f"{fr['extra_clusters_per_scene']:.2f} | "
-                f"{_f(v['purity']['median'], 3)} | {_f(v['coverage']['median'], 3)} |"
-            )
+    for m, c, v, fr in _by_method_condition(s, "segmentation"):
+        lines.append(
+            f"| {m} | {c} | {fr['scenes_all_found']:.3f} | "
+            f"{fr['extra_clusters_per_scene']:.2f} | "
+            f"{_f(v['purity']['median'], 3)} | {_f(v['coverage']['median'], 3)} |"
+        )
     lines += ["", "## Calibration (1 px click noise, five clicks per point)", ""]
     lines += _header(
         "method",
@@ -403,6 +407,13 @@ LIMITS_TEXT = """\
 """
 
 
+def _save(fig, path) -> None:
+    """Lay out, write ``path`` (110 dpi) and close ``fig``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def figure_calibration(frame, calibration, marker_cam, marker_robot, path) -> None:
     """Fig. 4-1: (a) the RGB view with the marker, (b) the point cloud in the robot
     frame with the four calibration points (clicked, mapped; and by kinematics)."""
@@ -439,9 +450,7 @@ def figure_calibration(frame, calibration, marker_cam, marker_robot, path) -> No
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)")
     ax3.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def figure_grasp(results: dict, name: str, true_goal: np.ndarray, viewpoint, path) -> None:
@@ -481,9 +490,7 @@ def figure_grasp(results: dict, name: str, true_goal: np.ndarray, viewpoint, pat
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 __all__ = [

@@ -52,7 +52,8 @@ class Args:
     """Command-line arguments of the thesis reproduction."""
 
     out: str = "results/thesis"
-    """Output directory."""
+    """Output directory: the table (thesis_table.md), the numbers (thesis_table.json) and,
+    with --figures, the figures."""
     duration_s: float = 30.0
     """Length of each reach (s)."""
     tolerance_m: float = 0.01

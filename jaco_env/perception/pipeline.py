@@ -151,6 +151,19 @@ def clear_edges(
     return (left, right) if lateral_sign > 0 else (right, left)
 
 
+def _to_base(estimate: GraspEstimate, base_from_optical: np.ndarray) -> GraspEstimate:
+    """An optical-frame estimate's geometry in the robot base frame."""
+    rot = base_from_optical[:3, :3]
+    return replace(
+        estimate,
+        position=transform_points(base_from_optical, estimate.position[None])[0],
+        rotation=rot @ estimate.rotation,
+        contacts=transform_points(base_from_optical, estimate.contacts),
+        centroid=transform_points(base_from_optical, estimate.centroid[None])[0],
+        axis=rot @ estimate.axis,
+    )
+
+
 def perceive_grasps(
     frame: Frame,
     calibration: CameraCalibration,
@@ -182,29 +195,21 @@ def perceive_grasps(
     base_from_optical = calibration.base_from_optical
     seg = segment_scene(frame.depth_m, frame.intrinsics, base_from_optical, rng, seg_cfg, timings)
     t = time.thread_time()
-    rot = base_from_optical[:3, :3]
     objects = []
     for cluster in seg.clusters:
         try:
             estimate, shape = _grasp(frame, cluster, seg.table, base_from_optical, method, cfg)
         except ValueError:
             continue  # too few points or an empty cutting slice: no grasp for it
-        if method == "zapata_impata":
-            position = transform_points(base_from_optical, estimate.position[None])[0]
-            rotation = rot @ estimate.rotation
-            contacts = transform_points(base_from_optical, estimate.contacts)
-            centroid = transform_points(base_from_optical, estimate.centroid[None])[0]
-            axis = rot @ estimate.axis
-        else:
-            position, rotation = estimate.position, estimate.rotation
-            contacts, centroid, axis = estimate.contacts, estimate.centroid, estimate.axis
+        # the faithful method works in the optical frame, the refined one in the base frame
+        base = _to_base(estimate, base_from_optical) if method == "zapata_impata" else estimate
         name, purity = _name(frame, cluster.pixels)
         objects.append(
             PerceivedObject(
-                goal=env_goal(position, rotation, cfg.min_grasp_height_m),
-                contacts_m=contacts,
-                centroid_m=centroid,
-                axis=axis,
+                goal=env_goal(base.position, base.rotation, cfg.min_grasp_height_m),
+                contacts_m=base.contacts,
+                centroid_m=base.centroid,
+                axis=base.axis,
                 width_m=estimate.width_m,
                 points_m=cluster.points,
                 pixels=cluster.pixels,

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from jaco_env.perception.cloud import Plane, check_points
 from jaco_env.perception.zapata import GraspEstimate
@@ -347,7 +348,7 @@ def fit_upright_primitive(
 
 
 def refined_grasp(
-    points: np.ndarray,
+    points: ArrayLike,
     table: Plane,
     viewpoint: np.ndarray | None = None,
     edge_loss_m: float = 0.0,

@@ -82,7 +82,8 @@ class SegmentationConfig:
 
 @dataclass(frozen=True)
 class Cluster:
-    """One segmented object."""
+    """One segmented object: its points at the decimated resolution, in the robot base
+    and the camera's optical frame, and the pixels they come from."""
 
     points: np.ndarray
     """(n, 3) points in the robot base frame (m), at the decimated resolution."""
@@ -94,7 +95,8 @@ class Cluster:
 
 @dataclass(frozen=True)
 class Segmentation:
-    """Result of the scene step."""
+    """Result of the scene step (:func:`segment_scene`): the table plane and the clusters
+    of the objects standing on it."""
 
     table: Plane
     """Table plane in the robot base frame, normal pointing up (toward the camera)."""

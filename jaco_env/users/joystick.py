@@ -168,7 +168,8 @@ class JoystickInput:
 
 @dataclass(frozen=True)
 class JoystickConfig:
-    """Scaling of the joystick interface (thesis section 4.4.1)."""
+    """Scaling of the joystick interface (thesis section 4.4.1): the speed a full push
+    commands in each mode, the dead zone and the intuitive frame's threshold angle."""
 
     max_linear_speed_mps: float = 0.2
     """Largest EE linear speed a full push commands in mode 1 (m/s; thesis: 0.2)."""
