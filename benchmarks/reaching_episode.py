@@ -16,7 +16,7 @@ import numpy as np
 
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks.metrics import EpisodeTrace, episode_metrics
-from benchmarks.reaching_policies import PolicySpec
+from benchmarks.reaching_policies import PolicySpec, nmpc_experts
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT
 from policies.blending import SharedAutonomyPolicy
@@ -87,6 +87,8 @@ def run_job(job: Job) -> Result:
     """Run one episode in this process's env and policy."""
     env = cached_env(job.env_id, job.env_kwargs)
     policy = cached_policy(job.policy, job.spec, env.unwrapped.control_dt)
+    for expert in nmpc_experts(policy):  # calibrated when the goals are perceived
+        expert.set_camera_position(env.unwrapped.camera_position_m)
     trace = run_episode(policy, env, job.seed)
     return Result(job, episode_metrics(trace), trace if job.keep_trace else None)
 
@@ -145,7 +147,7 @@ def run_episode(policy, env: gym.Env, seed: int) -> EpisodeTrace:
         user_axes=np.array(rows["axes"]),
         user_mode=np.array(rows["mode"]),
         user_switching=np.array(rows["switch"], dtype=bool),
-        goals=np.asarray(obs["candidate_goals"], dtype=float).reshape(base.n_goals, -1),
+        goals=np.array(base.candidate_goals, dtype=float),  # the true grasps
         true_goal=np.array(rows["goal"]),
         violations=np.array(rows["viol"], dtype=bool).reshape(-1, len(VIOLATIONS)),
         camera_pos=base.robot.camera_pose()[0],

@@ -16,6 +16,7 @@ from typing import Any
 from jaco_env.robot import STATE_LAYOUT
 from policies import blending as bl
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
+from policies.sides import ThesisTeleopPolicy
 
 #: NMPC weight modes of joystick modes 1, 2, 3 for the user's side: ``position_fast``
 #: holds the orientation within 2 deg where the thesis ``position`` weights drift up to
@@ -55,6 +56,10 @@ def _teleop(control_dt_s: float) -> bl.NMPCTeleopPolicy:
     return bl.NMPCTeleopPolicy(nmpc_expert(control_dt_s))
 
 
+def _thesis_teleop(control_dt_s: float) -> ThesisTeleopPolicy:
+    return ThesisTeleopPolicy(nmpc_expert(control_dt_s))
+
+
 def _assisted(
     arbitration: Callable[[], Any], control_dt_s: float, rationality_per_s: float | None = None
 ) -> bl.SharedAutonomyPolicy:
@@ -74,6 +79,12 @@ POLICIES: dict[str, PolicySpec] = {
     ),
     "teleop": PolicySpec(
         "NMPC tracks the user's twist in the user's mode (no assistance)", _teleop
+    ),
+    "thesis_teleop": PolicySpec(
+        "thesis scheme (sec. 5.2): NMPC tracks the user's twist; in mode 1 it turns the "
+        "hand toward the revealed goal's grasp orientation (no assistance)",
+        _thesis_teleop,
+        oracle=True,
     ),
     "fixed": PolicySpec(
         "policy blending, constant alpha = 0.5 toward the predicted goal",
@@ -101,6 +112,13 @@ POLICIES: dict[str, PolicySpec] = {
         arbitration=True,
     ),
 }
+
+
+def nmpc_experts(policy) -> list[NMPCExpert]:
+    """The NMPCs a policy drives (the robot's and, for policy blending, the user's side)."""
+    user_side = getattr(policy, "user", None)
+    found = [getattr(policy, "expert", None), getattr(user_side, "expert", None)]
+    return [e for e in found if isinstance(e, NMPCExpert)]
 
 
 class LearnedAdapter:
