@@ -303,6 +303,18 @@ def method_text(env) -> str:
         "arbitration, every NMPC call); 'NMPC RTI' is preparation + feedback of every NMPC "
         "call of the step (policy blending solves two NMPCs per step); 'NMPC fb' is the "
         "feedback (QP) part only, the latency after the state is measured."
+    ) + _goal_source_text(env)
+
+
+def _goal_source_text(env) -> str:
+    """What the candidates are when they are perceived (empty for ground truth)."""
+    source = getattr(getattr(env, "goal_source", None), "name", "ground_truth")
+    if source == "ground_truth":
+        return ""
+    return (
+        " Goals: perceived through the simulated D435 and the perception pipeline "
+        f"(goal_source={source!r}), the camera calibrated once per worker; "
+        "success, wrong goal and the errors are judged against the true objects."
     )
 
 
