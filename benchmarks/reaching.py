@@ -10,6 +10,10 @@ alpha over time, intent accuracy).
     python -m benchmarks.reaching --quick          # about half a minute on 2 cores
     python -m benchmarks.reaching                  # about four minutes on 2 cores
     python -m benchmarks.reaching --policy runs/x/model.zip --episodes 30 --out results
+    python -m benchmarks.reaching --backend ray --address auto   # on a Ray cluster
+
+Every backend gives the same ``episodes.csv`` outside its timing columns: each episode
+is a function of its job (policy, user, seed), and the rows are sorted before writing.
 """
 
 from __future__ import annotations
@@ -17,17 +21,17 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import gymnasium as gym
 from tqdm import tqdm
 
 from benchmarks import _args
+from benchmarks._backends import Backend, cli_backend
 from benchmarks._machine import machine_info, machine_line
 from benchmarks.reaching_episode import Job, Result, run_job
 from benchmarks.reaching_policies import (
@@ -48,6 +52,9 @@ QUICK_EPISODES = 2
 #: Users whose first-seed traces are kept for the belief and alpha figures, besides
 #: the user of the thesis figures.
 TRACED_USERS = ("noisy",)
+#: Prefixes of the ``episodes.csv`` columns that measure this machine's speed, not the
+#: episode: the only ones that differ between two runs of the same seeds.
+TIMING_COLUMNS = ("solver_time", "feedback_time", "policy_time")
 
 
 @dataclass(frozen=True)
@@ -72,7 +79,20 @@ class Args:
     max_steps: int = 400
     """Step limit of an episode (400 steps: 20 s at the env's 20 Hz)."""
     workers: int = 0
-    """Worker processes (0: one per CPU core)."""
+    """Worker processes of the local backend, CPUs of a local Ray instance (0: one per
+    CPU core)."""
+    backend: Literal["local", "ray"] = "local"
+    """Where the episodes run: local (this machine's process pool) or ray (one Ray task
+    per episode; pip install 'jaco-env[cluster]')."""
+    address: str | None = None
+    """Ray cluster address for --backend ray (auto: the cluster started with ray start
+    on this machine; default: a local Ray instance of --workers CPUs)."""
+    goal_source: Literal["ground_truth", "camera"] = "ground_truth"
+    """Where the observed goals come from: the simulator (ground_truth) or the
+    simulated D435 and the perception pipeline (camera; success stays judged against
+    the true objects)."""
+    calibration_seed: int = 0
+    """Seed of the four-point camera calibration made at env construction (camera)."""
     out: str = "results/reaching"
     """Output directory."""
     plots: bool = True
@@ -115,7 +135,10 @@ def policy_specs(args: Args) -> dict[str, PolicySpec]:
 
 def env_kwargs(user: str, oracle: bool, args: Args) -> dict:
     """``gym.make`` keyword arguments of one user; ``oracle`` reveals the true goal."""
-    return {"user": user, "reveal_goal": oracle, "max_episode_steps": args.max_steps}
+    kwargs = {"user": user, "reveal_goal": oracle, "max_episode_steps": args.max_steps}
+    if args.goal_source != "ground_truth":
+        kwargs.update(goal_source=args.goal_source, calibration_seed=args.calibration_seed)
+    return kwargs
 
 
 def env_facts(args: Args) -> tuple[str, float]:
@@ -145,14 +168,14 @@ def make_jobs(args: Args, specs: dict[str, PolicySpec], seeds: list[int], plot_u
     ]
 
 
-def run_jobs(jobs: list[Job], workers: int) -> list[Result]:
-    """Run the jobs in ``workers`` processes (in this one for 1), in any order. The
-    workers are spawned, not forked: a fork after this process loaded a torch
-    checkpoint (:func:`policy_specs`) can hang."""
-    if workers <= 1:
-        return [run_job(job) for job in tqdm(jobs, desc="episodes")]
-    with mp.get_context("spawn").Pool(workers) as pool:
-        return list(tqdm(pool.imap_unordered(run_job, jobs), total=len(jobs), desc="episodes"))
+def run_jobs(jobs: list[Job], backend: Backend) -> list[Result]:
+    """Run the jobs on ``backend``, the progress bar advancing as each completes; the
+    results in the order of ``jobs``, each counted once (keyed by its job's index,
+    whatever a retried worker sends)."""
+    results: dict[int, Result] = {}
+    for i, result in tqdm(backend.map_unordered(run_job, jobs), total=len(jobs), desc="episodes"):
+        results[i] = result
+    return [results[i] for i in range(len(jobs))]
 
 
 def sort_results(results: list[Result], names: list[str], users: tuple[str, ...]):
@@ -180,6 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
     """Run the benchmark and write its outputs; returns the ``summary.json`` document."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parse_args(argv)
+    backend = cli_backend(args.backend, args.workers, args.address)
     episodes = args.n_episodes
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -189,13 +213,14 @@ def main(argv: list[str] | None = None) -> dict:
     plot_user = "goal_directed" if "goal_directed" in args.users else args.users[0]
     method, limit_s = env_facts(args)
     jobs = make_jobs(args, specs, seeds, plot_user)
-    workers = args.workers or os.cpu_count() or 1
     print(
         f"reaching benchmark: {len(names)} policies x {len(args.users)} users x "
-        f"{episodes} episodes on {machine_line()}"
+        f"{episodes} episodes on {machine_line()}, {backend}"
     )
     t0 = time.perf_counter()
-    results = run_jobs(jobs, workers)
+    with backend:
+        results = run_jobs(jobs, backend)
+        workers = backend.workers
     wall = time.perf_counter() - t0
     results = sort_results(results, names, args.users)
     rows = [episode_row(r) for r in results]
@@ -208,6 +233,7 @@ def main(argv: list[str] | None = None) -> dict:
         "machine": machine_line(),
         "episodes": episodes,
         "seeds": f"{seeds[0]}..{seeds[-1]}",
+        "backend": args.backend,
         "workers": workers,
         "wall_s": wall,
         "candidates": candidates,

@@ -248,3 +248,17 @@ def test_tiny_benchmark_run(tmp_path, episode):
     assert "control at 20 Hz" in doc["method"] and "## User `noisy`" in report
     img = iio.imread(out / "belief_alpha_hindsight_goal_directed.png")
     assert img[..., :3].std() > 10
+
+
+def test_goal_source_flag_reaches_the_env_and_the_report():
+    args = reaching.parse_args(["--goal-source", "camera", "--calibration-seed", "3"])
+    kwargs = reaching.env_kwargs("goal_directed", False, args)
+    assert kwargs["goal_source"] == "camera" and kwargs["calibration_seed"] == 3
+    assert "goal_source" not in reaching.env_kwargs("goal_directed", False, reaching.parse_args([]))
+    text, _ = reaching.env_facts(replace(args, users=("goal_directed",)))
+    assert "perceived through the simulated D435" in text
+
+
+def test_thesis_teleop_is_a_registered_oracle_baseline():
+    spec = POLICIES["thesis_teleop"]
+    assert spec.oracle and not spec.arbitration
