@@ -3,7 +3,7 @@ run directories for the training experiments.
 
 Each field of the dataclass becomes ``--field-name``; its one-line docstring (the
 string literal under the field) is the help text, its default the default. Booleans
-get ``--flag/--no-flag``; tuples take several values.
+get ``--flag/--no-flag``; tuples take several values; a ``Literal`` lists its choices.
 """
 
 from __future__ import annotations
@@ -69,6 +69,9 @@ def parse_args(cls: type[T], argv: list[str] | None = None) -> T:
             kwargs["action"] = argparse.BooleanOptionalAction
         elif typing.get_origin(tp) is tuple:
             kwargs.update(nargs="+", type=typing.get_args(tp)[0])
+        elif typing.get_origin(tp) is typing.Literal:
+            choices = typing.get_args(tp)
+            kwargs.update(choices=choices, type=type(choices[0]))
         else:
             kwargs["type"] = _scalar_type(tp)
         parser.add_argument(flag, dest=f.name, **kwargs)

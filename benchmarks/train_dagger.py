@@ -9,6 +9,11 @@ expert the true goal (``info["true_goal_index"]``).
     python -m benchmarks.train_dagger --env-id JacoReach-v0 --seed 0
     python -m benchmarks.train_dagger --iterations 0            # behaviour cloning only
     python -m benchmarks.train_dagger --env-id JacoSharedAutonomy-v0
+    python -m benchmarks.train_dagger --backend ray --address auto   # labels on a Ray cluster
+
+The expert labelling of every iteration can run on several processes or a Ray cluster
+(``--backend``, ``--workers``, ``--address``); every backend gives the same dataset
+(``policies.dataset.collect``), so the same run.
 
 Outputs under ``runs/<env>__train_dagger__<seed>__<time>/``: ``args.json``,
 ``progress.csv`` (one row per iteration), ``checkpoints/iter_<i>.pt``, ``policy.pt``
@@ -25,13 +30,16 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import gymnasium as gym
 import torch
 
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._args import make_run_dir, parse_args, run_name
+from benchmarks._backends import cli_backend
 from benchmarks._machine import machine_line
+from policies.dataset import Recipe
 from policies.imitation import (
     DAggerConfig,
     MLPPolicy,
@@ -42,6 +50,13 @@ from policies.imitation import (
     reveal_true_goal,
 )
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+
+def stateless_nmpc(mode: str, rti_iterations: int, soft_reset: bool) -> StatelessExpert:
+    """The labelling expert: an NMPC in weight mode ``mode``, restarted before every
+    label with ``rti_iterations`` real-time iterations (``StatelessExpert``)."""
+    nmpc = NMPCExpert(NMPCConfig(default_mode=mode, cold_start_iterations=rti_iterations))
+    return StatelessExpert(nmpc, soft_reset=soft_reset)
 
 
 class GoalView:
@@ -106,12 +121,21 @@ class Args:
     """Also copy the final policy (.pt + .json) here, e.g. policies/checkpoints/dagger_reach.pt."""
     torch_threads: int = 1
     """Torch CPU threads (the machine is shared)."""
+    backend: Literal["local", "ray"] = "local"
+    """Where the expert labels the rollouts: local (--workers processes) or ray (one Ray
+    task per episode; pip install 'jaco-env[cluster]'); the dataset is the same."""
+    workers: int = 1
+    """Labelling processes of the local backend, CPUs of a local Ray instance (1: in
+    this process; 0: one per core)."""
+    address: str | None = None
+    """Ray cluster address for --backend ray (default: a local Ray instance)."""
     progress: bool = True
     """Show progress bars."""
 
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(Args, argv)
+    backend = cli_backend(args.backend, args.workers, args.address)
     torch.set_num_threads(args.torch_threads)
     env_kwargs = json.loads(args.env_kwargs)
     name = run_name(args.env_id, Path(__file__).stem, args.seed)
@@ -119,10 +143,9 @@ def main(argv: list[str] | None = None) -> dict:
     (run_dir / "checkpoints").mkdir(exist_ok=True)
     env = gym.make(args.env_id, **env_kwargs)
     privileged = "desired_goal" not in env.observation_space.spaces
-    nmpc = NMPCExpert(
-        NMPCConfig(default_mode=args.expert_mode, cold_start_iterations=args.expert_rti_iterations)
+    expert = Recipe(
+        stateless_nmpc, (args.expert_mode, args.expert_rti_iterations, args.expert_soft_reset)
     )
-    expert = StatelessExpert(nmpc, soft_reset=args.expert_soft_reset)
     config = DAggerConfig(
         initial_steps=args.initial_steps,
         iterations=args.iterations,
@@ -182,17 +205,19 @@ def main(argv: list[str] | None = None) -> dict:
             json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in record.items()})
         )
 
-    policy, data, history = dagger(
-        env,
-        expert,
-        config,
-        train,
-        policy=policy,
-        expert_obs_fn=reveal_true_goal if privileged else None,
-        seed=args.seed,
-        progress=args.progress,
-        on_iteration=log,
-    )
+    with backend:
+        policy, data, history = dagger(
+            env,
+            expert,
+            config,
+            train,
+            policy=policy,
+            expert_obs_fn=reveal_true_goal if privileged else None,
+            seed=args.seed,
+            progress=args.progress,
+            on_iteration=log,
+            backend=backend,
+        )
     train_wall_s = time.perf_counter() - t_start
     train_cpu_s = time.process_time() - c_start
     policy.meta["samples"] = len(data)

@@ -116,6 +116,7 @@ def dagger(
     seed: int = 0,
     progress: bool = True,
     on_iteration: Callable[[int, MLPPolicy, dict], None] | None = None,
+    backend=None,
 ) -> tuple[MLPPolicy, ExpertDataset, list[dict]]:
     """Behaviour cloning followed by ``config.iterations`` DAgger iterations.
 
@@ -131,6 +132,9 @@ def dagger(
         progress: tqdm bars.
         on_iteration: called after each iteration with ``(i, policy, record)``
             (logging, checkpoints).
+        backend: where :func:`policies.dataset.collect` runs each iteration's
+            episodes (None: here); every backend gives the same data, so the same
+            learner.
 
     Returns:
         The learner, the aggregated dataset and one record per iteration
@@ -155,6 +159,7 @@ def dagger(
             progress=progress,
             desc=f"dagger {it} rollout",
             action_noise=config.action_noise,
+            backend=backend,
         )
         if data is None:
             data = new

@@ -1,0 +1,487 @@
+"""Soak: what a long campaign of use would find, in one bounded run.
+
+Runs episodes over every environment (``jaco_env.ENV_IDS``) and every policy (the
+reaching benchmark's registry, the shipped learned checkpoint, ``TeleopPolicy`` and
+random actions) with adversarial joystick users (random sticks and buttons at random
+rates, mode thrashing, both buttons held, extreme but finite inputs) and random
+``control_dt``, ``n_goals`` and ``n_objects``; then creates and renders ``rgb_array``
+envs in a loop. It reports every anomaly:
+
+- exceptions, grouped by type, message and innermost frame, with a scenario to replay;
+- constraint violations (EE below the ground height, joint limits, EE speed above 2 %
+  over 0.4 m/s), counted against the NMPC-driven policies and reported apart for the
+  others (the env flags any policy, random actions included);
+- NMPC fallbacks: the ``NMPCRecord.status`` of every solve, per policy;
+- episodes whose trajectory (hash of every observation and action) differs when the
+  same seed is run again later on the same env and policy;
+- RSS (``/proc/self/status``) over the campaign's environment steps, and open file
+  descriptors and live renderers across the env creations.
+
+    python -m benchmarks.soak --quick                  # under a minute
+    taskset -c 1 python -m benchmarks.soak --out results/soak   # <= 40 minutes
+    python -m benchmarks.soak --replay '{"env_id": ...}'       # one scenario of a report
+
+Writes ``soak.json`` into ``--out``; exits 1 when a goal is missed.
+"""
+
+from __future__ import annotations
+
+import gc
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import jaco_env
+from benchmarks import _args, reaching_policies
+from benchmarks.reaching_policies import POLICIES, learned_spec
+from benchmarks.soak_report import print_report, summarise
+from jaco_env.users import JoystickInput, UserModel
+from policies.nmpc_expert import NMPCConfig, NMPCExpert
+from policies.teleop import TeleopPolicy
+
+#: Control periods drawn (s): multiples of the 5 ms physics step, 10 to 100 Hz.
+CONTROL_DTS_S = (0.01, 0.02, 0.025, 0.05, 0.1)
+#: EE speed limit of the envs (m/s) and the tolerance over it that counts as a violation.
+EE_SPEED_LIMIT_MPS = 0.4
+SPEED_TOLERANCE = 0.02
+
+
+@dataclass(frozen=True)
+class Args:
+    """Command-line arguments of the soak."""
+
+    quick: bool = False
+    """Short soak for the test suite (120 episodes of <= 30 steps, 50 env creations)."""
+    episodes: int = 10_000
+    """Episodes of the campaign (fewer if --minutes runs out)."""
+    minutes: float = 30.0
+    """Wall-time bound of the campaign (min)."""
+    min_steps: int = 20
+    """Shortest step limit of an episode (drawn per episode)."""
+    max_steps: int = 200
+    """Longest step limit of an episode."""
+    batch: int = 20
+    """Episodes per env instance (a new env, user and scenario per batch)."""
+    repeat_every: int = 10
+    """Every n-th episode of a batch is run again at the batch's end (same seed)."""
+    env_creations: int = 1000
+    """rgb_array env creations (reset, render, close) of the descriptor check."""
+    creation_minutes: float = 10.0
+    """Wall-time bound of the creations (min)."""
+    seed: int = 0
+    """Seed of the scenarios."""
+    out: str = "results/soak"
+    """Output directory (soak.json)."""
+    replay: str | None = None
+    """Run one scenario (JSON, as in a report's examples) and print what it raises."""
+
+    def resolved(self) -> Args:
+        """The arguments with --quick applied."""
+        if not self.quick:
+            return self
+        quick = {"episodes": 120, "minutes": 2.0, "min_steps": 10, "max_steps": 30, "batch": 6}
+        return Args(**{**asdict(self), **quick, "repeat_every": 2, "env_creations": 50})
+
+
+# -- adversarial users -------------------------------------------------------------------
+def _buttons(rng: np.random.Generator, rate: float) -> tuple[bool, bool]:
+    """No button, or with probability ``rate`` left, right or both."""
+    if rng.random() >= rate:
+        return (False, False)
+    return ((True, False), (False, True), (True, True))[int(rng.integers(3))]
+
+
+class RandomStickUser(UserModel):
+    """New random stick deflections and button presses at rates drawn per episode."""
+
+    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
+        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
+        self.rng, self.axes = rng, np.zeros(3)
+        self.stick_rate, self.button_rate = rng.uniform(0.05, 1.0), rng.uniform(0.0, 0.5)
+
+    def act(self, view):
+        if self.rng.random() < self.stick_rate:
+            self.axes = self.rng.uniform(-1.0, 1.0, 3)
+        return JoystickInput(self.axes.copy(), _buttons(self.rng, self.button_rate))
+
+
+class ModeThrashUser(UserModel):
+    """Toggles the mode every 1-3 steps (right, then left) with the stick fully pushed."""
+
+    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
+        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
+        self.rng, self.t, self.period = rng, 0, int(rng.integers(1, 4))
+
+    def act(self, view):
+        self.t += 1
+        phase = self.t % (2 * self.period)
+        axes = np.sign(self.rng.uniform(-1.0, 1.0, 3))
+        return JoystickInput(axes, (phase == self.period, phase == 0))
+
+
+class BothButtonsUser(UserModel):
+    """Holds both buttons (the home request) for 1-40 steps, pushes for 0-10, again."""
+
+    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
+        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
+        self.rng, self.t = rng, 0
+        self.hold, self.push = int(rng.integers(1, 41)), int(rng.integers(0, 11))
+
+    def act(self, view):
+        self.t = (self.t + 1) % (self.hold + self.push)
+        if self.t < self.hold:
+            return JoystickInput(np.zeros(3), (True, True))
+        return JoystickInput(self.rng.uniform(-1.0, 1.0, 3), (False, False))
+
+
+#: Finite inputs at the edges: full deflection, the 1e-9 tolerance over it, subnormals,
+#: negative zero, the dead-zone boundary and its neighbours.
+EXTREME_AXES = (1.0, -1.0, 1.0 + 5e-10, -1.0 - 5e-10, 5e-324, -5e-324, -0.0, 0.05)
+EXTREME_AXES += (0.05 + 1e-12, -0.05 + 1e-12, 1.0 - 1e-16, 1e-300, 0.0)
+
+
+class ExtremeInputUser(UserModel):
+    """Stick values from :data:`EXTREME_AXES`, the sign flipped every step, buttons at a
+    random rate."""
+
+    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
+        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
+        self.rng, self.sign, self.button_rate = rng, 1.0, rng.uniform(0.0, 0.3)
+
+    def act(self, view):
+        self.sign = -self.sign
+        axes = self.sign * np.array([EXTREME_AXES[i] for i in self.rng.integers(0, 13, 3)])
+        return JoystickInput(axes, _buttons(self.rng, self.button_rate))
+
+
+ADVERSARIES: dict[str, type[UserModel]] = {
+    c.__name__: c for c in (RandomStickUser, ModeThrashUser, BothButtonsUser, ExtremeInputUser)
+}
+
+
+# -- policies ------------------------------------------------------------------------------
+class RandomActions:
+    """Random actions, seeded from the episode's first observation (a rerun repeats
+    them): uniform in the box, bang-bang at its bounds, or ten times beyond them
+    (the env clips), held for random durations."""
+
+    def __init__(self, space: gym.spaces.Box):
+        self.low, self.high = space.low.astype(np.float64), space.high.astype(np.float64)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+            seed = hashlib.sha1(np.asarray(observation["observation"]).tobytes()).digest()
+            self.rng = np.random.default_rng(int.from_bytes(seed[:8], "little"))
+            self.kind, self.action, self.left = int(self.rng.integers(3)), None, 0
+        if self.left <= 0:
+            u = self.rng.uniform(self.low, self.high)
+            if self.kind == 1:
+                u = np.where(u > 0.5 * (self.low + self.high), self.high, self.low)
+            self.action = u * (10.0 if self.kind == 2 else 1.0)
+            self.left = int(self.rng.integers(1, 20))
+        self.left -= 1
+        return self.action.astype(np.float32), state
+
+
+@dataclass(frozen=True)
+class SoakPolicy:
+    """A policy of the soak: how to build it and where it runs."""
+
+    name: str
+    build: Callable[[float, gym.spaces.Box], Any]
+    """(control period s, action space) -> a policy with SB3 ``predict``."""
+    envs: tuple[str, ...]
+    """Environment ids it runs on."""
+    nmpc: bool
+    """NMPC-driven: its constraint violations count against the goal."""
+    oracle: bool = False
+    """Needs the true goal (``reveal_goal=True``)."""
+
+
+def soak_policies() -> list[SoakPolicy]:
+    """The benchmark's registry and learned checkpoint, ``TeleopPolicy`` and random
+    actions on the joystick envs; the NMPC, the checkpoint and random actions on
+    ``JacoReach-v0``."""
+    reach, joystick = ("JacoReach-v0",), tuple(e for e in jaco_env.ENV_IDS if e != "JacoReach-v0")
+    learned = learned_spec("dagger_reach")
+    out = [
+        SoakPolicy(n, lambda dt, _, s=s: s.build(dt), joystick, True, s.oracle)
+        for n, s in POLICIES.items()
+    ]
+    out += [
+        SoakPolicy("learned:dagger_reach", lambda dt, _: learned.build(dt), joystick, False, True),
+        SoakPolicy("teleop_dls", lambda dt, _: TeleopPolicy(), joystick, False),
+        SoakPolicy("random", lambda dt, space: RandomActions(space), jaco_env.ENV_IDS, False),
+        SoakPolicy(
+            "nmpc_reach", lambda dt, _: NMPCExpert(NMPCConfig(control_dt_s=dt)), reach, True
+        ),
+        SoakPolicy("learned_reach", lambda dt, _: _load("dagger_reach"), reach, False),
+    ]
+    return out
+
+
+def _load(name: str):
+    from policies.learned import load_policy
+
+    return load_policy(name)
+
+
+def nmpc_experts(policy) -> list[NMPCExpert]:
+    """The NMPCs a policy drives: itself, or those the benchmark finds in it."""
+    return [policy] if isinstance(policy, NMPCExpert) else reaching_policies.nmpc_experts(policy)
+
+
+# -- one episode -----------------------------------------------------------------------------
+@dataclass
+class Tally:
+    """What the campaign saw, per policy."""
+
+    episodes: Counter = field(default_factory=Counter)
+    steps: Counter = field(default_factory=Counter)
+    violation_steps: dict = field(default_factory=lambda: defaultdict(Counter))
+    violation_episodes: dict = field(default_factory=lambda: defaultdict(Counter))
+    worst_speed: dict = field(default_factory=dict)
+    """policy -> (speed m/s, scenario) of its fastest EE step."""
+    nmpc_status: dict = field(default_factory=lambda: defaultdict(Counter))
+    failures: dict = field(default_factory=lambda: defaultdict(Counter))
+    """policy -> Counter of (qp_status, mode) of the ``solver_failed`` solves."""
+    examples: dict = field(default_factory=dict)
+    """(policy, anomaly) -> the first scenario that showed it."""
+    exceptions: dict = field(default_factory=dict)
+    nondeterministic: list = field(default_factory=list)
+
+
+def run_episode(env, policy, seed: int, max_steps: int, tally: Tally, scenario: dict) -> str:
+    """One episode from ``seed``; counts its steps, violations and NMPC statuses into
+    ``tally`` and returns the hash of its trajectory (observations and actions)."""
+    name = scenario["policy"]
+    digest, experts, start = hashlib.sha1(), nmpc_experts(policy), True
+    for expert in experts:  # as the benchmark does: the env's (calibrated) camera
+        expert.set_camera_position(env.unwrapped.camera_position_m)
+    obs, info = env.reset(seed=seed)
+    last = [e.last_record for e in experts]
+    seen: set[str] = set()
+    for _ in range(max_steps):
+        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+        start = False
+        for i, e in enumerate(experts):
+            if e.last_record is not last[i] and e.last_record is not None:
+                last[i] = rec = e.last_record
+                tally.nmpc_status[name][rec.status] += 1
+                if rec.status == "solver_failed":
+                    tally.failures[name][f"qp_status {rec.qp_status}, mode {rec.mode}"] += 1
+                    tally.examples.setdefault((name, "solver_failed"), scenario)
+        digest.update(np.ascontiguousarray(action, dtype=np.float32).tobytes())
+        obs, _, terminated, truncated, info = env.step(action)
+        for k in sorted(obs):
+            digest.update(np.ascontiguousarray(obs[k]).tobytes())
+        tally.steps[name] += 1
+        speed = float(info["ee_speed_mps"])
+        flags = {
+            "ground": bool(info["violation_ground"]),
+            "joint_limits": bool(info["violation_joint_limits"]),
+            "speed": speed > EE_SPEED_LIMIT_MPS * (1.0 + SPEED_TOLERANCE),
+        }
+        for kind, hit in flags.items():
+            if hit:
+                tally.violation_steps[name][kind] += 1
+                seen.add(kind)
+                tally.examples.setdefault((name, kind), scenario)
+        if speed > tally.worst_speed.get(name, (0.0,))[0]:
+            tally.worst_speed[name] = (speed, scenario)
+        if terminated or truncated:
+            break
+    tally.episodes[name] += 1
+    for kind in seen:
+        tally.violation_episodes[name][kind] += 1
+    return digest.hexdigest()
+
+
+def record_exception(tally: Tally, exc: BaseException, scenario: dict) -> None:
+    """Group ``exc`` by type, first message line and innermost frame."""
+    frame = traceback.extract_tb(exc.__traceback__)[-1]
+    line = (str(exc).splitlines() or [""])[0][:160]
+    key = f"{type(exc).__name__}: {line} @ {frame.filename}:{frame.lineno}"
+    entry = tally.exceptions.setdefault(key, {"count": 0, "policies": Counter()})
+    entry["count"] += 1
+    entry["policies"][scenario["policy"]] += 1
+    if entry["count"] == 1:
+        entry["traceback"] = "".join(traceback.format_exception(exc))
+        entry["scenario"] = scenario
+
+
+# -- the campaign ------------------------------------------------------------------------------
+def make_env(scenario: dict, **extra) -> gym.Env:
+    """The env of a scenario (its user built from the adversary's name)."""
+    kwargs = dict(scenario["env_kwargs"])
+    if "user" in kwargs:
+        kwargs["user"] = ADVERSARIES[kwargs["user"]]()
+    return gym.make(scenario["env_id"], **kwargs, **extra)
+
+
+def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[dict, list]:
+    """A random env scenario and the policies that can run on it."""
+    env_id = str(rng.choice(jaco_env.ENV_IDS))
+    kwargs: dict[str, Any] = {"control_dt": float(rng.choice(CONTROL_DTS_S))}
+    n = int(rng.integers(1, 6))
+    if env_id == "JacoReach-v0":
+        kwargs["n_objects"] = n
+    else:
+        kwargs.update(n_goals=n, user=str(rng.choice(list(ADVERSARIES))))
+        if env_id == "JacoSharedAutonomy-v0":
+            kwargs["reveal_goal"] = bool(rng.random() < 0.5)
+    revealed = kwargs.get("reveal_goal", True)
+    fits = [p for p in policies if env_id in p.envs and (revealed or not p.oracle)]
+    return {"env_id": env_id, "env_kwargs": kwargs}, fits
+
+
+def rss_mb() -> float:
+    """Resident set size of this process (MiB), from /proc/self/status."""
+    with open("/proc/self/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
+    """Batches of episodes until ``args.episodes`` or ``args.minutes``; returns the tally,
+    the (steps, RSS MiB) samples after each batch and the run's figures."""
+    rng = np.random.default_rng(args.seed)
+    policies, cache = soak_policies(), {}
+    tally, memory, runs, reruns, t0 = Tally(), [], 0, 0, time.perf_counter()
+    while runs < args.episodes and time.perf_counter() - t0 < 60.0 * args.minutes:
+        base, fits = draw_batch(rng, policies)
+        try:
+            env = make_env(base)
+        except Exception as exc:
+            record_exception(tally, exc, {**base, "policy": "(env creation)"})
+            continue
+        repeats = []
+        for j in range(min(args.batch, args.episodes - runs)):
+            spec = fits[int(rng.integers(len(fits)))]
+            seed, steps = (
+                int(rng.integers(2**31)),
+                int(rng.integers(args.min_steps, args.max_steps + 1)),
+            )
+            scenario = {**base, "policy": spec.name, "seed": seed, "max_steps": steps}
+            key = (spec.name, base["env_kwargs"]["control_dt"])
+            try:
+                if key not in cache:
+                    cache[key] = spec.build(key[1], env.action_space)
+                digest = run_episode(env, cache[key], seed, steps, tally, scenario)
+                if j % args.repeat_every == 0:
+                    repeats.append((scenario, digest))
+            except Exception as exc:
+                record_exception(tally, exc, scenario)
+                cache.pop(key, None)  # a policy that raised may hold a broken state
+            runs += 1
+        for scenario, digest in repeats:  # the same seed again, after the others ran
+            key = (scenario["policy"], base["env_kwargs"]["control_dt"])
+            try:
+                again = run_episode(
+                    env, cache[key], scenario["seed"], scenario["max_steps"], Tally(), scenario
+                )
+            except Exception as exc:
+                record_exception(tally, exc, {**scenario, "rerun": True})
+                continue
+            reruns += 1
+            if again != digest:
+                tally.nondeterministic.append(scenario)
+        env.close()
+        memory.append((sum(tally.steps.values()), rss_mb()))
+    wall = time.perf_counter() - t0
+    figures = {
+        "episodes": runs,
+        "reruns": reruns,
+        "steps": sum(tally.steps.values()),
+        "wall_s": wall,
+    }
+    return tally, memory, figures
+
+
+def _live_renderers() -> int:
+    """Live ``mujoco.Renderer`` objects and GL contexts in this process."""
+    import mujoco
+
+    kinds = {mujoco.Renderer}
+    if hasattr(mujoco, "egl"):
+        kinds.add(mujoco.egl.GLContext)
+    return sum(type(o) in kinds for o in gc.get_objects())
+
+
+def creations(args: Args) -> dict:
+    """``args.env_creations`` rgb_array envs, each reset, rendered once and closed (the
+    ids in turn); open descriptors and live renderers after a warm-up of 10, and at
+    the end."""
+    fds = lambda: len(os.listdir("/proc/self/fd"))  # noqa: E731
+    warm = min(10, args.env_creations // 5)
+    t0, done, figures = time.perf_counter(), 0, {}
+    try:
+        while done < args.env_creations and time.perf_counter() - t0 < 60.0 * args.creation_minutes:
+            env = gym.make(
+                jaco_env.ENV_IDS[done % 3], render_mode="rgb_array", width=160, height=120
+            )
+            env.reset(seed=done)
+            frame = env.render()
+            env.close()
+            done += 1
+            if done == warm:
+                gc.collect()
+                figures.update(
+                    fds_warm=fds(), renderers_warm=_live_renderers(), rss_warm_mb=rss_mb()
+                )
+            if frame is None or frame.shape != (120, 160, 3):
+                raise RuntimeError(f"render gave {None if frame is None else frame.shape}")
+    except Exception as exc:  # e.g. no EGL on this machine
+        figures["error"] = f"{type(exc).__name__}: {exc}"
+    gc.collect()
+    figures.update(created=done, wall_s=time.perf_counter() - t0, fds_end=fds())
+    figures.update(renderers_end=_live_renderers(), rss_end_mb=rss_mb())
+    figures["fd_leak"] = figures["fds_end"] - figures.get("fds_warm", figures["fds_end"])
+    return figures
+
+
+def replay(scenario: dict) -> None:
+    """Run one scenario of a report and print its outcome (or raise its exception)."""
+    spec = {p.name: p for p in soak_policies()}[scenario["policy"]]
+    env = make_env(scenario)
+    policy = spec.build(scenario["env_kwargs"]["control_dt"], env.action_space)
+    tally, name = Tally(), scenario["policy"]
+    digest = run_episode(env, policy, scenario["seed"], scenario["max_steps"], tally, scenario)
+    seen = {"violation_steps": tally.violation_steps[name], "nmpc_status": tally.nmpc_status[name]}
+    print(json.dumps({"hash": digest, **seen, "max_ee_speed_mps": tally.worst_speed[name][0]}))
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the soak, print and write its report; returns the report document."""
+    args = _args.parse_args(Args, argv).resolved()
+    if args.replay:
+        replay(json.loads(args.replay))
+        return {}
+    nmpc = {p.name for p in soak_policies() if p.nmpc}
+    tally, memory, figures = campaign(args)
+    doc = summarise(tally, memory, figures, creations(args), nmpc)
+    doc["args"] = asdict(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "soak.json").write_text(json.dumps(doc, indent=1, default=str), encoding="utf-8")
+    print_report(doc)
+    return doc
+
+
+if __name__ == "__main__":
+    doc = main()
+    sys.exit(1 if doc and False in doc["goals"].values() else 0)
