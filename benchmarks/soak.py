@@ -69,7 +69,8 @@ class Args:
     minutes: float = 30.0
     """Wall-time bound of the campaign (min)."""
     min_steps: int = 20
-    """Shortest step limit of an episode (drawn per episode)."""
+    """Shortest step limit of an episode; each episode draws its limit uniformly
+    between this and --max-steps."""
     max_steps: int = 200
     """Longest step limit of an episode."""
     batch: int = 20

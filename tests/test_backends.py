@@ -97,13 +97,8 @@ def test_dagger_mixture_is_the_same_on_ray(ray_instance):
     # the draws travel with the episodes; Ray gives the serial learner and data.
     reach = gym.make("JacoReach-v0", max_episode_steps=100)
     expert = Recipe(stateless_nmpc, ("autonomous_fast", 1, True))
-    config = DAggerConfig(
-        initial_steps=250,
-        iterations=1,
-        steps_per_iteration=250,
-        initial_epochs=2,
-        epochs_per_iteration=1,
-    )
+    schedule = {"initial_steps": 250, "iterations": 1, "steps_per_iteration": 250}
+    config = DAggerConfig(**schedule, initial_epochs=2, epochs_per_iteration=1)
     serial = dagger(reach, expert, config, TrainConfig(), progress=False)
     with RayBackend() as backend:
         remote = dagger(reach, expert, config, TrainConfig(), progress=False, backend=backend)
