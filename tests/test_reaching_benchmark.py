@@ -44,7 +44,7 @@ def test_every_flag_of_the_command_line():
 
 
 def test_registry():
-    assert {n for n, s in POLICIES.items() if s.oracle} == {"autonomous"}
+    assert {n for n, s in POLICIES.items() if s.oracle} == {"autonomous", "thesis_teleop"}
     arbitrations = {n for n, s in POLICIES.items() if s.arbitration}
     assert arbitrations == {"fixed", "ramp", "predict_then_act", "hindsight", "cost_blend"}
     assert learned_name("runs/my_run/model.zip") == "learned:my_run"
