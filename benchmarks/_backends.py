@@ -271,6 +271,8 @@ class RayBackend(Backend):
         self.workers = self._local_cpus if address is None else 1
 
     def __repr__(self) -> str:
+        if self.address is not None and self._remote is None:
+            return f"RayBackend(address={self.address!r})"  # CPUs known once connected
         return f"RayBackend(address={self.address!r}, workers={self.workers})"
 
     def _connect(self) -> None:

@@ -47,7 +47,7 @@ import jaco_env
 from benchmarks import _args, reaching_policies
 from benchmarks.reaching_policies import POLICIES, learned_spec
 from benchmarks.soak_report import print_report, summarise
-from jaco_env.users import JoystickInput, UserModel
+from jaco_env.users import COMMAND_LAYOUT, JoystickInput, UserModel
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.teleop import TeleopPolicy
 
@@ -253,6 +253,8 @@ class Tally:
     steps: Counter = field(default_factory=Counter)
     violation_steps: dict = field(default_factory=lambda: defaultdict(Counter))
     violation_episodes: dict = field(default_factory=lambda: defaultdict(Counter))
+    homing_violation_steps: dict = field(default_factory=lambda: defaultdict(Counter))
+    """policy -> violation steps taken on a joystick home request (joint-space homing)."""
     worst_speed: dict = field(default_factory=dict)
     """policy -> (speed m/s, scenario) of its fastest EE step."""
     nmpc_status: dict = field(default_factory=lambda: defaultdict(Counter))
@@ -275,6 +277,8 @@ def run_episode(env, policy, seed: int, max_steps: int, tally: Tally, scenario: 
     last = [e.last_record for e in experts]
     seen: set[str] = set()
     for _ in range(max_steps):
+        cmd = obs.get("user_command")
+        homing = cmd is not None and bool(cmd[COMMAND_LAYOUT["home_request"]][0] > 0.5)
         action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
         start = False
         for i, e in enumerate(experts):
@@ -298,6 +302,7 @@ def run_episode(env, policy, seed: int, max_steps: int, tally: Tally, scenario: 
         for kind, hit in flags.items():
             if hit:
                 tally.violation_steps[name][kind] += 1
+                tally.homing_violation_steps[name][kind] += homing
                 seen.add(kind)
                 tally.examples.setdefault((name, kind), scenario)
         if speed > tally.worst_speed.get(name, (0.0,))[0]:

@@ -44,6 +44,7 @@ def summarise(tally, memory: list, figures: dict, fd: dict, nmpc: set[str]) -> d
             "steps": tally.steps[n],
             "violation_steps": dict(tally.violation_steps.get(n, {})),
             "violation_episodes": dict(tally.violation_episodes.get(n, {})),
+            "violation_steps_while_homing": dict(tally.homing_violation_steps.get(n, {})),
             "max_ee_speed_mps": tally.worst_speed.get(n, (0.0,))[0],
             "nmpc_status": dict(tally.nmpc_status.get(n, {})),
             "solver_failed_causes": dict(tally.failures.get(n, {})),
@@ -94,11 +95,16 @@ def print_report(doc: dict) -> None:
         f"{f['renderers_end']} {f.get('error', '')}"
     )
     for name, p in doc["policies"].items():
-        viol = ", ".join(f"{k} {v}" for k, v in p["violation_episodes"].items()) or "none"
+        homing = p["violation_steps_while_homing"]
+        viol = ", ".join(
+            f"{k} {v} ({p['violation_steps'][k]} steps, {homing.get(k, 0)} homing)"
+            for k, v in p["violation_episodes"].items()
+        )
         status = ", ".join(f"{k} {v}" for k, v in sorted(p["nmpc_status"].items()))
         print(
             f"  {name} ({'NMPC' if p['nmpc_driven'] else 'other'}): {p['episodes']} episodes, "
-            f"violation episodes: {viol}; max EE speed {p['max_ee_speed_mps']:.3f} m/s; {status}"
+            f"violation episodes: {viol or 'none'}; max EE speed "
+            f"{p['max_ee_speed_mps']:.3f} m/s; {status}"
         )
     for key, e in doc["exceptions"].items():
         print(f"  EXCEPTION x{e['count']}: {key}")
