@@ -352,3 +352,27 @@ def _intuitive_frame_np(rotation: np.ndarray, min_angle_rad: float) -> np.ndarra
         xx, xy, xz = cx / n, cy / n, cz / n
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx  # z2 x x2
     return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
+
+
+def speed_filter(
+    u: np.ndarray, jac_t: np.ndarray, v_max_mps: float | None, w_max_radps: float | None
+) -> None:
+    """Scale the joint velocities ``u`` (6,) down in place, direction kept, so that the
+    EE twist ``u @ jac_t`` respects the linear and angular speed limits exactly (None:
+    no limit). The NMPC filters its applied command with it (the QP's RTI
+    linearisation of the norms alone can overshoot the limits by a few cm/s), and the
+    joint-space homing (``policies.homing``) its whole motion."""
+    if v_max_mps is None and w_max_radps is None:
+        return
+    tw = u @ jac_t
+    scale = 1.0
+    if v_max_mps is not None:
+        v = math.sqrt(float(tw[0:3] @ tw[0:3]))
+        if v > v_max_mps:
+            scale = v_max_mps / v
+    if w_max_radps is not None:
+        w = math.sqrt(float(tw[3:6] @ tw[3:6]))
+        if w * scale > w_max_radps:
+            scale = w_max_radps / w
+    if scale < 1.0:
+        u *= scale

@@ -8,9 +8,15 @@ import functools
 import mujoco
 import numpy as np
 
+from jaco_env.kinematics import jacobian, speed_filter
 from jaco_env.robot import SCENE_XML, JacoRobot, home_error, load_model
 
-__all__ = ["Homing", "model_joint_limits"]
+__all__ = [
+    "HOMING_EE_ANGULAR_SPEED_RADPS",
+    "HOMING_EE_SPEED_MPS",
+    "Homing",
+    "model_joint_limits",
+]
 
 
 @functools.lru_cache(maxsize=8)
@@ -29,15 +35,25 @@ def model_joint_limits(scene_xml: str = str(SCENE_XML)) -> tuple[np.ndarray, ...
     return out
 
 
+HOMING_EE_SPEED_MPS = 0.95 * 0.4
+"""EE linear speed limit of the homing motion (m/s): the envs' 0.4 m/s safety limit with
+the NMPC's 5 % margin (``NMPCConfig.speed_margin``) for the servo's lag."""
+HOMING_EE_ANGULAR_SPEED_RADPS = 0.95 * 0.8
+"""EE angular speed limit of the homing motion (rad/s), the NMPC's, with the same margin."""
+
+
 class Homing:
     """``qdot = gain (q_home - q)``, wrapped on the continuous joints and scaled down
-    uniformly (direction kept) into the joint velocity bounds.
+    uniformly (direction kept) into the joint velocity bounds and then into the EE
+    speed limits (through the analytic Jacobian, as the NMPC filters its command).
 
     Args:
         gain_per_s: proportional gain (1/s).
         joint_vel_low: lower joint velocity bounds (6,), rad/s; the actuators' if None.
         joint_vel_high: upper joint velocity bounds (6,), rad/s; the actuators' if None.
         joint_limited: which joints have position limits (no wrap); the model's if None.
+        ee_speed_max_mps: EE linear speed limit (m/s); None: none.
+        ee_angular_speed_max_radps: EE angular speed limit (rad/s); None: none.
     """
 
     def __init__(
@@ -46,6 +62,8 @@ class Homing:
         joint_vel_low: np.ndarray | None = None,
         joint_vel_high: np.ndarray | None = None,
         joint_limited: np.ndarray | None = None,
+        ee_speed_max_mps: float | None = HOMING_EE_SPEED_MPS,
+        ee_angular_speed_max_radps: float | None = HOMING_EE_ANGULAR_SPEED_RADPS,
     ):
         low, high, limited = model_joint_limits()
         self.gain_per_s = float(gain_per_s)
@@ -54,6 +72,14 @@ class Homing:
         self.joint_limited = np.asarray(limited if joint_limited is None else joint_limited, bool)
         if np.any(self.joint_vel_low >= 0) or np.any(self.joint_vel_high <= 0):
             raise ValueError("joint velocity bounds must have low < 0 < high")
+        for name, lim in (
+            ("ee_speed_max_mps", ee_speed_max_mps),
+            ("ee_angular_speed_max_radps", ee_angular_speed_max_radps),
+        ):
+            if lim is not None and not lim > 0:
+                raise ValueError(f"{name} must be positive or None, got {lim}")
+        self.ee_speed_max_mps = ee_speed_max_mps
+        self.ee_angular_speed_max_radps = ee_angular_speed_max_radps
 
     def command(self, qpos) -> np.ndarray:
         """Joint velocities (6,), rad/s, toward the Kinova home pose from ``qpos``."""
@@ -62,4 +88,8 @@ class Homing:
         scale = float(np.max(np.abs(u) / hi))
         if scale > 1.0:
             u = u / scale
-        return np.clip(u, self.joint_vel_low, self.joint_vel_high)
+        u = np.clip(u, self.joint_vel_low, self.joint_vel_high)
+        if self.ee_speed_max_mps is not None or self.ee_angular_speed_max_radps is not None:
+            jac_t = np.asarray(jacobian(np.asarray(qpos, dtype=float))).T
+            speed_filter(u, jac_t, self.ee_speed_max_mps, self.ee_angular_speed_max_radps)
+        return u

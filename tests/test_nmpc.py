@@ -76,6 +76,24 @@ def test_config_is_frozen_and_validated():
         NMPCConfig(model="dynamic")
 
 
+def test_joint_boxes_lie_inside_the_model_ranges():
+    """The NMPC's joint boxes are the thesis's inside the arm's ranges less the margin
+    (the thesis's 0.33 rad box of joint 3 is 1.6 mrad outside the arm's 19 deg)."""
+    from policies.nmpc.build import ocp_spec, robot_limits
+
+    for cfg in (NMPCConfig(), NMPCConfig.thesis()):
+        lim = robot_limits(cfg)
+        spec = ocp_spec(cfg, lim)
+        low, high = np.array(spec.joint_low), np.array(spec.joint_high)
+        assert np.all(low >= np.array(cfg.joint_low_rad)) and np.all(high <= cfg.joint_high_rad)
+        assert np.all(low >= lim.joint_pos_low + cfg.joint_margin_rad - 1e-12)
+        assert np.all(high <= lim.joint_pos_high - cfg.joint_margin_rad + 1e-12)
+        assert low[2] == lim.joint_pos_low[2] + cfg.joint_margin_rad > cfg.joint_low_rad[2]
+    assert NMPCConfig().joint_margin_rad > 0 and NMPCConfig.thesis().joint_margin_rad == 0
+    with pytest.raises(ValueError, match="joint_margin_rad"):
+        NMPCConfig(joint_margin_rad=-0.1)
+
+
 def test_fk_quaternion_matches_mujoco(sim):
     _, _, robot = sim
     pose = ocp.ee_pose_function()
@@ -407,15 +425,17 @@ def test_riccati_holds_soft_rows_at_their_bounds(experts):
     target = np.array([0.25, -0.45, -0.10, 0.0, 1.0, 0.0, 0.0])
     q = HOME_QPOS.copy()
     held = False
+    floor = e.config.ee_height_min_m + e.config.ground_margin_m  # the row's bound
+    assert e.config.ground_margin_m > 0
     for _ in range(80):
         u = e.solve(q, target, mode="autonomous_fast")
         rec = e.last_record
         assert rec.success and rec.qp_status in (0, 1)
         z = rec.states[1:, ocp.X_LAYOUT["p_ee"]][:, 2]  # predicted EE heights
-        assert z.min() > e.config.ee_height_min_m - 1e-6
+        assert z.min() > floor - 1e-6
         assert np.all(rec.controls <= e.joint_vel_high + 1e-9)
         assert np.all(rec.controls >= e.joint_vel_low - 1e-9)
-        held |= bool(z.min() < e.config.ee_height_min_m + 1e-4)
+        held |= bool(z.min() < floor + 1e-4)
         q = q + 0.05 * u
     assert held and rec.status == "target_unreachable"
 

@@ -22,10 +22,12 @@ import pytest
 
 from benchmarks.metrics import episode_metrics
 from benchmarks.reaching_episode import run_episode
+from jaco_env.kinematics import jacobian
 from jaco_env.robot import STATE_LAYOUT, home_error
 from jaco_env.users.adapters import KEY_UP, KEYBOARD_HELP, KeyboardAdapter, PersonUser
 from jaco_env.users.joystick import COMMAND_LAYOUT, JoystickCommand, JoystickInput, Mode
 from policies.dataset import ExpertDataset
+from policies.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS
 from policies.person.camera import apply_framing, frame_points, project, scene_points
 from policies.person.overlay import (
     CANDIDATE_RGBA,
@@ -372,12 +374,15 @@ def test_session_passes_episode_starts_and_the_overlay_sees_every_step():
 # -- the reference policy and the assistants ----------------------------------------
 
 
-def test_teleop_homing_equals_the_former_gain_then_scale_to_limits():
+def test_teleop_homing_is_the_gain_scaled_into_joint_and_ee_speed_limits():
+    """The reference policy homes along the proportional direction, scaled (never
+    turned) into the joint velocity limits and the EE speed limits."""
     policy = TeleopPolicy()
     rng = np.random.default_rng(0)
     home = np.zeros(16)
     home[COMMAND_LAYOUT["mode_one_hot"].start] = 1.0
     home[COMMAND_LAYOUT["home_request"]] = 1.0
+    slowed = 0
     for _ in range(200):
         q = rng.uniform(-2 * np.pi, 2 * np.pi, 6)
         state = np.zeros(28)
@@ -386,7 +391,14 @@ def test_teleop_homing_equals_the_former_gain_then_scale_to_limits():
         former = scale_to_limits(
             policy.home_gain_per_s * home_error(q, policy.joint_limited), policy.joint_vel_limit
         )
-        np.testing.assert_array_equal(action, np.append(former, 0.0).astype(np.float32))
+        ratio = action[:6] / former
+        assert action[6] == 0.0 and ratio.min() > 0.0 and np.ptp(ratio) < 1e-5
+        assert ratio.max() <= 1.0 + 1e-6
+        twist = jacobian(q) @ action[:6]
+        assert np.linalg.norm(twist[:3]) <= HOMING_EE_SPEED_MPS + 1e-6
+        assert np.linalg.norm(twist[3:]) <= HOMING_EE_ANGULAR_SPEED_RADPS + 1e-6
+        slowed += ratio.max() < 1.0 - 1e-6
+    assert slowed > 20, "the EE limits bind on a good share of random poses"
 
 
 def test_assist_names_are_the_benchmarks_hidden_goal_policies():

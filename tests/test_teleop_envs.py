@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 
 import jaco_env
+from jaco_env.kinematics import jacobian
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT, JoystickInput
 from jaco_env.users.models import UserModel
+from policies.homing import Homing
 from policies.teleop import TeleopPolicy
 
 POLICY = TeleopPolicy()
@@ -174,6 +176,39 @@ def test_home_request_blocks_the_user_until_the_arm_is_home():
     end = start + int(np.argmin(flags[start:]))
     assert end > start and not flags[end:].any(), "commands accepted once home"
     assert info["user_mode"] == 1
+
+
+class _HomeAlwaysUser(UserModel):
+    """Holds both buttons (the soak's ``BothButtonsUser``)."""
+
+    def act(self, view):
+        return JoystickInput(buttons=(True, True))
+
+
+def test_homing_from_far_poses_keeps_the_measured_ee_speed_limit():
+    """Joint-space homing from far poses at a coarse control period: the EE speed
+    MuJoCo measures stays under the envs' 0.4 m/s (+2 %) limit, where the
+    proportional law alone would command more (the soak found 0.53 m/s before the
+    homing had an EE speed filter)."""
+    env = gym.make("JacoTeleop-v0", user=_HomeAlwaysUser(), control_dt=0.05)
+    robot, rng = env.unwrapped.robot, np.random.default_rng(3)
+    unfiltered = Homing(ee_speed_max_mps=None, ee_angular_speed_max_radps=None)
+    worst, tested = 0.0, 0
+    while tested < 4:
+        env.reset(seed=tested)
+        q = robot.qpos + rng.uniform(-1.2, 1.2, 6)
+        lim = robot.joint_limited
+        q[lim] = np.clip(q[lim], robot.joint_low[lim] + 0.2, robot.joint_high[lim] - 0.2)
+        robot.set_state(q)
+        v = np.linalg.norm((jacobian(q) @ unfiltered.command(q))[:3])
+        if robot.state_vector()[STATE_LAYOUT["ee_pos"]][2] < 0.15 or v < 0.5:
+            continue  # a pose where the filter matters, clear of the table
+        tested += 1
+        obs, *_ = env.step(np.zeros(7, np.float32))  # a fresh observation of the pose
+        for _ in range(60):
+            obs, _, _, _, info = env.step(POLICY.predict(obs)[0])
+            worst = max(worst, info["ee_speed_mps"])
+    assert 0.3 < worst <= 0.4 * 1.02
 
 
 def test_grasp_variant_closes_the_hand_on_the_goal():

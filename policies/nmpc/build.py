@@ -33,6 +33,10 @@ class RobotLimits:
     """|Finger velocity| limit (rad/s)."""
     joint_limited: np.ndarray
     """Which joints have position limits (6,), bool."""
+    joint_pos_low: np.ndarray
+    """Lower joint ranges of the model (6,), rad; -inf on the continuous joints."""
+    joint_pos_high: np.ndarray
+    """Upper joint ranges of the model (6,), rad; +inf on the continuous joints."""
     camera_pos_m: np.ndarray
     """Position of ``cfg.camera_name`` (3,), m: the default apex of the line of sight
     (a run-time parameter, ``NMPCExpert.set_camera_position``)."""
@@ -48,32 +52,40 @@ def robot_limits(cfg: NMPCConfig) -> RobotLimits:
     if cfg.joint_velocity_limit_radps is not None:
         lim = np.broadcast_to(np.asarray(cfg.joint_velocity_limit_radps, float), (NU,))
         lo, hi = np.maximum(lo, -lim), np.minimum(hi, lim)
+    limited = np.asarray(robot.joint_limited, bool).copy()
     return RobotLimits(
         joint_vel_low=lo,
         joint_vel_high=hi,
         finger_vel_limit=robot.finger_vel_high,
-        joint_limited=np.asarray(robot.joint_limited, bool).copy(),
+        joint_limited=limited,
+        joint_pos_low=robot.joint_low.copy(),
+        joint_pos_high=robot.joint_high.copy(),
         camera_pos_m=data.cam_xpos[model.camera(cfg.camera_name).id].copy(),
     )
 
 
 def ocp_spec(cfg: NMPCConfig, limits: RobotLimits) -> OcpSpec:
-    """The formulation the config asks for (switched-off constraints as None)."""
+    """The formulation the config asks for (switched-off constraints as None). The joint
+    boxes are the config's intersected with the model's joint ranges shrunk by
+    ``joint_margin_rad``: the thesis's 0.33 rad lower box of joint 3 lies 1.6 mrad
+    outside the arm's 19 deg limit."""
+    low = np.maximum(cfg.joint_low_rad, limits.joint_pos_low + cfg.joint_margin_rad)
+    high = np.minimum(cfg.joint_high_rad, limits.joint_pos_high - cfg.joint_margin_rad)
     return OcpSpec(
         model=cfg.model,
         horizon=cfg.horizon,
         ts_s=cfg.ts_s,
         u_low=tuple(limits.joint_vel_low) if cfg.joint_velocity_bounds else None,
         u_high=tuple(limits.joint_vel_high) if cfg.joint_velocity_bounds else None,
-        joint_low=tuple(cfg.joint_low_rad) if cfg.joint_position_bounds else None,
-        joint_high=tuple(cfg.joint_high_rad) if cfg.joint_position_bounds else None,
+        joint_low=tuple(low) if cfg.joint_position_bounds else None,
+        joint_high=tuple(high) if cfg.joint_position_bounds else None,
         ee_speed_max_mps=cfg.speed_margin * cfg.ee_speed_max_mps if cfg.ee_speed_bound else None,
         ee_angular_speed_max_radps=(
             cfg.speed_margin * cfg.ee_angular_speed_max_radps
             if cfg.ee_angular_speed_bound
             else None
         ),
-        ee_height_min_m=cfg.ee_height_min_m if cfg.ground_bound else None,
+        ee_height_min_m=cfg.ee_height_min_m + cfg.ground_margin_m if cfg.ground_bound else None,
         occlusion_radius_m=cfg.occlusion_radius_m if cfg.occlusion_bound else None,
         occlusion_frames=tuple(cfg.occlusion_frames),
         slack_penalty=cfg.slack_penalty,

@@ -104,6 +104,9 @@ class NMPCConfig:
     """Lower joint boxes (rad), thesis section 4.5.1."""
     joint_high_rad: tuple[float, ...] = THESIS_JOINT_HIGH_RAD
     """Upper joint boxes (rad), thesis section 4.5.1."""
+    joint_margin_rad: float = 0.01
+    """Margin inside the model's joint ranges for the boxes (rad): the servo's lag
+    carries a joint about 5 ms x its velocity change past the planned stop."""
     ee_speed_bound: bool = True
     """Soft bound on the EE linear speed (Euclidean norm)."""
     ee_speed_max_mps: float = 0.4
@@ -116,6 +119,10 @@ class NMPCConfig:
     """Soft lower bound on the EE height."""
     ee_height_min_m: float = 0.05
     """Minimum EE height above the ground plane z = 0 (m)."""
+    ground_margin_m: float = 0.005
+    """Margin added to ``ee_height_min_m`` inside the NMPC, so the measured height
+    (servo lag, a soft constraint at its bound) stays above the envs' ground threshold,
+    which is the same 0.05 m (``speed_margin`` does this for the speed limits)."""
     occlusion_bound: bool = True
     """Soft visual-occlusion constraint (eq. 4.4) for the frames in ``occlusion_frames``."""
     occlusion_radius_m: float = 0.03
@@ -188,6 +195,13 @@ class NMPCConfig:
             raise ValueError("horizon, ts_s and control_dt_s must be positive")
         if len(self.joint_low_rad) != 6 or len(self.joint_high_rad) != 6:
             raise ValueError("joint boxes need six entries")
+        if not (self.ground_margin_m >= 0.0 and self.joint_margin_rad >= 0.0):
+            raise ValueError(
+                "ground_margin_m and joint_margin_rad must be >= 0, got "
+                f"{self.ground_margin_m} and {self.joint_margin_rad}"
+            )
+        if not 0.0 < self.speed_margin <= 1.0:
+            raise ValueError(f"speed_margin must be in (0, 1], got {self.speed_margin}")
         if len(self.joystick_modes) != 3:
             raise ValueError("joystick_modes needs three mode names (modes 1, 2, 3)")
         if self.qp_solver not in QP_SOLVERS:
@@ -226,6 +240,8 @@ class NMPCConfig:
             "ee_speed_max_mps": 0.4,
             "ee_angular_speed_max_radps": 0.8,
             "ee_height_min_m": 0.05,
+            "ground_margin_m": 0.0,
+            "joint_margin_rad": 0.0,
             "occlusion_radius_m": 0.03,
             "occlusion_target": "goal",
             "joint_accel_limit_radps2": None,

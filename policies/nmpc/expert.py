@@ -21,7 +21,7 @@ import numpy as np
 from jaco_env import kinematics as kin
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from jaco_env.users.joystick import JoystickCommand
-from policies.homing import Homing
+from policies.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS, Homing
 from policies.nmpc import ocp
 from policies.nmpc.backend import QPBackend, RtiBuffers
 from policies.nmpc.build import make_backend, ocp_spec, robot_limits
@@ -65,7 +65,14 @@ class NMPCExpert:
         self.joint_vel_high = limits.joint_vel_high
         self.finger_vel_limit = limits.finger_vel_limit
         self._homing = Homing(
-            cfg.home_gain_per_s, limits.joint_vel_low, limits.joint_vel_high, limits.joint_limited
+            cfg.home_gain_per_s,
+            limits.joint_vel_low,
+            limits.joint_vel_high,
+            limits.joint_limited,
+            ee_speed_max_mps=min(HOMING_EE_SPEED_MPS, cfg.speed_margin * cfg.ee_speed_max_mps),
+            ee_angular_speed_max_radps=min(
+                HOMING_EE_ANGULAR_SPEED_RADPS, cfg.speed_margin * cfg.ee_angular_speed_max_radps
+            ),
         )
         self._hold = HoldReference()
         self._spec = ocp_spec(cfg, limits)
@@ -342,7 +349,7 @@ class NMPCExpert:
 
     def _unreachable(self) -> bool:
         x, y, z = self._buf.P[P_LAYOUT["p_ref"]].tolist()
-        low = self._spec.ee_height_min_m
+        low = self.config.ee_height_min_m if self.config.ground_bound else None
         if low is not None and z < low - 1e-3:
             return True
         return math.dist((x, y, z), _SHOULDER_M) > REACH_M

@@ -1,11 +1,14 @@
 """Small numeric pieces of the RTI step: the input check, the matrices that shift the
-warm start by one control period, and the EE speed filter of the applied command."""
+warm start by one control period, and the EE speed filter of the applied command
+(``jaco_env.kinematics.speed_filter``, which the joint-space homing shares)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from jaco_env.kinematics import speed_filter
 
 __all__ = ["finite", "shift_matrices", "speed_filter"]
 
@@ -44,26 +47,3 @@ def shift_matrices(horizon: int, control_dt_s: float, ts_s: float) -> tuple[np.n
         return s
 
     return mat(horizon + 1), mat(horizon)
-
-
-def speed_filter(
-    u: np.ndarray, jac_t: np.ndarray, v_max_mps: float | None, w_max_radps: float | None
-) -> None:
-    """Scale the joint velocities ``u`` (6,) down in place, direction kept, so that the
-    EE twist ``u @ jac_t`` respects the linear and angular speed limits exactly (None:
-    no limit); the QP's RTI linearisation of the norms alone can overshoot them by a
-    few cm/s."""
-    if v_max_mps is None and w_max_radps is None:
-        return
-    tw = u @ jac_t
-    scale = 1.0
-    if v_max_mps is not None:
-        v = math.sqrt(float(tw[0:3] @ tw[0:3]))
-        if v > v_max_mps:
-            scale = v_max_mps / v
-    if w_max_radps is not None:
-        w = math.sqrt(float(tw[3:6] @ tw[3:6]))
-        if w * scale > w_max_radps:
-            scale = w_max_radps / w
-    if scale < 1.0:
-        u *= scale
