@@ -214,8 +214,13 @@ class SoakPolicy:
 def soak_policies() -> list[SoakPolicy]:
     """The benchmark's registry and learned checkpoint, ``TeleopPolicy`` and random
     actions on the joystick envs; the NMPC, the checkpoint and random actions on
-    ``JacoReach-v0``."""
-    reach, joystick = ("JacoReach-v0",), tuple(e for e in jaco_env.ENV_IDS if e != "JacoReach-v0")
+    ``JacoReach-v0``; the SAC + HER checkpoint and random actions on
+    ``JacoReachPosition-v0`` (its observation has no orientation for the NMPC's pose
+    reference; the NMPC is soaked on the same scenes through ``JacoReach-v0``); the NMPC
+    (reaching the grasp pose) and random actions on ``JacoPickUp-v0``."""
+    reach, position = ("JacoReach-v0",), ("JacoReachPosition-v0",)
+    pickup = ("JacoPickUp-v0",)  # random actions and the NMPC reaching its grasp pose
+    joystick = tuple(e for e in jaco_env.ENV_IDS if e not in reach + position + pickup)
     learned = learned_spec("dagger_reach")
     out = [
         SoakPolicy(n, lambda dt, _, s=s: s.build(dt), joystick, True, s.oracle)
@@ -226,9 +231,18 @@ def soak_policies() -> list[SoakPolicy]:
         SoakPolicy("teleop_dls", lambda dt, _: TeleopPolicy(), joystick, False),
         SoakPolicy("random", lambda dt, space: RandomActions(space), jaco_env.ENV_IDS, False),
         SoakPolicy(
-            "nmpc_reach", lambda dt, _: NMPCExpert(NMPCConfig(control_dt_s=dt)), reach, True
+            "nmpc_reach",
+            lambda dt, _: NMPCExpert(NMPCConfig(control_dt_s=dt)),
+            reach + pickup,
+            True,
         ),
         SoakPolicy("learned_reach", lambda dt, _: _load("dagger_reach"), reach, False),
+        SoakPolicy(
+            "learned_reach_position",
+            lambda dt, _: _load("sac_her_reach_position"),
+            position,
+            False,
+        ),
     ]
     return out
 
@@ -342,7 +356,7 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
     env_id = str(rng.choice(jaco_env.ENV_IDS))
     kwargs: dict[str, Any] = {"control_dt": float(rng.choice(CONTROL_DTS_S))}
     n = int(rng.integers(1, 6))
-    if env_id == "JacoReach-v0":
+    if env_id in ("JacoReach-v0", "JacoReachPosition-v0", "JacoPickUp-v0"):
         kwargs["n_objects"] = n
     else:
         kwargs.update(n_goals=n, user=str(rng.choice(list(ADVERSARIES))))

@@ -23,6 +23,8 @@ _ENVS = {
     "JacoReach-v0": ("jaco_env.envs.reach:JacoReachEnv", 300),
     "JacoTeleop-v0": ("jaco_env.envs.teleop:JacoTeleopEnv", 400),
     "JacoSharedAutonomy-v0": ("jaco_env.envs.shared_autonomy:JacoSharedAutonomyEnv", 400),
+    "JacoPickUp-v0": ("jaco_env.envs.pickup:JacoPickUpEnv", 600),
+    "JacoReachPosition-v0": ("jaco_env.envs.reach:JacoReachPositionEnv", 100),
 }
 
 #: Every environment id this package registers.

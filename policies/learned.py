@@ -7,10 +7,13 @@
   the sidecar ``*.json`` written by the training scripts
   (:func:`policies.residual.sb3_spec`): the loaded policy then replays the wrappers
   (action rescaling or the residual map on the user's command, observation
-  flattening) so that it acts on raw env observations. Without a sidecar the model
+  flattening, or none with ``"observation": "dict"`` for a ``MultiInputPolicy``) so
+  that it acts on raw env observations. Without a sidecar the model
   is used on its own spaces (an agent trained directly on the Dict env);
-- the name of a checkpoint shipped with the package (:data:`SHIPPED_CHECKPOINTS`),
-  e.g. ``"dagger_reach"``.
+- the name of a checkpoint shipped with the package (:data:`SHIPPED_CHECKPOINTS`,
+  :data:`OTHER_CHECKPOINTS`),
+  e.g. ``"dagger_reach"`` or ``"sac_her_reach_position"`` (SAC + HER on
+  ``JacoReachPosition-v0``).
 
 Every loaded policy answers ``predict(observation, state=None, episode_start=None,
 deterministic=True) -> (action, state)`` on one observation or a batch, and has a
@@ -34,17 +37,26 @@ from policies.residual import ResidualAction, plain_action_map, read_sidecar, si
 
 #: Directory of the checkpoints shipped with the package.
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
-#: Shipped checkpoint name -> file in :data:`CHECKPOINT_DIR`.
+#: Shipped checkpoint name -> file in :data:`CHECKPOINT_DIR` (the reaching benchmark
+#: runs each of them by default).
 SHIPPED_CHECKPOINTS = {"dagger_reach": "dagger_reach.pt"}
+#: Shipped checkpoints of other tasks, loadable by name but not run by the reaching
+#: benchmark: SAC + HER on ``JacoReachPosition-v0`` (``benchmarks/train_sac_her.py``).
+OTHER_CHECKPOINTS = {"sac_her_reach_position": "sac_her_reach_position.zip"}
+_BY_NAME = {**SHIPPED_CHECKPOINTS, **OTHER_CHECKPOINTS}
 
 _SB3_ALGOS = ("SAC", "PPO", "TD3", "A2C", "DDPG")
+#: Loaded for inference: an off-policy model gets the default replay buffer back
+#: (``HerReplayBuffer`` cannot be built without the training env).
+_NO_REPLAY = {"replay_buffer_class": None, "replay_buffer_kwargs": {}}
 
 
 def shipped_checkpoint(name: str = "dagger_reach") -> Path:
-    """Path of a shipped checkpoint by name."""
-    if name not in SHIPPED_CHECKPOINTS:
-        raise KeyError(f"unknown shipped checkpoint {name!r}; known: {sorted(SHIPPED_CHECKPOINTS)}")
-    return CHECKPOINT_DIR / SHIPPED_CHECKPOINTS[name]
+    """Path of a shipped checkpoint by name (:data:`SHIPPED_CHECKPOINTS` or
+    :data:`OTHER_CHECKPOINTS`)."""
+    if name not in _BY_NAME:
+        raise KeyError(f"unknown shipped checkpoint {name!r}; known: {sorted(_BY_NAME)}")
+    return CHECKPOINT_DIR / _BY_NAME[name]
 
 
 class SB3Policy:
@@ -66,6 +78,7 @@ class SB3Policy:
         if spec is None:
             return
         self._shapes = {k: tuple(s) for k, s in spec["obs_shapes"].items()}
+        self._dict_obs = spec.get("observation", "flat") == "dict"
         low, high = np.array(spec["action_low"]), np.array(spec["action_high"])
         if spec["wrapper"] == "residual":
             self._residual = ResidualAction(low, high, spec["residual_scale"])
@@ -105,7 +118,7 @@ class SB3Policy:
             if algo is None:
                 raise ValueError(f"{sidecar_path(path)}: unknown SB3 algorithm {name!r}")
             try:
-                model = algo.load(str(path), device=device)
+                model = algo.load(str(path), device=device, custom_objects=_NO_REPLAY)
                 break
             except Exception as exc:
                 errors.append(f"{name}: {type(exc).__name__}: {exc}")
@@ -136,8 +149,11 @@ class SB3Policy:
         base = None
         if self._residual is not None:
             obs, base = self._residual.augment(observation)
-        flat = flatten_dict_obs(obs, self._shapes).astype(np.float32)
-        agent, state = self.model.predict(flat, state, episode_start, deterministic)
+        if self._dict_obs:  # a MultiInputPolicy (e.g. SAC + HER): the Dict as it is
+            model_obs = {k: np.asarray(obs[k], dtype=np.float32) for k in self._shapes}
+        else:
+            model_obs = flatten_dict_obs(obs, self._shapes).astype(np.float32)
+        agent, state = self.model.predict(model_obs, state, episode_start, deterministic)
         if self._residual is not None:
             action = self._residual.env_action(agent, base)
         else:
@@ -159,13 +175,13 @@ def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
         FileNotFoundError: no such file, nor a shipped checkpoint of that name.
         ValueError: the file cannot be loaded (the message names it and the problem).
     """
-    if str(path) in SHIPPED_CHECKPOINTS:
+    if str(path) in _BY_NAME:
         path = shipped_checkpoint(str(path))
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(
             f"no policy file at {path}, nor a shipped checkpoint of that name "
-            f"(shipped: {', '.join(sorted(SHIPPED_CHECKPOINTS))})"
+            f"(shipped: {', '.join(sorted(_BY_NAME))})"
         )
     if path.suffix == ".pt":
         return MLPPolicy.load(path)
@@ -176,6 +192,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
 
 __all__ = [
     "CHECKPOINT_DIR",
+    "OTHER_CHECKPOINTS",
     "SHIPPED_CHECKPOINTS",
     "SB3Policy",
     "load_policy",

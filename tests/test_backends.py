@@ -16,6 +16,7 @@ import pytest
 
 from benchmarks import _backends, reaching
 from benchmarks._backends import LocalBackend, RayBackend
+from benchmarks.compare_runs import differences, episode_rows
 from benchmarks.train_dagger import stateless_nmpc
 from policies.dagger import DAggerConfig, TrainConfig, dagger
 from policies.dataset import Recipe, collect, reveal_true_goal
@@ -40,14 +41,6 @@ def ray_instance():
     ray.shutdown()
 
 
-def _rows(path: Path) -> dict[tuple, dict]:
-    """episodes.csv by (policy, user, seed), the timing columns left out."""
-    with open(path, encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    keep = lambda c: not c.startswith(reaching.TIMING_COLUMNS)  # noqa: E731
-    return {(r["policy"], r["user"], r["seed"]): {c: r[c] for c in r if keep(c)} for r in rows}
-
-
 def test_benchmark_is_the_same_on_every_backend(tmp_path, ray_instance):
     runs = {
         "local1": ["--workers", "1"],
@@ -57,9 +50,12 @@ def test_benchmark_is_the_same_on_every_backend(tmp_path, ray_instance):
     docs = {
         n: reaching.main([*QUICK, *extra, "--out", str(tmp_path / n)]) for n, extra in runs.items()
     }
-    rows = {n: _rows(tmp_path / n / "episodes.csv") for n in runs}
+    rows = {n: episode_rows(tmp_path / n / "episodes.csv") for n in runs}
     assert len(rows["local1"]) == 4
     assert rows["local2"] == rows["local1"] and rows["ray"] == rows["local1"]
+    assert differences(rows["ray"], rows["local1"]) == []
+    changed = {k: {**v, "success": "x"} for k, v in rows["ray"].items()}
+    assert [cols for _, cols in differences(changed, rows["local1"])] == [["success"]] * 4
     assert docs["ray"]["meta"]["backend"] == "ray" and docs["ray"]["meta"]["workers"] == 2
     # The rows are in the deterministic order (policy, user, seed), whatever completed first.
     with open(tmp_path / "ray" / "episodes.csv", encoding="utf-8") as f:

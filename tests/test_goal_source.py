@@ -43,7 +43,12 @@ def camera_envs(calibration):
 
 
 def observed_goals(obs) -> np.ndarray:
-    return np.asarray(obs.get("candidate_goals", obs.get("desired_goal"))).reshape(-1, 7)
+    """The goals the policy is shown, one per row: poses (7), or the grasp positions
+    (3) of the position goal (``JacoReachPosition-v0``)."""
+    if "candidate_goals" in obs:
+        return np.asarray(obs["candidate_goals"]).reshape(-1, 7)
+    goal = np.asarray(obs["desired_goal"])
+    return goal.reshape(-1, goal.shape[-1])
 
 
 def true_goals(env) -> np.ndarray:
@@ -56,11 +61,13 @@ def test_camera_goals_are_perceived_close_to_but_not_the_truth(env_id, camera_en
     env = camera_envs[env_id]
     obs, info = env.reset(seed=11)
     seen, truth = observed_goals(obs), true_goals(env)
+    truth = truth[:, : seen.shape[1]]  # the position goal shows positions only
     assert seen.shape == truth.shape
     pos = np.linalg.norm(seen[:, :3] - truth[:, :3], axis=1)
-    ori = np.degrees(quat_angle(seen[:, 3:], truth[:, 3:]))
     assert np.all(pos < 0.012), pos
-    assert np.all(ori < 2.0), ori
+    if seen.shape[1] == 7:
+        ori = np.degrees(quat_angle(seen[:, 3:], truth[:, 3:]))
+        assert np.all(ori < 2.0), ori
     assert not np.array_equal(seen, truth)
     assert info["objects_not_found"] == ()
     found = info["candidate_found"] if "candidate_found" in info else [info["goal_found"]]
@@ -81,7 +88,8 @@ def test_info_names_the_true_goal_in_both_sources(env_id, source, camera_envs):
     np.testing.assert_array_equal(info["true_goal_pose"], true_goals(env)[index])
     if source == "ground_truth":
         assert info["objects_not_found"] == ()
-        np.testing.assert_array_equal(observed_goals(obs)[index], info["true_goal_pose"])
+        seen = observed_goals(obs)[index]
+        np.testing.assert_array_equal(seen, info["true_goal_pose"][: seen.size])
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -43,7 +44,14 @@ from jaco_env.envs.scene import TableScene, Workspace
 from jaco_env.kinematics import quat_angle
 from jaco_env.perception.calibration import CameraCalibration
 from jaco_env.perception.pipeline import PerceptionResult
-from jaco_env.robot import SCENE_CAMERA, STATE_EE_POSE, STATE_LAYOUT, JacoRobot, load_model
+from jaco_env.robot import (
+    SCENE_CAMERA,
+    SCENE_XML,
+    STATE_EE_POSE,
+    STATE_LAYOUT,
+    JacoRobot,
+    load_model,
+)
 
 # Entries of the robot-state vector the safety flags read.
 _QPOS = STATE_LAYOUT["qpos"]
@@ -103,6 +111,11 @@ class JacoBaseEnv(gym.Env):
         "render_modes": ["human", "rgb_array", "depth_array"],
         "render_fps": 20,
     }
+    #: MJCF scene a task runs in (``scene.xml``: mocap objects); a subclass may name
+    #: another one that includes the arm, e.g. ``scene_pickup.xml`` (free objects).
+    scene_xml: ClassVar[Path] = SCENE_XML
+    #: The :class:`TableScene` (sub)class that places that scene's objects.
+    scene_class: ClassVar[type[TableScene]] = TableScene
 
     def __init__(
         self,
@@ -138,7 +151,7 @@ class JacoBaseEnv(gym.Env):
                 "render_mode='human' needs a display (DISPLAY is not set); use "
                 "'rgb_array' or 'depth_array' for headless rendering"
             )
-        self.model = load_model()
+        self.model = load_model(self.scene_xml)
         self.data = mujoco.MjData(self.model)
         self.robot = JacoRobot(self.model, self.data)
         timestep = float(self.model.opt.timestep)
@@ -158,7 +171,7 @@ class JacoBaseEnv(gym.Env):
         self.success_orientation_rad = math.radians(success_orientation_deg)
         self.ground_height_m = float(ground_height_m)
         self.max_ee_speed_mps = float(max_ee_speed_mps)
-        self.scene = TableScene(self.robot, workspace)
+        self.scene = self.scene_class(self.robot, workspace)
         self.workspace = self.scene.workspace
         self.goal_source = make_goal_source(
             goal_source, self.model, calibration, calibration_seed, perception_method, camera_noise

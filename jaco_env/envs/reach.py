@@ -1,7 +1,10 @@
-"""``JacoReach-v0``: goal-conditioned reaching of an object's grasp pose."""
+"""``JacoReach-v0``: goal-conditioned reaching of an object's grasp pose;
+``JacoReachPosition-v0``: the same scenes with a position-only goal (``goal="position"``,
+the FetchReach / PandaReach convention), the RL benchmark task."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -9,7 +12,18 @@ from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
-from jaco_env.robot import STATE_EE_POSE
+from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT
+
+#: Goal kinds of :class:`JacoReachEnv` (``goal=``).
+GOALS = ("pose", "position")
+#: Default success radius of the position goal (m), ``goal="position"``: 3 cm, between
+#: FetchReach's and PandaReach's 5 cm and the pose task's 1 cm. The hand arrives at the
+#: grasp point with any orientation, so a tighter radius would ask a position-only
+#: policy for precision the task gives it no reason to have (no orientation, no
+#: grasp); a looser one would count a hand beside a 7 cm object as on it.
+POSITION_SUCCESS_M = 0.03
+
+_EE_POS = STATE_LAYOUT["ee_pos"]
 
 
 class JacoReachEnv(JacoBaseEnv):
@@ -33,6 +47,13 @@ class JacoReachEnv(JacoBaseEnv):
     dense: ``position`` = -position error (m) and ``orientation`` =
     -``orientation_weight`` x orientation error (rad); sparse: ``success`` = -1 until
     reached, 0 once reached. ``compute_reward`` evaluates the same on batches (HER).
+
+    Position goal (``goal="position"``, ``JacoReachPosition-v0``): ``achieved_goal``
+    (3,) is the EE position and ``desired_goal`` (3,) the grasp position of the
+    target; success is a position error under ``success_position_m``, by default
+    :data:`POSITION_SUCCESS_M` (3 cm) instead of 1 cm; the dense reward is ``position``
+    = -distance (m) alone, the sparse one ``success`` = -1 / 0 as above. The
+    orientation error is still reported in ``info`` but judges nothing.
     The reward, success and errors are judged against the true goal: with perceived
     goals ``compute_reward(achieved, info["true_goal_pose"], info)`` is the step's
     reward, while ``desired_goal`` gives the reward toward what the policy saw.
@@ -52,6 +73,7 @@ class JacoReachEnv(JacoBaseEnv):
         orientation_weight: metres of position error worth one radian (dense reward).
         n_objects: objects on the table (1-5); the target is one of them.
         terminate_on_success: end the episode when the goal is reached.
+        goal: ``"pose"`` (grasp pose, 7) or ``"position"`` (grasp position, 3).
         **kwargs: forwarded to :class:`JacoBaseEnv` (control_dt, render_mode, ...).
     """
 
@@ -61,9 +83,16 @@ class JacoReachEnv(JacoBaseEnv):
         orientation_weight: float = 0.1,
         n_objects: int = 3,
         terminate_on_success: bool = False,
+        goal: str = "pose",
         **kwargs: Any,
     ):
+        if goal not in GOALS:
+            raise ValueError(f"goal must be one of {GOALS}, got {goal!r}")
+        if goal == "position":
+            kwargs.setdefault("success_position_m", POSITION_SUCCESS_M)
         super().__init__(**kwargs)
+        self.goal_kind = goal
+        self._position_only = goal == "position"
         if reward_type not in ("dense", "sparse"):
             raise ValueError(f"reward_type must be 'dense' or 'sparse', got {reward_type!r}")
         self.reward_type = reward_type
@@ -71,6 +100,8 @@ class JacoReachEnv(JacoBaseEnv):
         self.n_objects = int(n_objects)
         self.terminate_on_success = bool(terminate_on_success)
         pose_space = self.pose_space()
+        if self._position_only:
+            pose_space = spaces.Box(-3.0, 3.0, (3,), dtype=np.float64)
         low, high = self.robot.state_bounds()
         self.observation_space = spaces.Dict(
             {
@@ -100,6 +131,11 @@ class JacoReachEnv(JacoBaseEnv):
         return self.observed.poses[0] if self.observed.perceived else self.goal
 
     def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        if self._position_only:
+            return {
+                "achieved_goal": state[_EE_POS].copy(),
+                "desired_goal": self.observed_goal[:3].copy(),
+            }
         return {
             "achieved_goal": state[STATE_EE_POSE].copy(),
             "desired_goal": self.observed_goal.copy(),
@@ -107,6 +143,12 @@ class JacoReachEnv(JacoBaseEnv):
 
     def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
         pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
+        if self._position_only:
+            return {
+                "is_success": pos < self.success_position_m,
+                "position_error_m": pos,
+                "orientation_error_rad": ori,
+            }
         return {
             "is_success": pos < self.success_position_m and ori < self.success_orientation_rad,
             "position_error_m": pos,
@@ -129,6 +171,8 @@ class JacoReachEnv(JacoBaseEnv):
         }
 
     def _terms(self, pos_err, ori_err) -> dict[str, Any]:
+        if self._position_only:
+            return self._position_terms(pos_err)
         if self.reward_type == "sparse":
             reached = (pos_err < self.success_position_m) & (ori_err < self.success_orientation_rad)
             return {
@@ -138,10 +182,35 @@ class JacoReachEnv(JacoBaseEnv):
             }
         return {"position": -pos_err, "orientation": -self.orientation_weight * ori_err}
 
+    def _position_terms(self, pos_err) -> dict[str, Any]:
+        if self.reward_type == "sparse":
+            reached = pos_err < self.success_position_m
+            if np.ndim(reached):
+                return {"success": np.where(reached, 0.0, -1.0)}
+            return {"success": 0.0 if reached else -1.0}
+        return {"position": -pos_err}
+
+    def is_reached(self, achieved: np.ndarray, desired: np.ndarray):
+        """Success test of a pose (or, with the position goal, a position) against a
+        goal; vectorised."""
+        if not self._position_only:
+            return super().is_reached(achieved, desired)
+        achieved, desired = np.asarray(achieved, dtype=float), np.asarray(desired, dtype=float)
+        return (
+            np.linalg.norm(achieved[..., :3] - desired[..., :3], axis=-1) < self.success_position_m
+        )
+
     def reward_terms(self, achieved_goal, desired_goal) -> dict[str, Any]:
         """Named reward terms; vectorised over leading dimensions."""
         achieved_goal = np.asarray(achieved_goal, dtype=float)
         desired_goal = np.asarray(desired_goal, dtype=float)
+        if self._position_only:
+            if achieved_goal.ndim == 1 and desired_goal.ndim == 1:
+                (ax, ay, az), (dx, dy, dz) = achieved_goal.tolist(), desired_goal.tolist()
+                return self._position_terms(
+                    math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
+                )
+            return self._position_terms(np.linalg.norm(achieved_goal - desired_goal, axis=-1))
         if achieved_goal.ndim == 1 and desired_goal.ndim == 1:
             return self._terms(*self.pose_errors(achieved_goal, desired_goal))
         return self._terms(*self.goal_errors(achieved_goal, desired_goal))
@@ -149,3 +218,12 @@ class JacoReachEnv(JacoBaseEnv):
     def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
         """Reward of (batches of) achieved and desired goals, equal to ``step``'s."""
         return sum(self.reward_terms(achieved_goal, desired_goal).values())
+
+
+class JacoReachPositionEnv(JacoReachEnv):
+    """``JacoReachPosition-v0``: :class:`JacoReachEnv` with ``goal="position"`` by
+    default (3-dim goals, 3 cm success radius), 100 steps (5 s) per episode; the
+    SAC + HER benchmark task (``benchmarks/train_sac_her.py``)."""
+
+    def __init__(self, goal: str = "position", **kwargs: Any):
+        super().__init__(goal=goal, **kwargs)

@@ -115,14 +115,24 @@ class TableScene:
                 break
         else:  # pragma: no cover - the workspace is large enough for five objects
             raise RuntimeError("could not place the objects; the workspace is too small")
+        self._put_objects(names, placed)
+        return names
+
+    def _put_objects(self, names: list[str], xy: list[np.ndarray]) -> None:
+        """Stand the objects ``names`` upright on the table at the centres ``xy`` (m),
+        hide the others, and run ``mj_forward`` (a hook for scenes whose objects are
+        not mocap bodies)."""
         for name in OBJECT_NAMES:
             self.data.mocap_pos[self._mocap[name]] = self._hidden_pos
-        for name, xy in zip(names, placed, strict=True):
+        for name, (x, y) in zip(names, xy, strict=True):
             z = self._half_height[name]
-            self.data.mocap_pos[self._mocap[name]] = (xy[0], xy[1], z)
+            self.data.mocap_pos[self._mocap[name]] = (x, y, z)
             self.data.mocap_quat[self._mocap[name]] = (1.0, 0.0, 0.0, 0.0)
         mujoco.mj_forward(self.model, self.data)
-        return names
+
+    def object_position(self, name: str) -> np.ndarray:
+        """Centre (3,) of an object's body (m, base frame), a new array."""
+        return self.data.mocap_pos[self._mocap[name]].copy()
 
     def grasp_pose(self, name: str, yaw_noise_rad: float = 0.0) -> np.ndarray:
         """Grasp pose (7,) = position + quaternion (w first) of a placed object.
@@ -130,7 +140,7 @@ class TableScene:
         The hand approaches horizontally at the object's centroid (raised to the
         workspace's minimum grasp height), pointing away from the arm's axis.
         """
-        pos = self.data.mocap_pos[self._mocap[name]].copy()
+        pos = self.object_position(name)
         pos[2] = max(pos[2], self.workspace.min_grasp_height_m)
         yaw = math.atan2(pos[1], pos[0]) + yaw_noise_rad
         return np.concatenate([pos, mat_to_quat(side_grasp_rotation(yaw))])

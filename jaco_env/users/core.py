@@ -31,6 +31,11 @@ class UserView:
         time_s: time since the episode started (s).
         homing: the arm is moving home and ignores the joystick.
         grasp: the task asks to close the fingers on the goal once it is reached.
+        task: ``"reach"`` or ``"pickup"`` (grasp the goal, then lift it).
+        held_lift_m: with ``task="pickup"``, the lift (m) above its rest height of the
+            object the hand holds (the thumb and another finger on it); None while the
+            hand holds nothing.
+        lift_height_m: with ``task="pickup"``, the lift that counts (m).
     """
 
     ee_pos: np.ndarray
@@ -43,6 +48,9 @@ class UserView:
     time_s: float
     homing: bool = False
     grasp: bool = False
+    task: str = "reach"
+    held_lift_m: float | None = None
+    lift_height_m: float = 0.10
 
 
 def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:

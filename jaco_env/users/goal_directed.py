@@ -49,6 +49,11 @@ class GoalDirectedParams:
     """Idle time before each mode-switch press: deciding, looking at the mode display
     and reaching the button (s). Calibrated so that a reach needing a change of
     orientation spends 15-20 % of its time switching (Herlant et al. 2016: 17.4 %)."""
+    squeeze_time_s: float = 0.3
+    """Pick-up: how long the user keeps closing the hand after it holds the object,
+    before switching to mode 1 to lift (s)."""
+    lift_margin_m: float = 0.03
+    """Pick-up: the user lifts to ``lift_height_m`` plus this margin (m)."""
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -63,9 +68,13 @@ class GoalDirectedUser(UserModel):
 
     Strategy (mode 1 at the start): if the orientation is far off, switch to mode 2 and
     rotate; then translate in mode 1; correct residual orientation in mode 2; with a
-    grasp task close the fingers in mode 3. Each switch is ``switch_time_s`` of idle
-    stick followed by one button press. The mode is read from the view, so presses
-    lost to lag or extra presses from noise are corrected.
+    grasp task close the fingers in mode 3. With the pick-up task
+    (``view.task == "pickup"``), once the hand holds the object the user keeps closing
+    for ``squeeze_time_s``, switches back to mode 1 and lifts (a P-controller on the
+    lift, to ``view.lift_height_m + lift_margin_m``), then lets go of the stick. Each
+    switch is ``switch_time_s`` of idle stick followed by one button press. The mode is
+    read from the view, so presses lost to lag or extra presses from noise are
+    corrected.
     """
 
     def __init__(self, params: GoalDirectedParams | None = None):
@@ -73,12 +82,16 @@ class GoalDirectedUser(UserModel):
         self._switch_steps = 0
         self._pause_left = -1
         self._switching = False
+        self._squeeze_steps = 0
+        self._held_steps = 0
 
     def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
         super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
         self._switch_steps = max(round(self.params.switch_time_s / dt_s), 0)
+        self._squeeze_steps = max(round(self.params.squeeze_time_s / dt_s), 0)
         self._pause_left = -1
         self._switching = False
+        self._held_steps = 0
 
     @property
     def is_switching(self) -> bool:
@@ -101,6 +114,7 @@ class GoalDirectedUser(UserModel):
         if view.homing:
             self._pause_left, self._switching = -1, False
             return JoystickInput()
+        self._held_steps = self._held_steps + 1 if view.held_lift_m is not None else 0
         e_pos, e_rot = self.errors(view)
         target = self._choose_mode(view, e_pos, e_rot)
         if target is None or target == view.mode:
@@ -119,6 +133,12 @@ class GoalDirectedUser(UserModel):
 
     def _choose_mode(self, view: UserView, e_pos: np.ndarray, e_rot: np.ndarray) -> Mode | None:
         p = self.params
+        if view.task == "pickup" and view.held_lift_m is not None:
+            if self._held_steps <= self._squeeze_steps and view.mode == Mode.FINGERS:
+                return Mode.FINGERS  # squeeze a little longer
+            if view.held_lift_m < view.lift_height_m + p.lift_margin_m - p.position_done_m:
+                return Mode.POSITION
+            return None  # lifted: hold still
         pos, rot = vector_norm(e_pos), vector_norm(e_rot)
         mode = view.mode
         if mode == Mode.ORIENTATION and rot > p.orientation_done_rad:
@@ -137,7 +157,10 @@ class GoalDirectedUser(UserModel):
         self, view: UserView, mode: Mode, e_pos: np.ndarray, e_rot: np.ndarray
     ) -> np.ndarray:
         p = self.params
-        if mode == Mode.POSITION:
+        if mode == Mode.POSITION and view.task == "pickup" and view.held_lift_m is not None:
+            rise = view.lift_height_m + p.lift_margin_m - view.held_lift_m
+            axes = linear_to_axes(p.position_gain_per_m * np.array([0.0, 0.0, rise]))
+        elif mode == Mode.POSITION:
             axes = linear_to_axes(p.position_gain_per_m * e_pos)
         elif mode == Mode.ORIENTATION:
             frame = ee2_frame(view.ee_rot)

@@ -1,0 +1,579 @@
+"""``JacoPickUp-v0``: grasp one of the objects on the table and lift it.
+
+The scene is ``jaco_env/assets/scene_pickup.xml``: the arm, bench, table, lights and
+camera of ``scene.xml`` (shared through ``scene_common.xml``) with the same five objects
+as free bodies that rest on the table under gravity and collide with the table, with each
+other and with the arm. The physics choices are documented in that file's header:
+
+- masses: bottle 0.25 kg, cup 0.10, box 0.15, can 0.20, jar 0.30 (uniform density);
+- object contacts: ``condim=4`` (sliding and torsional friction), friction ``1.0`` sliding
+  (rubber pads on plastic, glass or card), ``0.005`` m torsional, ``solref="0.01 1"`` (10
+  ms, critically damped), ``solimp="0.99 0.999 0.001"`` (MuJoCo's soft friction lets a
+  held object creep; this impedance keeps a held bottle's slip under 1 cm in 5 s), and
+  ``priority="1"``, so the finger-object pairs take the objects' parameters whole;
+- the hand (:func:`configure_hand`, applied to the compiled model because MJCF cannot
+  change what the included ``jaco_j2n6s300.xml`` declares; the file itself and the other
+  scenes are unchanged): the KG-3's fingers are driven through worm gears, which do not
+  backdrive: each finger joint gets a dry friction (``frictionloss``) of
+  :data:`FINGER_FRICTIONLOSS_NM` = 0.6 N m and its velocity servo (kv 10, unchanged) a
+  torque limit of :data:`FINGER_TORQUE_NM` = +-1.0 N m instead of +-2. A closing finger
+  then squeezes with 1.0 - 0.6 = 0.4 N m (about 6 N at the fingertip, 3 fingers x 6 N x
+  friction 1 ~ 18 N: the real hand's 1-2 kg), and another finger must push it with
+  more than 1.6 N m to open it, so the two fingers facing the thumb cannot push it
+  open and the object stays centred; the thumb, which opposes both, gets twice the
+  limit (:data:`THUMB_TORQUE_NM` = +-2.0 N m): with one limit the pair slowly pushed it
+  open and dropped a held cup within 10 s. With the file's +-2 N m and no friction the two
+  fingers pushed the thumb open and squeezed cups and jars (70 N contacts) out of the
+  hand: 3 of 8 scripted grasps lifted; with these values 16 of 16 did. MuJoCo's joint
+  friction is a soft constraint, so it does not lock a finger for good, and a finger
+  that stops pushing stops squeezing: a zero servo command would let the grip creep
+  open and the object fall within a few seconds. The hand therefore keeps what it did
+  last while the finger command is idle (:class:`WormGearHand`): after closing, the
+  grip stays closed, as the real hand's does when the joystick leaves mode 3;
+- the objects stand on a collision plane at the table top (``table_top``, touched by
+  the objects only): stable multi-point contacts at the cost of an analytic collider;
+- objects not in play wait on a side table behind the camera, out of its view;
+- the physics timestep stays 5 ms (``implicitfast``, elliptic cones).
+
+Observation (Dict, float64):
+
+- ``observation`` (28,), ``achieved_goal`` (7,) = EE pose and ``desired_goal`` (7,) = the
+  goal object's grasp pose as in ``JacoReach-v0`` (:class:`jaco_env.envs.reach.JacoReachEnv`;
+  the pose of the object at rest after reset, the perceived one with
+  ``goal_source="camera"``);
+- ``object_pose`` (7,): the goal object's body position (m) and quaternion (w first,
+  w >= 0), from the simulator (a tracker's estimate stands here on a real rig);
+- ``object_lift_m`` (1,): its height above its rest height (m);
+- ``finger_contacts`` (3,): 1.0 where finger 1 (the thumb, alone on its side of the
+  hand), finger 2 or finger 3 touches the goal object, else 0.0.
+
+Action: as ``JacoReach-v0``: six joint velocities and one finger velocity (rad/s,
+positive closes). The finger servos are velocity servos (any closing command above
+0.1 rad/s saturates their 1 N m limit); an idle finger command (|f| < 1e-3 rad/s)
+keeps the grip after a closing command and the fingers still after an opening one
+(:class:`WormGearHand`), so a user can close the hand in mode 3 and lift in mode 1.
+
+Grasp and success: the goal object is *grasped* (``is_grasped``) when the thumb and at
+least one of the two other fingers touch it (MuJoCo's contact list). ``is_success`` once
+it has been held grasped with ``object_lift_m >= lift_height_m`` (0.10 m) for
+``hold_time_s`` (1 s) without a break; it stays True while that holds.
+
+``info``: ``is_success``, ``is_grasped``, ``object_lift_m``, ``lift_held_s`` (the
+current unbroken time grasped at the lift height, s), ``object_dropped`` (the goal
+object left the grasp while >= ``drop_height_m`` (0.02 m) above its rest height after
+being lifted in it, latched until reset), ``objects_knocked_over`` (placed objects,
+placement order, that tipped by more than 30 degrees or moved by more than 3 cm from
+their rest pose before ever being grasped, latched), ``position_error_m`` and
+``orientation_error_rad`` (EE to the true grasp pose), ``goal_object`` and
+``target_object`` (its name), ``true_goal_pose`` (7,), ``goal_found``,
+``objects_not_found``, ``time_s``, the safety flags (``JacoBaseEnv.safety_info``) and
+the reward terms.
+
+Reward (sum of named terms, each in ``info`` as ``reward_<name>``): dense:
+``position`` = -EE position error (m) and ``orientation`` = -``orientation_weight`` x
+orientation error (rad) to the grasp pose while the object is not grasped (0 once it
+is), ``grasp`` = +0.5 while grasped, ``lift`` = +5 x min(lift, ``lift_height_m``) (m)
+while grasped (up to +0.5): a grasped state is worth more than any reaching one, and a
+lifted one more still. Sparse: ``success`` = -1 until ``is_success``, then 0.
+``compute_reward(achieved, desired, info)`` gives the same from the goals and ``info``'s
+``is_grasped``, ``object_lift_m`` and ``is_success`` (one ``info`` or a sequence of
+them; HER), so ``compute_reward(achieved_goal, info["true_goal_pose"], info)`` is the
+step's reward.
+
+Reset: Kinova home plus seeded noise; ``n_objects`` objects placed upright at
+seeded-random spots of the table (``TableScene.sample``: the goal object's grasp is
+IK-checked reachable), then ``settle_steps`` physics steps with the arm held so they
+rest in their contacts; the arm state and the clock are then restored. Everything is
+deterministic under the seed.
+
+``goal_source="camera"`` works as in the other environments: the camera captures the
+settled objects once at reset.
+
+Args:
+    reward_type: ``"dense"`` or ``"sparse"``.
+    orientation_weight: metres of position error worth one radian (dense reward).
+    n_objects: objects on the table (1-5); the goal is one of them.
+    terminate_on_success: end the episode on success.
+    lift_height_m: lift above the rest height that counts (m).
+    hold_time_s: how long the lifted object must be held (s).
+    drop_height_m: height above rest from which leaving the grasp counts as a drop (m).
+    settle_steps: physics steps at reset that let the placed objects settle.
+    **kwargs: forwarded to :class:`JacoBaseEnv` (control_dt, render_mode, ...).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from jaco_env.envs.base import JacoBaseEnv
+from jaco_env.envs.goals import ObservedGoals
+from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
+from jaco_env.robot import ASSETS_DIR, FINGER_JOINTS, STATE_EE_POSE, JacoRobot, load_model
+
+#: The pick-up scene (free objects).
+PICKUP_SCENE_XML = ASSETS_DIR / "scene_pickup.xml"
+#: An object tipped further than this (rad) from upright counts as knocked over.
+KNOCK_TILT_RAD = math.radians(30.0)
+#: An object moved further than this (m) from its rest position counts as knocked over.
+KNOCK_MOVE_M = 0.03
+#: The thumb: finger 1 (alone on one side of the hand; fingers 2 and 3 face it).
+THUMB = 0
+#: Dry friction of each finger joint in the pick-up scene (N m): the worm gear's
+#: self-locking (:func:`configure_hand`).
+FINGER_FRICTIONLOSS_NM = 0.6
+#: Torque limit of each finger's velocity servo in the pick-up scene (N m).
+FINGER_TORQUE_NM = 1.0
+#: Torque limit of the thumb's servo (N m): it opposes the two other fingers, so it
+#: gets their two limits; with one limit the pair pushed it open within seconds.
+THUMB_TORQUE_NM = 2.0
+
+
+def configure_hand(model: mujoco.MjModel) -> None:
+    """Give the fingers of a compiled pick-up model their non-backdrivable drive:
+    ``FINGER_FRICTIONLOSS_NM`` of joint friction and a ``FINGER_TORQUE_NM`` servo torque
+    limit (module docstring). Idempotent."""
+    for i, joint in enumerate(FINGER_JOINTS):
+        torque = THUMB_TORQUE_NM if i == THUMB else FINGER_TORQUE_NM
+        model.dof_frictionloss[model.joint(joint).dofadr[0]] = FINGER_FRICTIONLOSS_NM
+        model.actuator_forcerange[model.actuator(joint).id] = (-torque, torque)
+
+
+def load_pickup_model() -> mujoco.MjModel:
+    """The pick-up scene as ``JacoPickUp-v0`` simulates it: ``scene_pickup.xml`` compiled,
+    then :func:`configure_hand`."""
+    model = load_model(PICKUP_SCENE_XML)
+    configure_hand(model)
+    return model
+
+
+class PickUpScene(TableScene):
+    """:class:`TableScene` for ``scene_pickup.xml``, whose objects are free bodies:
+    placing writes their free joints; objects not in play wait on the side table."""
+
+    #: Where the objects not in play stand (x, y), on the side table behind the camera.
+    HIDDEN_XY = tuple((1.6 + 0.15 * i, 2.0) for i in range(len(OBJECT_NAMES)))
+
+    def __init__(self, robot: JacoRobot, workspace: Workspace | None = None):
+        super().__init__(robot, workspace)
+        m = self.model
+        self.body_id = {n: int(m.body(n).id) for n in OBJECT_NAMES}
+        self._qadr = {n: int(m.jnt_qposadr[m.body(n).jntadr[0]]) for n in OBJECT_NAMES}
+        self._vadr = {n: int(m.jnt_dofadr[m.body(n).jntadr[0]]) for n in OBJECT_NAMES}
+
+    def _put_objects(self, names: list[str], xy: list[np.ndarray]) -> None:
+        d = self.data
+        spots = dict(zip(names, xy, strict=True))
+        for i, name in enumerate(OBJECT_NAMES):
+            x, y = spots.get(name, self.HIDDEN_XY[i])
+            a, v = self._qadr[name], self._vadr[name]
+            d.qpos[a : a + 7] = (x, y, self._half_height[name], 1.0, 0.0, 0.0, 0.0)
+            d.qvel[v : v + 6] = 0.0
+        mujoco.mj_forward(self.model, d)
+
+    def object_position(self, name: str) -> np.ndarray:
+        return self.data.xpos[self.body_id[name]].copy()
+
+    def object_pose(self, name: str) -> np.ndarray:
+        """Position (3,) and quaternion (4, w first, w >= 0) of an object's body."""
+        b = self.body_id[name]
+        q = self.data.xquat[b]
+        return np.concatenate([self.data.xpos[b], q if q[0] >= 0 else -q])
+
+    def tilt_rad(self, name: str) -> float:
+        """Angle (rad) between the object's axis and the vertical."""
+        zz = float(self.data.xmat[self.body_id[name], 8])
+        return math.acos(min(1.0, max(-1.0, zz)))
+
+
+#: Finger commands (rad/s) smaller than this in magnitude keep the hand as it is.
+FINGER_IDLE_BELOW_RADPS = 1e-3
+#: Closing command (rad/s) that keeps a grip while the finger command is idle: it
+#: saturates the 1 N m servo limit, so the grip force is the closing one.
+FINGER_GRIP_RADPS = 0.1
+
+
+class WormGearHand:
+    """The KG-3's self-locking hand: an idle finger command (about 0: the joystick out
+    of mode 3) keeps what the hand did last. After closing, the grip stays closed (the
+    non-backdrivable worm gears keep the squeeze: the servo goes on closing at
+    ``FINGER_GRIP_RADPS``); after opening, or from the reset, the fingers stay where they
+    are (their joint friction holds them). The velocity servos alone would let a grip
+    creep open and drop the object within seconds."""
+
+    def __init__(self):
+        self.gripping = False
+        """The last non-idle finger command was a closing one."""
+
+    def reset(self) -> None:
+        """Open hand state at reset: no grip."""
+        self.gripping = False
+
+    def command(self, finger_command: float) -> float:
+        """The finger servo's command (rad/s) for the action's ``finger_command``."""
+        f = float(finger_command)
+        if abs(f) < FINGER_IDLE_BELOW_RADPS:
+            return FINGER_GRIP_RADPS if self.gripping else 0.0
+        self.gripping = f > 0.0
+        return f
+
+
+def check_pickup_keywords(lift_height_m, hold_time_s, drop_height_m, settle_steps) -> None:
+    """ValueError naming the first bad pick-up keyword (before anything is built)."""
+    for name, value in (
+        ("lift_height_m", lift_height_m),
+        ("hold_time_s", hold_time_s),
+        ("drop_height_m", drop_height_m),
+    ):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    if isinstance(settle_steps, bool) or not isinstance(settle_steps, (int, np.integer)):
+        raise ValueError(f"settle_steps must be an integer >= 0, got {settle_steps!r}")
+    if settle_steps < 0:
+        raise ValueError(f"settle_steps must be an integer >= 0, got {settle_steps}")
+
+
+class PickUpTracker:
+    """Grasp, lift, hold, drop and knock-over bookkeeping of one pick-up episode, for
+    every placed object (``JacoPickUp-v0`` and the ``task="pickup"`` joystick envs).
+
+    An object is *grasped* when the thumb and at least one other finger touch it
+    (MuJoCo's contact list); *held* for as long as it stays grasped at a lift of at least
+    ``lift_height_m`` above its rest height; *dropped* when it leaves the grasp at least
+    ``drop_height_m`` up after being lifted in it (latched); *knocked over* when it tips
+    more than 30 deg or moves more than 3 cm from its rest pose before it was ever
+    grasped (latched).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        scene: PickUpScene,
+        lift_height_m: float,
+        hold_time_s: float,
+        drop_height_m: float,
+    ):
+        self.data, self.scene = data, scene
+        self.lift_height_m = float(lift_height_m)
+        self.hold_time_s = float(hold_time_s)
+        self.drop_height_m = float(drop_height_m)
+        # Which finger (0-2) and which object (index in OBJECT_NAMES) each geom belongs to.
+        self._geom_finger = np.full(model.ngeom, -1, dtype=np.int64)
+        for i, joint in enumerate(FINGER_JOINTS):
+            for body in (joint, f"{joint}_tip"):
+                self._geom_finger[model.geom_bodyid == model.body(body).id] = i
+        self._geom_object = np.full(model.ngeom, -1, dtype=np.int64)
+        for k, name in enumerate(OBJECT_NAMES):
+            self._geom_object[model.geom_bodyid == model.body(name).id] = k
+        self._geom_finger.flags.writeable = False
+        self._geom_object.flags.writeable = False
+        self.objects: list[str] = []
+        self.rest_pose: dict[str, np.ndarray] = {}
+        """Pose (7,) of each placed object at rest after reset."""
+        self.reset([])
+
+    def reset(self, objects: list[str]) -> None:
+        """Start an episode over the placed ``objects``, resting where they are now."""
+        self.objects = list(objects)
+        self.rest_pose = {n: self.scene.object_pose(n) for n in self.objects}
+        self.contacts = np.zeros((len(OBJECT_NAMES), 3), dtype=bool)
+        """Which finger touches which object (5, 3), per ``OBJECT_NAMES``."""
+        self._grasped_ever: set[str] = set()
+        self._knocked: list[str] = []
+        self._held_s = dict.fromkeys(self.objects, 0.0)
+        self._lifted_in_grasp: set[str] = set()
+        self._dropped: set[str] = set()
+
+    def grasped(self, name: str) -> bool:
+        """The thumb and another finger touch object ``name``."""
+        row = self.contacts[OBJECT_NAMES.index(name)]
+        return bool(row[THUMB] and (row[1] or row[2]))
+
+    def lift_m(self, name: str) -> float:
+        """Height of object ``name`` above its rest height (m)."""
+        return float(self.scene.object_position(name)[2] - self.rest_pose[name][2])
+
+    def held_s(self, name: str) -> float:
+        """Unbroken time object ``name`` has been held at the lift height (s)."""
+        return self._held_s[name]
+
+    def lifted(self, name: str) -> bool:
+        """Object ``name`` has been held at the lift height for ``hold_time_s``."""
+        held = self._held_s[name]
+        return held > 0.0 and held >= self.hold_time_s - 1e-9
+
+    def in_hand(self) -> str | None:
+        """The placed object the hand grasps now (the first in placement order), if any."""
+        return next((n for n in self.objects if self.grasped(n)), None)
+
+    def update(self, dt: float) -> None:
+        """Read the contacts and advance the timers and latches by one step of ``dt``."""
+        self._update_contacts()
+        scene = self.scene
+        for n in self.objects:
+            grasped, lift = self.grasped(n), self.lift_m(n)
+            if grasped:
+                self._grasped_ever.add(n)
+            elif n not in self._grasped_ever and n not in self._knocked:
+                moved = float(np.linalg.norm(scene.object_position(n) - self.rest_pose[n][:3]))
+                if moved > KNOCK_MOVE_M or scene.tilt_rad(n) > KNOCK_TILT_RAD:
+                    self._knocked.append(n)
+            self._held_s[n] = (
+                self._held_s[n] + dt if grasped and lift >= self.lift_height_m else 0.0
+            )
+            if grasped and lift >= self.drop_height_m:
+                self._lifted_in_grasp.add(n)
+            elif not grasped and n in self._lifted_in_grasp and lift >= self.drop_height_m:
+                self._dropped.add(n)
+
+    def outcome(self, name: str) -> dict[str, Any]:
+        """The ``info`` entries of the pick-up of object ``name``."""
+        return {
+            "is_success": self.lifted(name),
+            "is_grasped": self.grasped(name),
+            "object_lift_m": self.lift_m(name),
+            "lift_held_s": self._held_s[name],
+            "object_dropped": name in self._dropped,
+            "objects_knocked_over": tuple(n for n in self.objects if n in self._knocked),
+        }
+
+    def _update_contacts(self) -> None:
+        c = self.contacts
+        c[:] = False
+        n = self.data.ncon
+        if n == 0:
+            return
+        g = self.data.contact.geom[:n]
+        fingers, objects = self._geom_finger[g], self._geom_object[g]
+        for a, b in ((0, 1), (1, 0)):
+            hit = (fingers[:, a] >= 0) & (objects[:, b] >= 0)
+            if hit.any():
+                c[objects[hit, b], fingers[hit, a]] = True
+
+
+def settle_objects(robot: JacoRobot, steps: int) -> None:
+    """Let placed objects settle for ``steps`` physics steps with the arm held, then
+    restore the arm's state and the clock."""
+    if steps == 0:
+        return
+    d = robot.data
+    q, f = robot.qpos, robot.finger_qpos
+    d.ctrl[:] = 0.0
+    mujoco.mj_step(robot.model, d, nstep=steps)
+    robot.set_state(q, finger_qpos=f)
+    d.time = 0.0
+
+
+def _as_infos(info) -> list[Mapping[str, Any]]:
+    """One ``info`` dict or a sequence / array of them, as a flat list."""
+    if isinstance(info, Mapping):
+        return [info]
+    return list(np.asarray(info, dtype=object).ravel())
+
+
+class JacoPickUpEnv(JacoBaseEnv):
+    """Grasp the goal object and lift it ``lift_height_m`` for ``hold_time_s``; the
+    observation, action, grasp and success rules, ``info``, reward, reset and keywords
+    are in the module docstring (:mod:`jaco_env.envs.pickup`)."""
+
+    scene_xml = PICKUP_SCENE_XML
+    scene_class = PickUpScene
+
+    def __init__(
+        self,
+        reward_type: str = "dense",
+        orientation_weight: float = 0.1,
+        n_objects: int = 3,
+        terminate_on_success: bool = False,
+        lift_height_m: float = 0.10,
+        hold_time_s: float = 1.0,
+        drop_height_m: float = 0.02,
+        settle_steps: int = 20,
+        **kwargs: Any,
+    ):
+        if reward_type not in ("dense", "sparse"):
+            raise ValueError(f"reward_type must be 'dense' or 'sparse', got {reward_type!r}")
+        if isinstance(n_objects, bool) or not isinstance(n_objects, (int, np.integer)):
+            raise ValueError(f"n_objects must be an integer in 1..5, got {n_objects!r}")
+        if not 1 <= n_objects <= len(OBJECT_NAMES):
+            raise ValueError(f"n_objects must be in 1..{len(OBJECT_NAMES)}, got {n_objects}")
+        check_pickup_keywords(lift_height_m, hold_time_s, drop_height_m, settle_steps)
+        if not (
+            isinstance(orientation_weight, (int, float))
+            and math.isfinite(orientation_weight)
+            and orientation_weight >= 0
+        ):
+            raise ValueError(
+                f"orientation_weight must be a finite number >= 0, got {orientation_weight!r}"
+            )
+        super().__init__(**kwargs)
+        configure_hand(self.model)
+        self.reward_type = reward_type
+        self.orientation_weight = float(orientation_weight)
+        self.n_objects = int(n_objects)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.lift_height_m = float(lift_height_m)
+        self.hold_time_s = float(hold_time_s)
+        self.drop_height_m = float(drop_height_m)
+        self.settle_steps = int(settle_steps)
+
+        low, high = self.robot.state_bounds()
+        pose_space = self.pose_space()
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(low, high, dtype=np.float64),
+                "achieved_goal": pose_space,
+                "desired_goal": pose_space,
+                "object_pose": pose_space,
+                "object_lift_m": spaces.Box(-3.0, 3.0, (1,), dtype=np.float64),
+                "finger_contacts": spaces.Box(0.0, 1.0, (3,), dtype=np.float64),
+            }
+        )
+        self.tracker = PickUpTracker(
+            self.model, self.data, self.scene, lift_height_m, hold_time_s, drop_height_m
+        )
+        self.hand = WormGearHand()
+        self.goal = np.zeros(7)
+        """True grasp pose (7,) of the goal object at rest after reset."""
+        self.target_object = ""
+        self.objects: list[str] = []
+        self.observed: ObservedGoals | None = None
+
+    @property
+    def rest_pose(self) -> dict[str, np.ndarray]:
+        """Pose (7,) of each placed object once settled at reset."""
+        return self.tracker.rest_pose
+
+    # -- task ----------------------------------------------------------------------
+    def _reset_task(self) -> None:
+        self.objects, _ = self.sample_scene(self.n_objects, n_checked=1)
+        self.target_object = self.objects[0]
+        settle_objects(self.robot, self.settle_steps)
+        # Grasp poses of the settled objects, with the approach sides the sample drew.
+        yaw = self.scene.approach_yaw_rad
+        poses = np.array([self.grasp_pose(n, yaw[n]) for n in self.objects])
+        self.goal = poses[0]
+        self.tracker.reset(self.objects)
+        self.hand.reset()
+        self.observed = self.observe_goals(self.objects, poses)
+
+    @property
+    def observed_goal(self) -> np.ndarray:
+        """``desired_goal`` (7,): the true goal, or the camera's view of it."""
+        return self.observed.poses[0] if self.observed.perceived else self.goal
+
+    def _apply_action(self, action: np.ndarray) -> None:
+        action = action.copy()
+        action[6] = self.hand.command(action[6])
+        super()._apply_action(action)
+
+    def _assess(self, dt: float) -> dict[str, Any]:
+        self.tracker.update(dt)
+        return self.tracker.outcome(self.target_object)
+
+    def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
+        pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
+        return {**self._assess(self._dt), "position_error_m": pos, "orientation_error_rad": ori}
+
+    def _reset_outcome(self, state: np.ndarray) -> tuple[dict[str, Any], dict[str, float]]:
+        pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
+        outcome = {**self._assess(0.0), "position_error_m": pos, "orientation_error_rad": ori}
+        return outcome, self._reward_terms(state, outcome)
+
+    def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
+        return self._terms(
+            outcome["position_error_m"],
+            outcome["orientation_error_rad"],
+            outcome["is_grasped"],
+            outcome["object_lift_m"],
+            outcome["is_success"],
+        )
+
+    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
+        return bool(self.terminate_on_success and outcome["is_success"])
+
+    def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        name = self.target_object
+        pose = self.scene.object_pose(name)
+        return {
+            "achieved_goal": state[STATE_EE_POSE].copy(),
+            "desired_goal": self.observed_goal.copy(),
+            "object_pose": pose,
+            "object_lift_m": np.array([pose[2] - self.rest_pose[name][2]]),
+            "finger_contacts": self.tracker.contacts[OBJECT_NAMES.index(name)].astype(float),
+        }
+
+    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
+        return {
+            "target_object": self.target_object,
+            "goal_object": self.target_object,
+            "true_goal_pose": self.goal.copy(),
+            "goal_found": bool(self.observed.found[0]),
+            "objects_not_found": self.observed.not_found,
+        }
+
+    # -- reward --------------------------------------------------------------------
+    def _terms(self, pos_err, ori_err, grasped, lift, success) -> dict[str, Any]:
+        if self.reward_type == "sparse":
+            if np.ndim(success):
+                return {"success": np.where(success, 0.0, -1.0)}
+            return {"success": 0.0 if success else -1.0}
+        if np.ndim(grasped) or np.ndim(pos_err):
+            g = np.asarray(grasped, dtype=bool)
+            free = np.where(g, 0.0, 1.0)
+            lifted = np.clip(np.asarray(lift, dtype=float), 0.0, self.lift_height_m)
+            return {
+                "position": -free * pos_err,
+                "orientation": -free * self.orientation_weight * ori_err,
+                "grasp": np.where(g, 0.5, 0.0),
+                "lift": np.where(g, 5.0 * lifted, 0.0),
+            }
+        if grasped:
+            return {
+                "position": 0.0,
+                "orientation": 0.0,
+                "grasp": 0.5,
+                "lift": 5.0 * min(max(lift, 0.0), self.lift_height_m),
+            }
+        return {
+            "position": -pos_err,
+            "orientation": -self.orientation_weight * ori_err,
+            "grasp": 0.0,
+            "lift": 0.0,
+        }
+
+    def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
+        """Named reward terms of (batches of) achieved and desired goals (7,) and the
+        ``info`` (one dict or a sequence of them) of the same steps."""
+        achieved_goal = np.asarray(achieved_goal, dtype=float)
+        desired_goal = np.asarray(desired_goal, dtype=float)
+        if isinstance(info, Mapping):
+            pos, ori = self.pose_errors(achieved_goal, desired_goal)
+            return self._terms(
+                pos, ori, bool(info["is_grasped"]), float(info["object_lift_m"]), info["is_success"]
+            )
+        infos = _as_infos(info)
+        pos, ori = self.goal_errors(achieved_goal, desired_goal)
+        shape = np.shape(pos)
+
+        def field(key, dtype):
+            return np.array([i[key] for i in infos], dtype=dtype).reshape(shape)
+
+        return self._terms(
+            pos,
+            ori,
+            field("is_grasped", bool),
+            field("object_lift_m", float),
+            field("is_success", bool),
+        )
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
+        """Reward of (batches of) achieved and desired goals with their steps' ``info``,
+        equal to ``step``'s."""
+        return sum(self.reward_terms(achieved_goal, desired_goal, info).values())

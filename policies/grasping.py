@@ -1,0 +1,228 @@
+"""The NMPC expert for the whole pick-up task (``JacoPickUp-v0``): approach, close the
+hand, lift, hold, with every NMPC constraint (ground, speed, joints, line of sight) on
+throughout.
+
+One :class:`PickUpExpert` drives one episode at a time through four phases, each a
+reference for the one NMPC (:class:`policies.nmpc.NMPCExpert`):
+
+- ``approach``: the grasp pose through the pre-grasp funnel
+  (:func:`policies.references.approach_target`), the hand open;
+- ``close``: the grasp pose held in the weight mode of joystick mode 3 (``fingers``:
+  the arm keeps still while the hand works), the fingers closing; it ends when the thumb
+  and one of the two other fingers touch the object (``finger_contacts``) for
+  ``grasp_confirm_s``, or, after ``close_timeout_s`` without that, back to ``approach``
+  with the hand reopening;
+- ``lift``: the grasp pose raised by ``lift_height_m``, the fingers still closing (the
+  KG-3's worm-geared fingers hold only while driven);
+- ``hold``: the raised pose, the fingers closing, once the object is up.
+
+A grasp lost on the way up (the thumb or both other fingers off the object with the
+object low) reopens the hand and starts over from ``approach``. :attr:`last_record`
+names the phase of the latest call beside the NMPC's own record, and
+:attr:`phase_log` lists the phase of every call since the reset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaco_env.kinematics import quat_angle
+from jaco_env.robot import STATE_LAYOUT
+from policies.nmpc import NMPCConfig, NMPCExpert, NMPCRecord
+from policies.observation import is_episode_start, require_keys
+from policies.references import approach_target
+
+__all__ = ["PHASES", "PickUpConfig", "PickUpExpert", "PickUpRecord"]
+
+#: The phases, in task order.
+PHASES = ("approach", "close", "lift", "hold")
+
+
+@dataclass(frozen=True)
+class PickUpConfig:
+    """When each phase ends, and what it commands."""
+
+    grasp_position_m: float = 0.01
+    """Close the hand once the EE is this near the grasp position (m) ..."""
+    grasp_orientation_deg: float = 5.0
+    """... and this near the grasp orientation (deg)."""
+    grasp_confirm_s: float = 0.3
+    """Thumb and one other finger on the object this long before lifting (s)."""
+    close_timeout_s: float = 2.5
+    """Closing longer than this without a grasp reopens the hand (s)."""
+    reopen_s: float = 1.0
+    """How long the hand opens before the next approach (s)."""
+    lift_height_m: float = 0.15
+    """Lift above the grasp pose (m): above the envs' 0.10 m success height."""
+    lifted_m: float = 0.12
+    """Object lift (m) from which the ``lift`` phase becomes ``hold``."""
+    drop_height_m: float = 0.03
+    """A grasp lost with the object below this lift (m) is a failed grasp: start over."""
+    finger_velocity_radps: float = 1.0
+    """Finger command while closing and holding (+) and opening (-), rad/s."""
+    approach_mode: str | None = None
+    """NMPC weight mode of the approach, the lift and the hold (None: the config's
+    ``default_mode``)."""
+    close_mode: str = "fingers"
+    """NMPC weight mode while the hand closes (the thesis's joystick mode 3)."""
+
+    def __post_init__(self):
+        for name in (
+            "grasp_position_m",
+            "grasp_orientation_deg",
+            "grasp_confirm_s",
+            "close_timeout_s",
+            "lift_height_m",
+            "finger_velocity_radps",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value}")
+        if not 0 < self.lifted_m <= self.lift_height_m:
+            raise ValueError("lifted_m must be in (0, lift_height_m]")
+
+
+@dataclass(frozen=True)
+class PickUpRecord:
+    """What one :meth:`PickUpExpert.predict` call did."""
+
+    phase: str
+    """The phase that produced the action."""
+    phase_time_s: float
+    """Time spent in that phase so far (s)."""
+    attempt: int
+    """Grasp attempt (1 for the first approach)."""
+    nmpc: NMPCRecord | None
+    """The NMPC's record of the same call."""
+
+
+class PickUpExpert:
+    """Autonomous pick-up with the NMPC (SB3 ``predict``), one episode at a time.
+
+    Args:
+        control_dt: the env's control period (s); sets the NMPC's ``control_dt_s``.
+        config: the phase settings.
+        nmpc_config: the NMPC's configuration (default: ``NMPCConfig()`` at
+            ``control_dt``); its ``control_dt_s`` must equal ``control_dt``.
+        expert: an existing NMPC to drive instead of building one.
+    """
+
+    def __init__(
+        self,
+        control_dt: float = 0.05,
+        config: PickUpConfig | None = None,
+        nmpc_config: NMPCConfig | None = None,
+        expert: NMPCExpert | None = None,
+    ):
+        self.config = config if config is not None else PickUpConfig()
+        if expert is None:
+            nmpc_config = nmpc_config or NMPCConfig(control_dt_s=control_dt)
+            expert = NMPCExpert(nmpc_config)
+        if abs(expert.config.control_dt_s - control_dt) > 1e-9:
+            raise ValueError(
+                f"the NMPC runs at control_dt_s={expert.config.control_dt_s}, "
+                f"the env at {control_dt}"
+            )
+        self.expert = expert
+        self.dt = float(control_dt)
+        self._approach_mode = self.config.approach_mode or expert.config.default_mode
+        self.reset()
+
+    # -- episode ---------------------------------------------------------------------
+    def reset(self) -> None:
+        """Start an episode: cold NMPC, first approach."""
+        self.expert.reset()
+        self.phase = "approach"
+        self._phase_steps = 0
+        self._confirm_steps = 0
+        self._reopen_steps = 0
+        self.attempt = 1
+        self.last_record: PickUpRecord | None = None
+        self.phase_log: list[str] = []
+
+    def _enter(self, phase: str) -> None:
+        self.phase, self._phase_steps, self._confirm_steps = phase, 0, 0
+
+    # -- SB3 protocol ----------------------------------------------------------------
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """``(action (7,) float32, state)`` for one ``JacoPickUp-v0`` observation.
+
+        Raises:
+            TypeError, KeyError: not a dict, or ``observation``, ``desired_goal``,
+                ``finger_contacts`` or ``object_lift_m`` missing.
+            ValueError: a batch (one expert per env), or malformed entries.
+        """
+        require_keys(
+            observation,
+            ("observation", "desired_goal", "finger_contacts", "object_lift_m"),
+            "PickUpExpert.predict",
+        )
+        if is_episode_start(episode_start):
+            self.reset()
+        robot = np.asarray(observation["observation"], dtype=float)
+        if robot.ndim != 1:
+            raise ValueError(
+                "PickUpExpert keeps a phase per episode: pass one observation at a time, "
+                f"got shape {robot.shape}"
+            )
+        goal = np.asarray(observation["desired_goal"], dtype=float).reshape(7)
+        contacts = np.asarray(observation["finger_contacts"], dtype=float).reshape(3) > 0.5
+        lift = float(np.asarray(observation["object_lift_m"], dtype=float).reshape(-1)[0])
+        qpos = robot[STATE_LAYOUT["qpos"]]
+        ee_pos, ee_quat = robot[STATE_LAYOUT["ee_pos"]], robot[STATE_LAYOUT["ee_quat"]]
+        grasped = bool(contacts[0] and (contacts[1] or contacts[2]))
+
+        self._advance(ee_pos, ee_quat, goal, grasped, lift)
+        cfg, obj = self.config, self.expert.occlusion_target(goal)
+        if self.phase == "approach":
+            finger = -cfg.finger_velocity_radps
+            if self._reopen_steps > 0:  # open in place before the next approach
+                self._reopen_steps -= 1
+                target, mode = goal, cfg.close_mode
+            else:
+                target = approach_target(ee_pos, ee_quat, goal, self.expert.config.approach)
+                mode = self._approach_mode
+        elif self.phase == "close":
+            target, mode, finger = goal, cfg.close_mode, cfg.finger_velocity_radps
+        else:  # lift, hold
+            target = goal.copy()
+            target[2] += cfg.lift_height_m
+            mode, finger = self._approach_mode, cfg.finger_velocity_radps
+        u = self.expert.solve(qpos, target, mode=mode, occlusion_target_m=obj)
+        self._phase_steps += 1
+        self.phase_log.append(self.phase)
+        self.last_record = PickUpRecord(
+            phase=self.phase,
+            phase_time_s=self._phase_steps * self.dt,
+            attempt=self.attempt,
+            nmpc=self.expert.last_record,
+        )
+        return np.append(u, finger).astype(np.float32), state
+
+    def _advance(self, ee_pos, ee_quat, goal, grasped: bool, lift: float) -> None:
+        """The phase transitions of one step (before its command)."""
+        cfg, steps = self.config, lambda s: max(1, round(s / self.dt))
+        if self.phase == "approach" and self._reopen_steps == 0:
+            pos = float(np.linalg.norm(ee_pos - goal[:3]))
+            ori = float(quat_angle(ee_quat, goal[3:7]))
+            if pos < cfg.grasp_position_m and ori < math.radians(cfg.grasp_orientation_deg):
+                self._enter("close")
+        elif self.phase == "close":
+            self._confirm_steps = self._confirm_steps + 1 if grasped else 0
+            if self._confirm_steps >= steps(cfg.grasp_confirm_s):
+                self._enter("lift")
+            elif self._phase_steps >= steps(cfg.close_timeout_s):
+                self._start_over()
+        elif self.phase in ("lift", "hold"):
+            if not grasped and lift < cfg.drop_height_m:
+                self._start_over()
+            elif self.phase == "lift" and lift >= cfg.lifted_m:
+                self._enter("hold")
+
+    def _start_over(self) -> None:
+        self._enter("approach")
+        self._reopen_steps = max(1, round(self.config.reopen_s / self.dt))
+        self.attempt += 1

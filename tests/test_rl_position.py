@@ -1,0 +1,197 @@
+"""``JacoReachPosition-v0`` (the position goal of ``JacoReachEnv``) and its SAC + HER
+baseline: success rule, rewards, ``compute_reward`` on batches, spaces, a short run of
+``benchmarks.train_sac_her`` and the shipped checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import jaco_env
+from jaco_env.envs.reach import POSITION_SUCCESS_M, JacoReachEnv
+
+ENV_ID = "JacoReachPosition-v0"
+
+
+def make(**kwargs):
+    return gym.make(ENV_ID, **kwargs).unwrapped
+
+
+def _rollout(env, seed: int, n: int = 40):
+    """(achieved goal, desired goal, reward, info) of each step under random actions."""
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out = []
+    for _ in range(n):
+        obs, reward, _, _, info = env.step(env.action_space.sample())
+        out.append((obs["achieved_goal"], obs["desired_goal"], reward, info))
+    return out
+
+
+def test_registered_with_the_position_goal_and_a_short_episode():
+    assert ENV_ID in jaco_env.ENV_IDS
+    env = gym.make(ENV_ID)
+    assert env.spec.max_episode_steps == 100  # 5 s at 20 Hz; the NMPC needs 2.8-4.2 s
+    base = env.unwrapped
+    assert isinstance(base, JacoReachEnv) and base.goal_kind == "position"
+    assert base.success_position_m == POSITION_SUCCESS_M == 0.03
+    assert make(success_position_m=0.05).success_position_m == 0.05
+    assert gym.make("JacoReach-v0").unwrapped.success_position_m == 0.01
+
+
+def test_observation_shapes_and_goals():
+    env = make()
+    obs, info = env.reset(seed=3)
+    assert {k: v.shape for k, v in obs.items()} == {
+        "observation": (28,),
+        "achieved_goal": (3,),
+        "desired_goal": (3,),
+    }
+    assert env.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs["achieved_goal"], obs["observation"][15:18])
+    np.testing.assert_array_equal(obs["desired_goal"], info["true_goal_pose"][:3])
+    np.testing.assert_array_equal(env.goal, info["true_goal_pose"])
+    pose = gym.make("JacoReach-v0").reset(seed=3)
+    assert pose[0]["desired_goal"].shape == (7,)
+    np.testing.assert_array_equal(pose[0]["desired_goal"][:3], obs["desired_goal"])
+    np.testing.assert_array_equal(pose[0]["observation"], obs["observation"])  # same scene
+
+
+def test_bad_goal_raises():
+    with pytest.raises(ValueError, match="goal must be one of"):
+        gym.make("JacoReach-v0", goal="joints")
+
+
+def test_success_is_the_position_alone():
+    env = make()
+    env.reset(seed=2)
+    q = env.solve_ik(env.goal)
+    env.robot.set_state(q)
+    _, reward, terminated, _, info = env.step(np.zeros(7))
+    assert info["is_success"] and info["position_error_m"] < 0.01 and not terminated
+    assert reward == pytest.approx(-info["position_error_m"])
+    # Turn the wrist: the orientation is off by far more than the pose task's 3 deg,
+    # the position barely moves: still a success here, not in the pose task.
+    q_turned = q.copy()
+    q_turned[5] += 0.8
+    env.robot.set_state(q_turned)
+    _, _, _, _, info = env.step(np.zeros(7))
+    assert info["orientation_error_rad"] > np.radians(20)
+    assert info["position_error_m"] < POSITION_SUCCESS_M and info["is_success"]
+    goal = env.goal[:3]
+    for offset, reached in ((0.029, True), (0.031, False)):
+        assert env.is_reached(goal + np.array([offset, 0.0, 0.0]), goal) == reached
+    batch = goal + np.array([[0.0, 0.0, 0.01], [0.0, 0.04, 0.0]])
+    np.testing.assert_array_equal(env.is_reached(batch, goal), [True, False])
+
+
+@pytest.mark.parametrize("reward_type", ["dense", "sparse"])
+def test_reward_and_compute_reward_on_batches_equal_the_steps(reward_type):
+    env = make(reward_type=reward_type)
+    steps = _rollout(env, seed=5)
+    achieved = np.stack([s[0] for s in steps])
+    desired = np.stack([s[1] for s in steps])
+    rewards = np.array([s[2] for s in steps])
+    infos = [s[3] for s in steps]
+    terms = [{k for k in i if k.startswith("reward_")} for i in infos]
+    errors = np.array([i["position_error_m"] for i in infos])
+    if reward_type == "dense":
+        np.testing.assert_array_equal(rewards, -errors)
+        assert all(t == {"reward_position"} for t in terms)
+    else:
+        np.testing.assert_array_equal(rewards, np.where(errors < 0.03, 0.0, -1.0))
+        assert all(t == {"reward_success"} for t in terms)
+    batch = env.compute_reward(achieved, desired, infos)
+    assert batch.shape == (len(steps),)
+    np.testing.assert_array_equal(batch, rewards)
+    for a, d, r, i in steps[:5]:  # one at a time, as step computes it
+        assert env.compute_reward(a, d, i) == r
+    # HER's relabelled goals: achieved positions as goals, a (B, 3) x (B, 3) batch,
+    # through the VecEnv method SB3's HerReplayBuffer calls.
+    goals = achieved[::-1]
+    vec = DummyVecEnv([lambda: gym.make(ENV_ID, reward_type=reward_type)])
+    (her,) = vec.env_method("compute_reward", achieved, goals, [{}] * len(goals), indices=[0])
+    expected = [env.compute_reward(a, g, {}) for a, g in zip(achieved, goals, strict=True)]
+    np.testing.assert_array_equal(her, expected)
+    if reward_type == "sparse":
+        assert her[len(goals) // 2] == 0.0  # its own achieved goal: reached
+    vec.close()
+
+
+def test_random_actions_rarely_succeed():
+    env = gym.make(ENV_ID)
+    env.action_space.seed(0)
+    successes = 0
+    for seed in range(10_000, 10_003):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            done = terminated or truncated
+        successes += info["is_success"]
+    assert successes == 0
+
+
+def test_training_script_runs_and_writes_its_outputs(tmp_path, monkeypatch):
+    from benchmarks import train_sac_her
+    from policies.learned import load_policy
+
+    monkeypatch.chdir(tmp_path)
+    export = tmp_path / "small" / "agent.zip"
+    args = ["--total-timesteps", "500", "--learning-starts", "100", "--eval-freq", "250"]
+    args += ["--eval-episodes", "2", "--net-arch", "32", "32", "--export", str(export)]
+    (result,) = train_sac_her.main(args)
+    run = tmp_path / result["run_dir"]
+    for name in ("args.json", "progress.csv", "eval.csv", "learning_curve.png"):
+        assert (run / name).stat().st_size > 0, name
+    assert (run / "model.zip").exists() and (run / "model.json").exists()
+    with (run / "eval.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["env_steps"]) for r in rows] == [0, 250, 500]
+    assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    with (run / "progress.csv").open() as fh:
+        header = next(csv.reader(fh))
+    assert "train/critic_loss" in header and "eval/success_rate" in header
+    side = json.loads((run / "model.json").read_text())
+    assert side["env_id"] == ENV_ID and side["seed"] == 0 and side["total_timesteps"] == 500
+    assert side["observation"] == "dict" and side["replay_buffer"] == "HerReplayBuffer"
+    assert side["evaluation"]["held_out_seeds"] == [10_000, 10_001]
+    assert side["hyperparameters"]["n_sampled_goal"] == 4
+    # The run's model and the small export load and act on raw observations.
+    obs, _ = gym.make(ENV_ID).reset(seed=1)
+    for path in (run / "model.zip", export):
+        action, _ = load_policy(path).predict(obs)
+        assert action.shape == (7,) and np.isfinite(action).all()
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}
+    assert load_policy(export).predict(batch)[0].shape == (2, 7)
+    assert export.stat().st_size < (run / "model.zip").stat().st_size
+    # Several seeds: one curve with the mean and spread.
+    png = train_sac_her.plot_curves([run / "eval.csv"] * 2, tmp_path / "two.png")
+    assert png.stat().st_size > 0
+
+
+def test_shipped_checkpoint_loads_by_name_and_beats_random():
+    from policies.evaluation import evaluate
+    from policies.learned import CHECKPOINT_DIR, load_policy
+
+    path = CHECKPOINT_DIR / "sac_her_reach_position.zip"
+    assert path.stat().st_size < 2_000_000
+    policy = load_policy("sac_her_reach_position")
+    assert policy.meta["env_id"] == ENV_ID and policy.meta["evaluation"]["success_rate"] >= 0.9
+    env = gym.make(ENV_ID, **policy.meta["env_kwargs"])
+    seeds = 10_040  # held out: training reset only from its seed
+    agent = evaluate(env, policy, 5, seed=seeds)
+    env.action_space.seed(0)
+
+    class Random:
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return env.action_space.sample(), state
+
+    random = evaluate(env, Random(), 5, seed=seeds)
+    assert agent["success_rate"] >= 0.8 > random["success_rate"]
+    assert agent["final_position_error_m"] < 0.03 < random["final_position_error_m"]
