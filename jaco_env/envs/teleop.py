@@ -15,6 +15,15 @@ from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
+from jaco_env.envs.pickup import (
+    PICKUP_SCENE_XML,
+    PickUpScene,
+    PickUpTracker,
+    WormGearHand,
+    check_pickup_keywords,
+    configure_hand,
+    settle_objects,
+)
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT, home_error
 from jaco_env.users import make_user
@@ -35,6 +44,9 @@ _FINGERS = STATE_LAYOUT["finger_qpos"]
 _EE_POS = STATE_LAYOUT["ee_pos"]
 _EE_QUAT = STATE_LAYOUT["ee_quat"]
 _EE_TWIST = STATE_LAYOUT["ee_twist"]
+
+#: The tasks of the joystick envs.
+TASKS = ("reach", "pickup")
 
 
 class JacoTeleopEnv(JacoBaseEnv):
@@ -70,6 +82,17 @@ class JacoTeleopEnv(JacoBaseEnv):
       step and the user's commanded twist (each axis normalised by the joystick's full
       scale); 0 while the user commands no motion.
 
+    With ``task="pickup"`` the scene is ``JacoPickUp-v0``'s (free objects, the worm-gear
+    hand: :mod:`jaco_env.envs.pickup`) and the user's goal must be grasped and lifted:
+    success is the goal object held ``lift_height_m`` up for ``hold_time_s``
+    (``JacoPickUp-v0``'s rule), a wrong goal is another candidate grasped and lifted
+    ``drop_height_m`` off the table. The simulated users reach, close the hand in mode
+    3, switch to mode 1 and lift. The observation gains ``candidate_contacts`` (3
+    n_goals: which finger, thumb first, touches each candidate) and ``candidate_lift_m``
+    (n_goals: each candidate's height above its rest height, m), simulator truth;
+    ``info`` gains ``is_grasped``, ``object_lift_m``, ``lift_held_s``,
+    ``object_dropped`` (of the goal object) and ``objects_knocked_over``.
+
     Episode ends (terminated) on success or a wrong goal, both judged against the true
     grasp poses whatever the goal source; the simulated user, like a person, sees the
     real objects. ``info``: ``is_success``, ``is_wrong_goal``, ``true_goal_index`` and
@@ -96,6 +119,12 @@ class JacoTeleopEnv(JacoBaseEnv):
         home_tolerance_rad: joint error under which the arm counts as home (rad).
         success_position_m: position tolerance of a reach (m); 2 cm suits the hand.
         success_orientation_deg: orientation tolerance of a reach (degrees).
+        task: ``"reach"`` (reach the grasp pose) or ``"pickup"`` (grasp and lift).
+        lift_height_m: pick-up: the lift that counts (m).
+        hold_time_s: pick-up: how long it must be held (s).
+        drop_height_m: pick-up: a lift from which losing the object is a drop, and
+            another candidate lifted this high is a wrong goal (m).
+        settle_steps: pick-up: physics steps at reset that let the objects settle.
         **kwargs: forwarded to :class:`JacoBaseEnv`.
     """
 
@@ -117,8 +146,19 @@ class JacoTeleopEnv(JacoBaseEnv):
         home_tolerance_rad: float = 0.05,
         success_position_m: float = 0.02,
         success_orientation_deg: float = 10.0,
+        task: str = "reach",
+        lift_height_m: float = 0.10,
+        hold_time_s: float = 1.0,
+        drop_height_m: float = 0.02,
+        settle_steps: int = 20,
         **kwargs: Any,
     ):
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+        self.task = task
+        if task == "pickup":
+            check_pickup_keywords(lift_height_m, hold_time_s, drop_height_m, settle_steps)
+            self.scene_xml, self.scene_class = PICKUP_SCENE_XML, PickUpScene
         super().__init__(
             success_position_m=success_position_m,
             success_orientation_deg=success_orientation_deg,
@@ -153,6 +193,18 @@ class JacoTeleopEnv(JacoBaseEnv):
         }
         if self.reveal_goal:
             obs_spaces["desired_goal"] = self.pose_space()
+        self.tracker: PickUpTracker | None = None
+        self.hand: WormGearHand | None = None
+        if task == "pickup":
+            configure_hand(self.model)
+            self.tracker = PickUpTracker(
+                self.model, self.data, self.scene, lift_height_m, hold_time_s, drop_height_m
+            )
+            self.hand = WormGearHand()
+            self.settle_steps = int(settle_steps)
+            n = self.n_goals
+            obs_spaces["candidate_contacts"] = spaces.Box(0.0, 1.0, (3 * n,), dtype=np.float64)
+            obs_spaces["candidate_lift_m"] = spaces.Box(-3.0, 3.0, (n,), dtype=np.float64)
         self.observation_space = spaces.Dict(obs_spaces)
 
         self._object_geoms = {
@@ -173,6 +225,12 @@ class JacoTeleopEnv(JacoBaseEnv):
     # -- task ----------------------------------------------------------------------
     def _reset_task(self) -> None:
         self.objects, self.candidate_goals = self.sample_scene(self.n_goals)
+        if self.tracker is not None:
+            settle_objects(self.robot, self.settle_steps)
+            yaw = self.scene.approach_yaw_rad
+            self.candidate_goals = np.array([self.grasp_pose(n, yaw[n]) for n in self.objects])
+            self.tracker.reset(self.objects)
+            self.hand.reset()
         self._goals_seen = self.candidate_goals.view()
         self._goals_seen.flags.writeable = False
         self.observed = self.observe_goals(self.objects, self.candidate_goals)
@@ -198,13 +256,39 @@ class JacoTeleopEnv(JacoBaseEnv):
         }
         if self.reveal_goal:
             obs["desired_goal"] = goals[self.user.goal_index].copy()
+        if self.tracker is not None:
+            rows = [OBJECT_NAMES.index(n) for n in self.objects]
+            obs["candidate_contacts"] = self.tracker.contacts[rows].astype(float).ravel()
+            obs["candidate_lift_m"] = np.array([self.tracker.lift_m(n) for n in self.objects])
         return obs
 
     def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
+        if self.tracker is not None:
+            return self._evaluate_pickup(state, self._dt)
         reached = self._reached(state)
         goal = self.user.goal_index
         wrong = any(reached[:goal]) or any(reached[goal + 1 :])
         return {"is_success": reached[goal], "is_wrong_goal": wrong}
+
+    def _evaluate_pickup(self, state: np.ndarray, dt: float) -> dict[str, Any]:
+        """Pick-up: success on the goal object lifted and held, a wrong goal on another
+        candidate grasped and lifted ``drop_height_m``."""
+        tracker = self.tracker
+        tracker.update(dt)
+        self._measure(state)
+        goal = self.user.goal_index
+        wrong = any(
+            tracker.grasped(n) and tracker.lift_m(n) >= tracker.drop_height_m
+            for i, n in enumerate(self.objects)
+            if i != goal
+        )
+        return {"is_success": tracker.lifted(self.objects[goal]), "is_wrong_goal": wrong}
+
+    def _apply_action(self, action: np.ndarray) -> None:
+        if self.hand is not None:
+            action = action.copy()
+            action[6] = self.hand.command(action[6])
+        super()._apply_action(action)
 
     def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
         # self.command is still the one the step's action answered: the user's turn
@@ -240,10 +324,18 @@ class JacoTeleopEnv(JacoBaseEnv):
             "home_request": bool(command.home_request),
             "mode_switches": int(self.interface.n_mode_switches),
             **self._stats,
+            **(self._pickup_info(goal) if self.tracker is not None else {}),
         }
+
+    def _pickup_info(self, goal: int) -> dict[str, Any]:
+        out = self.tracker.outcome(self.objects[goal])
+        del out["is_success"]  # the episode's own, from _evaluate
+        return out
 
     def _reset_outcome(self, state: np.ndarray) -> tuple[dict[str, Any], dict[str, float]]:
         self._measure(state)
+        if self.tracker is not None:
+            self.tracker.update(0.0)
         outcome = {"is_success": False, "is_wrong_goal": False}
         return outcome, dict.fromkeys(self.REWARD_TERMS, 0.0)
 
@@ -263,8 +355,17 @@ class JacoTeleopEnv(JacoBaseEnv):
             goal_index=self.user.goal_index,
             time_s=self._time_s,
             homing=self.interface.homing,
-            grasp=self.require_grasp,
+            grasp=self.require_grasp or self.tracker is not None,
+            **(self._pickup_view() if self.tracker is not None else {}),
         )
+
+    def _pickup_view(self) -> dict[str, Any]:
+        held = self.tracker.in_hand()
+        return {
+            "task": "pickup",
+            "held_lift_m": None if held is None else self.tracker.lift_m(held),
+            "lift_height_m": self.tracker.lift_height_m,
+        }
 
     @staticmethod
     def _read_only(array: np.ndarray) -> np.ndarray:
