@@ -1,15 +1,20 @@
 """SAC + HER (stable-baselines3) on the position reach ``JacoReachPosition-v0``.
 
 The RL baseline of the suite, the FetchReach / PandaReach recipe (Plappert et al.
-2018, "Multi-goal reinforcement learning"; rl-baselines3-zoo): sparse reward (-1 until
-the hand is within 3 cm of the target's grasp point), ``MultiInputPolicy`` on the
-Dict observation, ``HerReplayBuffer`` relabelling 4 "future" goals per transition
-with the env's vectorised ``compute_reward``. Actions are rescaled to [-1, 1]
-(Gymnasium ``RescaleAction``); observations are left raw (joint angles up to ~6.3 rad,
-the rest O(1)), so the saved agent acts on raw env observations without
+2018, "Multi-goal reinforcement learning"; rl-baselines3-zoo): ``MultiInputPolicy`` on
+the Dict observation, ``HerReplayBuffer`` relabelling 4 "future" goals per transition
+with the env's vectorised ``compute_reward``, gamma 0.95, tau 0.05, batch 256, one
+gradient step per env step. The reward is the dense one (-distance to the grasp
+point, m) by default: with joint-velocity actions a reach takes about 60 steps, and
+the sparse reward (-1 until within 3 cm) had learnt 2 % success after 25,000 steps
+where the dense one had 18 % after 15,000 (``--env-kwargs '{"reward_type":
+"sparse"}'`` runs the sparse task). Success is judged the same way for both: within
+3 cm at the episode's last step. Actions are rescaled to [-1, 1] (Gymnasium
+``RescaleAction``); observations are left raw (joint angles up to ~6.3 rad, the rest
+O(1); no ``VecNormalize``), so the saved agent acts on raw env observations without
 normalisation statistics.
 
-    taskset -c 0 python -m benchmarks.train_sac_her                  # seed 0, 60k steps
+    taskset -c 0 python -m benchmarks.train_sac_her                  # seed 0, 100k steps
     taskset -c 0 python -m benchmarks.train_sac_her --seeds 0 1 2    # one run per seed
     taskset -c 0 python -m benchmarks.train_sac_her \
         --export policies/checkpoints/sac_her_reach_position.zip   # the shipped one
@@ -57,11 +62,11 @@ from policies.residual import SB3_SPEC_FORMAT, write_sidecar
 class Args:
     env_id: str = "JacoReachPosition-v0"
     """Environment id (a goal-conditioned Dict env with compute_reward)."""
-    env_kwargs: str = '{"reward_type": "sparse"}'
+    env_kwargs: str = '{"reward_type": "dense"}'
     """JSON dict of keyword arguments for gym.make (training and evaluation)."""
     seeds: tuple[int, ...] = (0,)
     """Seeds (envs, networks, exploration); one run per seed, one after the other."""
-    total_timesteps: int = 60_000
+    total_timesteps: int = 100_000
     """Environment steps per run."""
     learning_rate: float = 1e-3
     """Adam learning rate (actor, critics, entropy coefficient)."""
@@ -75,7 +80,7 @@ class Args:
     """Discount factor (0.95 for 100-step goal reaching, as in the zoo's FetchReach)."""
     tau: float = 0.05
     """Target network soft-update rate (Plappert et al. 2018: polyak 0.95)."""
-    train_freq: int = 2
+    train_freq: int = 1
     """Environment steps between updates."""
     gradient_steps: int = 1
     """Gradient steps per update (the update-to-data ratio is gradient_steps / train_freq)."""

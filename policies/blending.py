@@ -11,6 +11,7 @@ This module is the public entry point: it re-exports the parts' public names.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +30,7 @@ from policies.arbitration import (
     PredictThenAct,
     interpolate_weights,
 )
+from policies.grasping import PickUpAssist
 from policies.intent import GoalPredictor, PredictorConfig
 from policies.nmpc_expert import NMPCExpert
 from policies.observation import ParsedObservation, is_episode_start, parse_observation
@@ -116,6 +118,9 @@ class SharedAutonomyPolicy:
         dt_s: control period (s) for the belief update (the env's ``control_dt``).
         seed: the predictor is reseeded with it at every episode start, so an episode
             does not depend on the ones before it.
+        pickup: the assistance over a whole pick-up (``task="pickup"`` observations:
+            closing the hand and lifting, :class:`policies.grasping.PickUpAssist`);
+            True: the default one, False: none (the user closes and lifts alone).
 
     Attributes:
         history: one :class:`StepRecord` per call since the last reset.
@@ -130,8 +135,10 @@ class SharedAutonomyPolicy:
         robot_mode: str = "autonomous_fast",
         dt_s: float = 0.05,
         seed: int = 0,
+        pickup: PickUpAssist | bool = True,
     ):
         self.expert = expert
+        self.pickup = PickUpAssist() if pickup is True else (pickup or None)
         self.arbitration = arbitration
         self.predictor = predictor or GoalPredictor()
         self.robot = AutonomousPolicy(expert, approach, robot_mode)
@@ -164,13 +171,31 @@ class SharedAutonomyPolicy:
             self._started = True
         belief = self.predictor.update(obs.ee_pos, obs.ee_quat, obs.twist, obs.goals, self.dt_s)
         goal_index = self.predictor.predicted_goal
+        finger = obs.finger_vel
         if obs.home:
             step = self._home(obs)
+        elif self.pickup is not None and self.pickup.applies(observation):
+            assist = self.pickup.step(observation, obs, belief, goal_index)
+            step = self._pickup_step(obs, belief, goal_index, assist)
+            finger = assist.finger_velocity
         else:
             context = ArbitrationContext(obs, belief, goal_index, self.robot, self.user, self._hold)
             step = self.arbitration.step(context)
         self.history.append(StepRecord.of(step, belief.copy(), goal_index))
-        return np.append(step.joint_velocities, obs.finger_vel).astype(np.float32), state
+        return np.append(step.joint_velocities, finger).astype(np.float32), state
+
+    def _pickup_step(self, obs, belief, goal_index, assist) -> ArbitrationStep:
+        """The rule's step over the pick-up's targets: the raised pose of a grasped goal,
+        reached straight (no pre-grasp funnel)."""
+        obs = dataclasses.replace(obs, goals=assist.goals)
+        context = ArbitrationContext(obs, belief, goal_index, self.robot, self.user, self._hold)
+        if not assist.lifting:
+            return self.arbitration.step(context)
+        approach, self.robot.approach = self.robot.approach, ApproachConfig(distance_m=0.0)
+        try:
+            return self.arbitration.step(context)
+        finally:
+            self.robot.approach = approach
 
     def _home(self, obs: ParsedObservation) -> ArbitrationStep:
         """The user's home request: both sides go home in joint space, their NMPCs start

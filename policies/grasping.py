@@ -148,18 +148,25 @@ class PickUpExpert:
 
     # -- SB3 protocol ----------------------------------------------------------------
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """``(action (7,) float32, state)`` for one ``JacoPickUp-v0`` observation.
+        """``(action (7,) float32, state)`` for one ``JacoPickUp-v0`` observation, or one
+        of ``JacoTeleop-v0`` / ``JacoSharedAutonomy-v0`` with ``task="pickup"`` and the
+        goal revealed (``reveal_goal=True``: the oracle; the user's stick is ignored).
 
         Raises:
             TypeError, KeyError: not a dict, or ``observation``, ``desired_goal``,
-                ``finger_contacts`` or ``object_lift_m`` missing.
+                ``finger_contacts`` or ``object_lift_m`` (or the candidates' contacts
+                and lifts) missing.
             ValueError: a batch (one expert per env), or malformed entries.
         """
+        joystick = "candidate_contacts" in observation and "finger_contacts" not in observation
+        keys = ("candidate_goals", "candidate_contacts", "candidate_lift_m")
         require_keys(
             observation,
-            ("observation", "desired_goal", "finger_contacts", "object_lift_m"),
+            ("observation", "desired_goal", *(keys if joystick else keys[:0])),
             "PickUpExpert.predict",
         )
+        if not joystick:
+            require_keys(observation, ("finger_contacts", "object_lift_m"), "PickUpExpert.predict")
         if is_episode_start(episode_start):
             self.reset()
         robot = np.asarray(observation["observation"], dtype=float)
@@ -169,8 +176,15 @@ class PickUpExpert:
                 f"got shape {robot.shape}"
             )
         goal = np.asarray(observation["desired_goal"], dtype=float).reshape(7)
-        contacts = np.asarray(observation["finger_contacts"], dtype=float).reshape(3) > 0.5
-        lift = float(np.asarray(observation["object_lift_m"], dtype=float).reshape(-1)[0])
+        if joystick:  # the revealed goal's row among the candidates
+            goals = np.asarray(observation["candidate_goals"], dtype=float).reshape(-1, 7)
+            k = int(np.argmin(np.linalg.norm(goals - goal, axis=1)))
+            contacts = np.asarray(observation["candidate_contacts"], float).reshape(-1, 3)[k]
+            lift = float(np.asarray(observation["candidate_lift_m"], dtype=float).reshape(-1)[k])
+            contacts = contacts > 0.5
+        else:
+            contacts = np.asarray(observation["finger_contacts"], dtype=float).reshape(3) > 0.5
+            lift = float(np.asarray(observation["object_lift_m"], dtype=float).reshape(-1)[0])
         qpos = robot[STATE_LAYOUT["qpos"]]
         ee_pos, ee_quat = robot[STATE_LAYOUT["ee_pos"]], robot[STATE_LAYOUT["ee_quat"]]
         grasped = bool(contacts[0] and (contacts[1] or contacts[2]))
@@ -226,3 +240,84 @@ class PickUpExpert:
         self._enter("approach")
         self._reopen_steps = max(1, round(self.config.reopen_s / self.dt))
         self.attempt += 1
+
+
+# -- shared autonomy over the whole pick-up ------------------------------------------
+@dataclass(frozen=True)
+class PickUpAssistConfig:
+    """When the assistance closes the hand and lifts (``task="pickup"`` joystick envs)."""
+
+    grasp_belief: float = 0.8
+    """Close the hand only when the predicted goal's belief is at least this."""
+    grasp_position_m: float = 0.015
+    """... and the EE is this near its grasp position (m) ..."""
+    grasp_orientation_deg: float = 8.0
+    """... and this near its grasp orientation (deg)."""
+    finger_velocity_radps: float = 1.0
+    """Closing command of the assistance (rad/s)."""
+    lift_height_m: float = 0.15
+    """Once the predicted goal is in the hand, the robot's side aims this far above its
+    grasp pose (m) instead of at it."""
+
+
+@dataclass(frozen=True)
+class PickUpAssistStep:
+    """The assistance's part of one step."""
+
+    goals: np.ndarray
+    """Candidate targets (n, 7) of the robot's side: the grasp poses, the predicted one
+    raised by ``lift_height_m`` while it is in the hand."""
+    lifting: bool
+    """The predicted goal is in the hand (its target is the raised pose, no funnel)."""
+    finger_velocity: float
+    """Finger command (rad/s): the user's whenever the user gives one; else closing
+    when the assistance grasps, else 0 (the hand keeps its state)."""
+
+
+class PickUpAssist:
+    """What shared autonomy adds for the pick-up: it closes the hand when the belief is
+    confident and the hand is around the predicted object, and lifts a grasped object
+    with the robot's share. The user stays in charge: a finger command of the user
+    always wins, and the belief (so the robot's target) follows a user who steers
+    away.
+
+    Args:
+        config: the thresholds.
+    """
+
+    def __init__(self, config: PickUpAssistConfig | None = None):
+        self.config = config or PickUpAssistConfig()
+
+    @staticmethod
+    def applies(observation) -> bool:
+        """The observation is a pick-up one (it has ``candidate_contacts``)."""
+        return isinstance(observation, dict) and "candidate_contacts" in observation
+
+    def step(self, observation, obs, belief: np.ndarray, goal_index: int) -> PickUpAssistStep:
+        """The assistance for one step of a pick-up observation.
+
+        Args:
+            observation: the raw dict observation (for ``candidate_contacts``).
+            obs: its :class:`policies.observation.ParsedObservation`.
+            belief: the belief over the candidates after this step's update.
+            goal_index: the predicted goal.
+        """
+        cfg = self.config
+        contacts = np.asarray(observation["candidate_contacts"], dtype=float)
+        contacts = contacts.reshape(-1)[: 3 * len(obs.goals)].reshape(-1, 3) > 0.5
+        in_hand = bool(contacts[goal_index, 0] and contacts[goal_index, 1:].any())
+        goals = obs.goals
+        if in_hand:
+            goals = goals.copy()
+            goals[goal_index, 2] += cfg.lift_height_m
+        finger = float(obs.finger_vel)
+        if finger == 0.0 and not in_hand and belief[goal_index] >= cfg.grasp_belief:
+            goal = obs.goals[goal_index]
+            pos = float(np.linalg.norm(obs.ee_pos - goal[:3]))
+            ori = float(quat_angle(obs.ee_quat, goal[3:7]))
+            if pos < cfg.grasp_position_m and ori < math.radians(cfg.grasp_orientation_deg):
+                finger = cfg.finger_velocity_radps
+        return PickUpAssistStep(goals, in_hand, finger)
+
+
+__all__ += ["PickUpAssist", "PickUpAssistConfig", "PickUpAssistStep"]

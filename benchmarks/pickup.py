@@ -1,0 +1,502 @@
+"""The pick-up benchmark: autonomous vs teleoperated vs assisted grasp and lift.
+
+Two parts, one command:
+
+1. **Autonomous**: ``JacoPickUp-v0`` (three objects, the goal among them) with the NMPC
+   pick-up expert (:class:`policies.grasping.PickUpExpert`), from ``--auto-seed`` on
+   until every object kind has ``--auto-per-kind`` episodes as the goal: success, no
+   object knocked over, time to success (lifted 0.10 m and held 1 s), drops.
+2. **Joystick users**: ``JacoSharedAutonomy-v0`` with ``task="pickup"`` (three
+   candidates, hidden goal, 30 s) for every policy x user model: the oracle
+   (``autonomous``: the pick-up expert on the revealed goal), the teleoperation
+   baselines (``teleop``, ``thesis_teleop``: the user reaches, closes the hand in mode
+   3, lifts in mode 1) and every arbitration of the reaching benchmark with the
+   pick-up assistance (:class:`policies.grasping.PickUpAssist`: it closes the hand when
+   the belief is confident and the hand is around the predicted object, and lifts a
+   grasped one with the robot's share).
+
+    python -m benchmarks.pickup                      # defaults -> results/pickup/
+    python -m benchmarks.pickup --quick --out /tmp/pq  # a minute or two
+
+Outputs: ``episodes.csv`` (the joystick part, one row per episode), ``autonomous.csv``,
+``summary.json`` (means with 95 % bootstrap CIs, targets, machine), ``report.md`` and
+``pickup.png`` (success, time to success and user effort per policy and user).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import jaco_env  # noqa: F401  (registers the environments)
+from benchmarks import _args
+from benchmarks._backends import cli_backend
+from benchmarks._machine import machine_info, machine_line
+from benchmarks.metrics import mean_ci
+from benchmarks.reaching import write_csv
+from benchmarks.reaching_policies import POLICIES
+from benchmarks.reaching_report import summarise
+from jaco_env.envs.scene import OBJECT_NAMES
+from jaco_env.users import USER_MODELS
+from policies.grasping import PickUpExpert
+
+ENV_ID = "JacoSharedAutonomy-v0"
+AUTO_ENV_ID = "JacoPickUp-v0"
+#: The policies of the joystick part: the oracle, two teleoperation baselines and the
+#: reaching benchmark's arbitrations (with the pick-up assistance).
+POLICY_NAMES = (
+    "autonomous",
+    "teleop",
+    "thesis_teleop",
+    "fixed",
+    "ramp",
+    "predict_then_act",
+    "hindsight",
+    "cost_blend",
+)
+TELEOP_BASELINES = ("teleop", "thesis_teleop")
+ARBITRATIONS = ("fixed", "ramp", "predict_then_act", "hindsight", "cost_blend")
+#: Targets (issue 12): the autonomous expert per object kind; teleoperation with
+#: ``goal_directed``; each user's best arbitration against the stronger teleoperation.
+TARGETS = {
+    "auto_success_min": 0.95,
+    "auto_no_knock_min": 0.95,
+    "auto_median_lift_s_max": 8.0,
+    "teleop_success_min": 0.80,
+    "assist_success_min": 0.90,
+    "assist_time_cut_min": 0.40,
+    "assist_effort_cut_min": 0.50,
+    "wrong_max": 0.05,
+}
+VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
+
+
+@dataclass(frozen=True)
+class Args:
+    """Command-line arguments of the pick-up benchmark."""
+
+    quick: bool = False
+    """Two episodes per cell, two users, 4 autonomous episodes per object kind."""
+    episodes: int = 20
+    """Episodes per policy x user (seeds ``seed`` .. ``seed + episodes - 1``)."""
+    seed: int = 0
+    """First seed of the joystick part."""
+    auto_per_kind: int = 50
+    """Autonomous episodes per goal object kind."""
+    auto_seed: int = 1000
+    """First seed of the autonomous part (the expert was tuned on seeds 0-23)."""
+    users: tuple[str, ...] = ()
+    """User models (default: all of ``jaco_env.users.USER_MODELS``)."""
+    policies: tuple[str, ...] = ()
+    """Policies of the joystick part (default: ``POLICY_NAMES``)."""
+    max_steps: int = 600
+    """Step limit of an episode (600 x 0.05 s = 30 s)."""
+    workers: int = 0
+    """Worker processes (0: one per CPU)."""
+    backend: Literal["local", "ray"] = "local"
+    """Execution backend (``docs/cluster.md``)."""
+    address: str | None = None
+    """Ray cluster address (``--backend ray``)."""
+    out: str = "results/pickup"
+    """Output directory."""
+    plots: bool = True
+    """Write ``pickup.png``."""
+
+    def resolved(self) -> Args:
+        """Defaults filled in and ``--quick`` applied; unknown names rejected."""
+        users = self.users or USER_MODELS
+        policies = self.policies or POLICY_NAMES
+        bad = [p for p in policies if p not in POLICY_NAMES]
+        if bad:
+            raise SystemExit(f"unknown policy {bad[0]!r}; known: {', '.join(POLICY_NAMES)}")
+        bad = [u for u in users if u not in USER_MODELS]
+        if bad:
+            raise SystemExit(f"unknown user model {bad[0]!r}; known: {', '.join(USER_MODELS)}")
+        if self.quick:
+            q = {"episodes": 2, "auto_per_kind": 4, "users": tuple(users[:2])}
+            return Args(**{**asdict(self), **q, "policies": tuple(policies), "quick": False})
+        return Args(**{**asdict(self), "users": tuple(users), "policies": tuple(policies)})
+
+
+@dataclass(frozen=True)
+class Job:
+    """One episode: ``policy`` x ``user`` (None: the autonomous part) x ``seed``."""
+
+    policy: str
+    user: str | None
+    seed: int
+    max_steps: int
+
+
+# -- one episode (module level: workers unpickle it) --------------------------------------
+_CACHE: dict[tuple, Any] = {}
+
+
+def _oracle(policy: str) -> bool:
+    """The policy sees the user's goal (``reveal_goal``)."""
+    return policy == "autonomous" or POLICIES[policy].oracle
+
+
+def _env(job: Job):
+    key = ("env", job.user, _oracle(job.policy), job.max_steps)
+    if key not in _CACHE:
+        if job.user is None:
+            kw = {"n_objects": 3, "terminate_on_success": True}
+            _CACHE[key] = gym.make(AUTO_ENV_ID, max_episode_steps=job.max_steps, **kw)
+        else:
+            kw = {"task": "pickup", "user": job.user, "reveal_goal": _oracle(job.policy)}
+            _CACHE[key] = gym.make(ENV_ID, max_episode_steps=job.max_steps, **kw)
+    return _CACHE[key]
+
+
+def _policy(job: Job, dt: float):
+    key = ("policy", job.policy, dt)
+    if key not in _CACHE:
+        if job.policy == "autonomous":
+            _CACHE[key] = PickUpExpert(dt)
+        else:
+            _CACHE[key] = POLICIES[job.policy].build(dt)
+    return _CACHE[key]
+
+
+def run_pickup_job(job: Job) -> dict[str, Any]:
+    """Run one episode and return its metrics row."""
+    env = _env(job)
+    policy = _policy(job, env.unwrapped.dt)
+    for expert in _experts(policy):
+        expert.set_camera_position(env.unwrapped.camera_position_m)
+    obs, info = env.reset(seed=job.seed)
+    start, grasp_t, violations = True, math.nan, dict.fromkeys(VIOLATIONS, 0)
+    t0 = time.perf_counter()
+    steps = 0
+    while True:
+        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if info["is_grasped"] and math.isnan(grasp_t):
+            grasp_t = info["time_s"]
+        for k in VIOLATIONS:
+            violations[k] += bool(info[k])
+        if terminated or truncated:
+            break
+    success = bool(info["is_success"])
+    row = {
+        "policy": job.policy,
+        "user": job.user or "none",
+        "seed": job.seed,
+        "goal_object": info["goal_object"],
+        "success": float(success),
+        "wrong_goal": float(info.get("is_wrong_goal", False)),
+        "timeout": float(not success and not info.get("is_wrong_goal", False)),
+        "time_to_success_s": info["time_s"] if success else math.nan,
+        "grasp_time_s": grasp_t,
+        "episode_time_s": info["time_s"],
+        "dropped": float(info["object_dropped"]),
+        "knocked_over": float(len(info["objects_knocked_over"])),
+        "any_knocked_over": float(bool(info["objects_knocked_over"])),
+        "mode_switches": float(info.get("mode_switches", 0)),
+        "user_effort_s": float(info.get("user_effort_s", 0.0)),
+        **{k.replace("violation_", "violation_steps_"): float(v) for k, v in violations.items()},
+        "policy_time_mean_ms": 1e3 * (time.perf_counter() - t0) / steps,
+    }
+    return row
+
+
+def _experts(policy) -> list:
+    from benchmarks.reaching_policies import nmpc_experts
+
+    if isinstance(policy, PickUpExpert):
+        return [policy.expert]
+    return nmpc_experts(policy)
+
+
+# -- the runs -------------------------------------------------------------------------
+def auto_jobs(args: Args):
+    """Autonomous jobs from ``auto_seed`` until every kind has ``auto_per_kind``."""
+    probe = gym.make(AUTO_ENV_ID, n_objects=3).unwrapped
+    counts = dict.fromkeys(OBJECT_NAMES, 0)
+    seed = args.auto_seed
+    while min(counts.values()) < args.auto_per_kind:
+        probe.reset(seed=seed)
+        kind = probe.target_object
+        if counts[kind] < args.auto_per_kind:
+            counts[kind] += 1
+            yield Job("autonomous", None, seed, args.max_steps)
+        seed += 1
+
+
+def user_jobs(args: Args) -> list[Job]:
+    return [
+        Job(p, u, args.seed + i, args.max_steps)
+        for p in args.policies
+        for u in args.users
+        for i in range(args.episodes)
+    ]
+
+
+def run(jobs, backend, total: int, desc: str) -> list[dict]:
+    rows: dict[int, dict] = {}
+    for i, row in tqdm(backend.map_unordered(run_pickup_job, jobs), total=total, desc=desc):
+        rows[i] = row
+    return [rows[i] for i in sorted(rows)]
+
+
+# -- targets ----------------------------------------------------------------------------
+def _check(target: str, value: float, threshold: float, met: bool) -> dict:
+    return {"target": target, "value": value, "threshold": threshold, "met": bool(met)}
+
+
+def auto_targets(rows: list[dict]) -> tuple[dict, list[dict]]:
+    """Per object kind: success, no knock-over share, median time to success."""
+    per_kind, checks = {}, []
+    for kind in OBJECT_NAMES:
+        sel = [r for r in rows if r["goal_object"] == kind]
+        if not sel:
+            continue
+        success = float(np.mean([r["success"] for r in sel]))
+        no_knock = 1.0 - float(np.mean([r["any_knocked_over"] for r in sel]))
+        times = [r["time_to_success_s"] for r in sel if r["success"]]
+        median = float(np.median(times)) if times else math.nan
+        drops = float(np.mean([r["dropped"] for r in sel]))
+        per_kind[kind] = {
+            "episodes": len(sel),
+            "success": success,
+            "no_knock_over": no_knock,
+            "median_time_to_success_s": median,
+            "dropped": drops,
+        }
+        t = TARGETS
+        checks += [
+            _check(f"{kind}: success >= 95 %", success, t["auto_success_min"], success >= 0.95),
+            _check(f"{kind}: nothing knocked over >= 95 %", no_knock, 0.95, no_knock >= 0.95),
+            _check(f"{kind}: median time to lift <= 8 s", median, 8.0, median <= 8.0),
+        ]
+    return per_kind, checks
+
+
+def _mean(summary, policy, user, key) -> float:
+    return summary.get(policy, {}).get(user, {}).get(key, {}).get("mean", math.nan)
+
+
+def baseline(summary: dict, user: str) -> str | None:
+    """The stronger teleoperation baseline of ``user``: higher success, then faster."""
+    have = [b for b in TELEOP_BASELINES if user in summary.get(b, {})]
+    if not have:
+        return None
+    return max(
+        have,
+        key=lambda b: (
+            _mean(summary, b, user, "success"),
+            -_nan_to(_mean(summary, b, user, "time_to_success_s"), math.inf),
+        ),
+    )
+
+
+def _nan_to(x: float, v: float) -> float:
+    return v if math.isnan(x) else x
+
+
+def user_targets(summary: dict, users, policies) -> tuple[dict, list[dict]]:
+    """Teleoperation with goal_directed, and each user's best arbitration."""
+    checks, best = [], {}
+    t = TARGETS
+    if "goal_directed" in summary.get("teleop", {}):
+        s = _mean(summary, "teleop", "goal_directed", "success")
+        checks.append(_check("goal_directed teleop: success >= 80 %", s, 0.8, s >= 0.8))
+    for user in users:
+        base = baseline(summary, user)
+        cands = [p for p in policies if p in ARBITRATIONS and user in summary.get(p, {})]
+        if base is None or not cands:
+            continue
+        b_time = _mean(summary, base, user, "time_to_success_s")
+        b_eff = _mean(summary, base, user, "user_effort_s")
+
+        def score(p, user=user, b_time=b_time, b_eff=b_eff):
+            s = _mean(summary, p, user, "success")
+            w = _mean(summary, p, user, "wrong_goal")
+            tc = 1 - _mean(summary, p, user, "time_to_success_s") / b_time
+            ec = 1 - _mean(summary, p, user, "user_effort_s") / b_eff
+            met = [s >= t["assist_success_min"], w <= t["wrong_max"]]
+            met += [tc >= t["assist_time_cut_min"], ec >= t["assist_effort_cut_min"]]
+            return sum(met), s, _nan_to(tc, -math.inf)
+
+        p = max(cands, key=score)
+        best[user] = {"best": p, "baseline": base}
+        s, w = _mean(summary, p, user, "success"), _mean(summary, p, user, "wrong_goal")
+        tc = 1 - _mean(summary, p, user, "time_to_success_s") / b_time
+        ec = 1 - _mean(summary, p, user, "user_effort_s") / b_eff
+        checks += [
+            _check(f"{user} {p}: success >= 90 %", s, 0.9, s >= 0.9),
+            _check(f"{user} {p}: time to success >= 40 % shorter than {base}", tc, 0.4, tc >= 0.4),
+            _check(f"{user} {p}: user effort >= 50 % lower than {base}", ec, 0.5, ec >= 0.5),
+            _check(f"{user} {p}: wrong object lifted <= 5 %", w, 0.05, w <= 0.05),
+        ]
+    return best, checks
+
+
+# -- report ----------------------------------------------------------------------------
+def report_markdown(doc: dict) -> str:
+    m = doc["meta"]
+    lines = [
+        "# Pick-up benchmark: autonomous vs teleoperated vs assisted grasp and lift",
+        "",
+        f"Command: `{m['command']}`  ",
+        f"Machine: {m['machine']}  ",
+        f"Joystick part: {ENV_ID} task=pickup, 3 candidates, hidden goal, "
+        f"{m['episodes']} episodes per policy x user (seeds {m['seeds']}), {m['limit_s']:.0f} s "
+        f"limit; autonomous part: {AUTO_ENV_ID}, {m['auto_per_kind']} episodes per goal kind "
+        f"(seeds from {m['auto_seed']}); {m['workers']} workers, wall time {m['wall_s']:.0f} s.",
+        "",
+    ]
+    checks = doc["targets"]
+    n_met = sum(c["met"] for c in checks)
+    lines += [f"**{n_met} of {len(checks)} targets met.**", "", "## Targets", ""]
+    lines += ["| target | value | threshold | met |", "|---|---|---|---|"]
+    for c in checks:
+        met = "yes" if c["met"] else "**no**"
+        lines.append(f"| {c['target']} | {c['value']:.3f} | {c['threshold']} | {met} |")
+    lines += ["", "## Autonomous (NMPC pick-up expert)", ""]
+    lines += ["| goal | episodes | success | nothing knocked over | median time to lift (s) |"]
+    lines += ["|---|---|---|---|---|"]
+    for kind, k in doc["autonomous"].items():
+        lines.append(
+            f"| {kind} | {k['episodes']} | {k['success']:.2f} | {k['no_knock_over']:.2f} | "
+            f"{k['median_time_to_success_s']:.2f} |"
+        )
+    lines += ["", "## Joystick users: success / time to success (s) / user effort (s)", ""]
+    summary = doc["summary"]
+    users = m["users"]
+    lines += ["| policy | " + " | ".join(users) + " |", "|---|" + "---|" * len(users)]
+    for p in m["policies"]:
+        cells = []
+        for u in users:
+            s = summary.get(p, {}).get(u)
+            if not s:
+                cells.append("")
+                continue
+            cells.append(
+                f"{s['success']['mean']:.2f} / {s['time_to_success_s']['mean']:.1f} / "
+                f"{s['user_effort_s']['mean']:.1f}"
+            )
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    lines += ["", "Time to success: mean over successful episodes only.", ""]
+    lines += ["## Wrong object, drops, knocked over, mode switches (means)", ""]
+    lines += [
+        "| policy | user | wrong | dropped | any knocked over | mode switches | grasp at (s) |"
+    ]
+    lines += ["|---|---|---|---|---|---|---|"]
+    for p in m["policies"]:
+        for u in users:
+            s = summary.get(p, {}).get(u)
+            if s:
+                lines.append(
+                    f"| {p} | {u} | {s['wrong_goal']['mean']:.2f} | {s['dropped']['mean']:.2f} | "
+                    f"{s['any_knocked_over']['mean']:.2f} | {s['mode_switches']['mean']:.1f} | "
+                    f"{s['grasp_time_s']['mean']:.1f} |"
+                )
+    return "\n".join(lines) + "\n"
+
+
+def plot(doc: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    summary, m = doc["summary"], doc["meta"]
+    users, pols = m["users"], m["policies"]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    width = 0.8 / max(len(pols), 1)
+    x = np.arange(len(users))
+    for k, (key, label) in enumerate(
+        (
+            ("success", "success"),
+            ("time_to_success_s", "time to success (s)"),
+            ("user_effort_s", "user effort (s)"),
+        )
+    ):
+        ax = axes[k]
+        for i, p in enumerate(pols):
+            vals = [summary.get(p, {}).get(u, {}).get(key, {}).get("mean", np.nan) for u in users]
+            ax.bar(x + i * width, vals, width, label=p)
+        ax.set_xticks(x + 0.4 - width / 2, users, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Pick-up (JacoSharedAutonomy-v0, task='pickup'): per policy and user")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the benchmark and write its outputs; returns the ``summary.json`` document."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = _args.parse_args(Args, argv).resolved()
+    backend = cli_backend(args.backend, args.workers, args.address)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = user_jobs(args)
+    n_auto = args.auto_per_kind * len(OBJECT_NAMES)
+    print(
+        f"pick-up benchmark: {len(args.policies)} policies x {len(args.users)} users x "
+        f"{args.episodes} episodes + {n_auto} autonomous on {machine_line()}, {backend}"
+    )
+    t0 = time.perf_counter()
+    with backend:
+        auto_rows = run(auto_jobs(args), backend, n_auto, "autonomous")
+        rows = run(jobs, backend, len(jobs), "episodes")
+        workers = backend.workers
+    wall = time.perf_counter() - t0
+    write_csv(out / "autonomous.csv", auto_rows)
+    write_csv(out / "episodes.csv", rows)
+    numeric = [{k: v for k, v in r.items() if k != "goal_object"} for r in rows]
+    summary = summarise(numeric)
+    per_kind, auto_checks = auto_targets(auto_rows)
+    best, user_checks = user_targets(summary, args.users, args.policies)
+    auto_all = {k: mean_ci([r[k] for r in auto_rows]) for k in ("success", "any_knocked_over")}
+    doc = {
+        "method": {"env_id": ENV_ID, "autonomous_env_id": AUTO_ENV_ID, "targets": TARGETS},
+        "machine": machine_info(),
+        "meta": {
+            "command": " ".join(["python -m benchmarks.pickup", *argv]),
+            "machine": machine_line(),
+            "episodes": args.episodes,
+            "seeds": f"{args.seed}..{args.seed + args.episodes - 1}",
+            "auto_per_kind": args.auto_per_kind,
+            "auto_seed": args.auto_seed,
+            "limit_s": args.max_steps * 0.05,
+            "workers": workers,
+            "wall_s": wall,
+            "users": list(args.users),
+            "policies": list(args.policies),
+        },
+        "autonomous": per_kind,
+        "autonomous_all": auto_all,
+        "best": best,
+        "summary": summary,
+        "targets": auto_checks + user_checks,
+    }
+    (out / "summary.json").write_text(json.dumps(doc, indent=1, default=float))
+    (out / "report.md").write_text(report_markdown(doc))
+    if args.plots:
+        plot(doc, out / "pickup.png")
+    n_met = sum(c["met"] for c in doc["targets"])
+    print(
+        f"wrote {out}/episodes.csv, autonomous.csv, summary.json, report.md "
+        f"({n_met}/{len(doc['targets'])} targets met) in {wall:.0f} s"
+    )
+    return doc
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,167 @@
+"""The whole pick-up with users and policies: the NMPC expert picks up alone, the
+simulated users close the hand in mode 3 and lift in mode 1, the assistance closes the
+hand only when confident and around the predicted object, and the benchmark runs."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from benchmarks import pickup as pickup_benchmark
+from benchmarks.reaching_policies import POLICIES
+from jaco_env.users import USER_MODELS, make_user
+from jaco_env.users.core import UserView
+from jaco_env.users.joystick import AXIS_LEFT, Mode
+from policies.grasping import PHASES, PickUpAssist, PickUpConfig, PickUpExpert
+
+
+def run(env, policy, seed: int, steps: int = 600) -> tuple[list[dict], list]:
+    obs, info = env.reset(seed=seed)
+    infos, start = [info], True
+    for _ in range(steps):
+        action, _ = policy.predict(obs, episode_start=np.array([start]))
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return infos, obs
+
+
+# -- the expert -------------------------------------------------------------------------
+def test_the_expert_picks_up_the_goal_through_its_phases():
+    env = gym.make("JacoPickUp-v0", terminate_on_success=True)
+    expert = PickUpExpert(env.unwrapped.dt)
+    infos, _ = run(env, expert, seed=3)
+    last = infos[-1]
+    assert last["is_success"] and last["objects_knocked_over"] == ()
+    assert last["time_s"] < 8.0
+    assert not any(i["violation_ground"] or i["violation_speed"] for i in infos)
+    seen = list(dict.fromkeys(expert.phase_log))
+    assert seen == list(PHASES[: len(seen)]) and "lift" in seen
+    assert expert.last_record.phase in ("lift", "hold") and expert.last_record.attempt == 1
+    assert expert.last_record.nmpc is expert.expert.last_record
+
+
+def test_the_expert_checks_its_input():
+    expert = PickUpExpert(0.05)
+    with pytest.raises(KeyError, match="finger_contacts"):
+        expert.predict({"observation": np.zeros(28), "desired_goal": np.zeros(7)})
+    with pytest.raises(ValueError, match="control_dt"):
+        PickUpExpert(0.1, expert=expert.expert)
+    with pytest.raises(ValueError, match="lifted_m"):
+        PickUpConfig(lifted_m=0.5)
+
+
+# -- the users --------------------------------------------------------------------------
+def _view(**kw) -> UserView:
+    goal = np.array([0.3, -0.4, 0.1, 1.0, 0.0, 0.0, 0.0])
+    base = dict(
+        ee_pos=goal[:3].copy(),
+        ee_rot=np.eye(3),
+        ee_quat=goal[3:].copy(),
+        finger_qpos=np.full(3, 0.7),
+        mode=Mode.FINGERS,
+        candidate_goals=goal[None],
+        goal_index=0,
+        time_s=5.0,
+        grasp=True,
+        task="pickup",
+        lift_height_m=0.10,
+    )
+    return UserView(**{**base, **kw})
+
+
+def test_a_user_closes_then_squeezes_then_switches_and_lifts():
+    user = make_user("goal_directed")
+    user.reset(np.random.default_rng(0), goal_index=0, n_goals=1, dt_s=0.05)
+    assert user.act(_view()).axes[AXIS_LEFT] == 1.0  # at the goal: close the hand
+    squeeze = [user.act(_view(held_lift_m=0.0)) for _ in range(6)]
+    assert all(a.axes[AXIS_LEFT] == 1.0 for a in squeeze)  # 0.3 s more closing
+    presses = [user.act(_view(held_lift_m=0.0)) for _ in range(20)]
+    assert any(any(a.buttons) for a in presses)  # then a mode switch (after its pause)
+    lift = user.act(_view(held_lift_m=0.02, mode=Mode.POSITION))
+    assert lift.axes[np.argmax(np.abs(lift.axes))] != 0 and not any(lift.buttons)
+    done = user.act(_view(held_lift_m=0.14, mode=Mode.POSITION))
+    assert not np.any(done.axes)  # lifted: lets go of the stick
+
+
+@pytest.mark.parametrize(("name", "seed"), [("goal_directed", 1), ("laggy", 0)])
+def test_teleoperation_picks_the_object_up(name, seed):
+    env = gym.make("JacoTeleop-v0", task="pickup", user=name, max_episode_steps=600)
+    policy = POLICIES["teleop"].build(env.unwrapped.dt)
+    infos, obs = run(env, policy, seed=seed)
+    last = infos[-1]
+    assert last["is_success"] and not last["is_wrong_goal"]
+    assert last["object_lift_m"] >= 0.10 and last["is_grasped"]
+    assert last["mode_switches"] >= 2  # to mode 3 and back to mode 1
+    assert obs["candidate_contacts"].shape == (3,) and obs["candidate_lift_m"].shape == (1,)
+    assert {"object_dropped", "objects_knocked_over", "lift_held_s"} <= set(last)
+
+
+def test_the_reach_task_is_the_default_and_a_bad_task_is_named():
+    env = gym.make("JacoTeleop-v0")
+    assert env.unwrapped.task == "reach" and "candidate_contacts" not in env.observation_space
+    with pytest.raises(ValueError, match="task"):
+        gym.make("JacoTeleop-v0", task="juggle")
+    with pytest.raises(ValueError, match="hold_time_s"):
+        gym.make("JacoTeleop-v0", task="pickup", hold_time_s=-1.0)
+
+
+# -- the assistance ------------------------------------------------------------------
+def test_assisted_pickup_is_faster_and_closes_the_hand_for_the_user():
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup", max_episode_steps=600)
+    policy = POLICIES["hindsight"].build(env.unwrapped.dt)
+    infos, _ = run(env, policy, seed=0)
+    last = infos[-1]
+    assert last["is_success"] and not last["is_wrong_goal"] and last["time_s"] < 10.0
+    # The user never needed mode 3: the assistance closed the hand.
+    assert 3 not in {i["user_mode"] for i in infos}
+
+
+def test_the_assistance_closes_only_when_confident_and_around_the_goal():
+    assist = PickUpAssist()
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
+    obs, _ = env.reset(seed=0)
+    from policies.observation import parse_observation
+
+    parsed = parse_observation(obs)
+    goals = parsed.goals
+    at_goal = {**obs}
+    state = obs["observation"].copy()
+    state[15:18], state[18:22] = goals[1, :3], goals[1, 3:]
+    at_goal["observation"] = state
+    p = parse_observation(at_goal)
+    sure, unsure = np.array([0.05, 0.9, 0.05]), np.array([0.3, 0.4, 0.3])
+    assert assist.step(at_goal, p, sure, 1).finger_velocity > 0
+    assert assist.step(at_goal, p, unsure, 1).finger_velocity == 0.0
+    assert assist.step(obs, parsed, sure, 1).finger_velocity == 0.0  # hand far away
+    held = {**at_goal, "candidate_contacts": np.array([0, 0, 0, 1, 1, 0, 0, 0, 0], float)}
+    step = assist.step(held, p, sure, 1)
+    assert step.lifting and step.goals[1, 2] == pytest.approx(goals[1, 2] + 0.15)
+
+
+def test_every_user_model_is_accepted_by_the_pickup_task():
+    for name in USER_MODELS:
+        env = gym.make("JacoSharedAutonomy-v0", task="pickup", user=name)
+        obs, info = env.reset(seed=0)
+        assert info["is_grasped"] is False and env.observation_space.contains(obs)
+
+
+# -- the benchmark ----------------------------------------------------------------------
+def test_the_pickup_benchmark_runs_and_checks_its_targets(tmp_path):
+    args = [
+        "--episodes", "1", "--users", "goal_directed", "--policies", "teleop", "hindsight",
+        "--auto-per-kind", "1", "--workers", "1", "--no-plots", "--out", str(tmp_path),
+    ]  # fmt: skip
+    doc = pickup_benchmark.main(args)
+    assert set(doc["autonomous"]) == {"bottle", "cup", "box", "can", "jar"}
+    names = {c["target"] for c in doc["targets"]}
+    assert "goal_directed teleop: success >= 80 %" in names
+    assert any(n.startswith("goal_directed hindsight") for n in names)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["meta"]["policies"] == ["teleop", "hindsight"]
+    assert (tmp_path / "episodes.csv").read_text().count("\n") == 3  # header + 2 rows
