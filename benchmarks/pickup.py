@@ -43,7 +43,7 @@ from benchmarks._backends import cli_backend
 from benchmarks._machine import machine_info, machine_line
 from benchmarks.metrics import mean_ci
 from benchmarks.reaching import write_csv
-from benchmarks.reaching_policies import POLICIES
+from benchmarks.reaching_policies import POLICIES, nmpc_experts
 from benchmarks.reaching_report import summarise
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.users import USER_MODELS
@@ -213,11 +213,7 @@ def run_pickup_job(job: Job) -> dict[str, Any]:
 
 
 def _experts(policy) -> list:
-    from benchmarks.reaching_policies import nmpc_experts
-
-    if isinstance(policy, PickUpExpert):
-        return [policy.expert]
-    return nmpc_experts(policy)
+    return nmpc_experts(policy)  # PickUpExpert's ``expert`` included
 
 
 # -- the runs -------------------------------------------------------------------------

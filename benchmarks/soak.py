@@ -48,6 +48,7 @@ from benchmarks import _args, reaching_policies
 from benchmarks.reaching_policies import POLICIES, learned_spec
 from benchmarks.soak_report import print_report, summarise
 from jaco_env.users import COMMAND_LAYOUT, JoystickInput, UserModel
+from policies.grasping import PickUpExpert
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.teleop import TeleopPolicy
 
@@ -209,6 +210,8 @@ class SoakPolicy:
     """NMPC-driven: its constraint violations count against the goal."""
     oracle: bool = False
     """Needs the true goal (``reveal_goal=True``)."""
+    pickup_only: bool = False
+    """Runs only on pick-up scenarios (``JacoPickUp-v0``, ``task="pickup"``)."""
 
 
 def soak_policies() -> list[SoakPolicy]:
@@ -217,7 +220,8 @@ def soak_policies() -> list[SoakPolicy]:
     ``JacoReach-v0``; the SAC + HER checkpoint and random actions on
     ``JacoReachPosition-v0`` (its observation has no orientation for the NMPC's pose
     reference; the NMPC is soaked on the same scenes through ``JacoReach-v0``); the NMPC
-    (reaching the grasp pose) and random actions on ``JacoPickUp-v0``."""
+    (reaching the grasp pose) and random actions on ``JacoPickUp-v0``; the NMPC pick-up
+    expert on every pick-up scenario with a known goal."""
     reach, position = ("JacoReach-v0",), ("JacoReachPosition-v0",)
     pickup = ("JacoPickUp-v0",)  # random actions and the NMPC reaching its grasp pose
     joystick = tuple(e for e in jaco_env.ENV_IDS if e not in reach + position + pickup)
@@ -237,6 +241,14 @@ def soak_policies() -> list[SoakPolicy]:
             True,
         ),
         SoakPolicy("learned_reach", lambda dt, _: _load("dagger_reach"), reach, False),
+        SoakPolicy(
+            "pickup_expert",
+            lambda dt, _: PickUpExpert(dt),
+            pickup + joystick,
+            True,
+            oracle=True,
+            pickup_only=True,
+        ),
         SoakPolicy(
             "learned_reach_position",
             lambda dt, _: _load("sac_her_reach_position"),
@@ -351,6 +363,10 @@ def make_env(scenario: dict, **extra) -> gym.Env:
     return gym.make(scenario["env_id"], **kwargs, **extra)
 
 
+#: Share of the joystick-env batches that run the pick-up task.
+PICKUP_SHARE = 0.3
+
+
 def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[dict, list]:
     """A random env scenario and the policies that can run on it."""
     env_id = str(rng.choice(jaco_env.ENV_IDS))
@@ -362,8 +378,15 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
         kwargs.update(n_goals=n, user=str(rng.choice(list(ADVERSARIES))))
         if env_id == "JacoSharedAutonomy-v0":
             kwargs["reveal_goal"] = bool(rng.random() < 0.5)
+        if rng.random() < PICKUP_SHARE:
+            kwargs["task"] = "pickup"
     revealed = kwargs.get("reveal_goal", True)
-    fits = [p for p in policies if env_id in p.envs and (revealed or not p.oracle)]
+    pickup = env_id == "JacoPickUp-v0" or kwargs.get("task") == "pickup"
+    fits = [
+        p
+        for p in policies
+        if env_id in p.envs and (revealed or not p.oracle) and (pickup or not p.pickup_only)
+    ]
     return {"env_id": env_id, "env_kwargs": kwargs}, fits
 
 
