@@ -35,10 +35,11 @@ def model_joint_limits(scene_xml: str = str(SCENE_XML)) -> tuple[np.ndarray, ...
     return out
 
 
-HOMING_EE_SPEED_MPS = 0.95 * 0.4
+HOMING_EE_SPEED_MPS = 0.9 * 0.4
 """EE linear speed limit of the homing motion (m/s): the envs' 0.4 m/s safety limit with
-the NMPC's 5 % margin (``NMPCConfig.speed_margin``) for the servo's lag."""
-HOMING_EE_ANGULAR_SPEED_RADPS = 0.95 * 0.8
+the margin of the NMPC's command filter (``NMPCConfig.speed_filter_margin``) for the
+servos' lag."""
+HOMING_EE_ANGULAR_SPEED_RADPS = 0.9 * 0.8
 """EE angular speed limit of the homing motion (rad/s), the NMPC's, with the same margin."""
 
 

@@ -17,10 +17,12 @@ from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT
 #: Goal kinds of :class:`JacoReachEnv` (``goal=``).
 GOALS = ("pose", "position")
 #: Default success radius of the position goal (m), ``goal="position"``: 3 cm, between
-#: FetchReach's and PandaReach's 5 cm and the pose task's 1 cm. The hand arrives at the
-#: grasp point with any orientation, so a tighter radius would ask a position-only
-#: policy for precision the task gives it no reason to have (no orientation, no
-#: grasp); a looser one would count a hand beside a 7 cm object as on it.
+#: the pose task's 1 cm and FetchReach's / PandaReach's 5 cm. The grasp point is the
+#: object's centroid, inside it (radii 2.8-4.5 cm), and the objects collide with the
+#: hand: within 3 cm the EE point (between the fingertips) is inside the object's
+#: outline, so the open hand is around the object, where a grasp would start; at 5 cm
+#: a fingertip touching the outside of a jar would count. Tighter than 3 cm asks a
+#: policy that is not told the grasp orientation for precision the task does not need.
 POSITION_SUCCESS_M = 0.03
 
 _EE_POS = STATE_LAYOUT["ee_pos"]

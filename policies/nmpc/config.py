@@ -104,9 +104,11 @@ class NMPCConfig:
     """Lower joint boxes (rad), thesis section 4.5.1."""
     joint_high_rad: tuple[float, ...] = THESIS_JOINT_HIGH_RAD
     """Upper joint boxes (rad), thesis section 4.5.1."""
-    joint_margin_rad: float = 0.01
-    """Margin inside the model's joint ranges for the boxes (rad): the servo's lag
-    carries a joint about 5 ms x its velocity change past the planned stop."""
+    joint_margin_rad: float = 0.05
+    """Margin inside the model's joint ranges for the soft boxes (rad): a joint at its
+    0.628 rad/s limit needs v^2 / 2a = 0.049 rad to stop under the 4 rad/s^2 rate
+    limit, which binds only on the applied command, not along the prediction, so the
+    box can be overrun by that much (the soak found it)."""
     ee_speed_bound: bool = True
     """Soft bound on the EE linear speed (Euclidean norm)."""
     ee_speed_max_mps: float = 0.4
@@ -156,6 +158,10 @@ class NMPCConfig:
     speed_margin: float = 0.95
     """Factor on the EE speed limits inside the NMPC, so the measured speed (servo
     lag, linearisation) stays under the nominal limits."""
+    speed_filter_margin: float = 0.9
+    """Factor on the EE speed limits of the filter on the applied command (at the
+    measured joints): the wrist servos lag fast command changes by up to 0.3 rad/s,
+    which the soak measured as up to 7 % more EE speed than commanded."""
     approach: ApproachConfig = DEFAULT_APPROACH
     """Pre-grasp funnel of ``predict`` on a ``desired_goal``: the hand approaches the
     grasp along its z axis from up to ``distance_m`` back, so it does not sweep
@@ -200,8 +206,9 @@ class NMPCConfig:
                 "ground_margin_m and joint_margin_rad must be >= 0, got "
                 f"{self.ground_margin_m} and {self.joint_margin_rad}"
             )
-        if not 0.0 < self.speed_margin <= 1.0:
-            raise ValueError(f"speed_margin must be in (0, 1], got {self.speed_margin}")
+        for name in ("speed_margin", "speed_filter_margin"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
         if len(self.joystick_modes) != 3:
             raise ValueError("joystick_modes needs three mode names (modes 1, 2, 3)")
         if self.qp_solver not in QP_SOLVERS:
@@ -237,6 +244,7 @@ class NMPCConfig:
             "joint_velocity_limit_radps": 0.8,
             "speed_rows_stages": None,
             "speed_margin": 1.0,
+            "speed_filter_margin": 1.0,
             "ee_speed_max_mps": 0.4,
             "ee_angular_speed_max_radps": 0.8,
             "ee_height_min_m": 0.05,

@@ -69,13 +69,21 @@ class NMPCExpert:
             limits.joint_vel_low,
             limits.joint_vel_high,
             limits.joint_limited,
-            ee_speed_max_mps=min(HOMING_EE_SPEED_MPS, cfg.speed_margin * cfg.ee_speed_max_mps),
+            ee_speed_max_mps=min(
+                HOMING_EE_SPEED_MPS, cfg.speed_filter_margin * cfg.ee_speed_max_mps
+            ),
             ee_angular_speed_max_radps=min(
-                HOMING_EE_ANGULAR_SPEED_RADPS, cfg.speed_margin * cfg.ee_angular_speed_max_radps
+                HOMING_EE_ANGULAR_SPEED_RADPS,
+                cfg.speed_filter_margin * cfg.ee_angular_speed_max_radps,
             ),
         )
         self._hold = HoldReference()
         self._spec = ocp_spec(cfg, limits)
+        f = cfg.speed_filter_margin
+        self._filter_limits = (
+            f * cfg.ee_speed_max_mps if cfg.ee_speed_bound else None,
+            f * cfg.ee_angular_speed_max_radps if cfg.ee_angular_speed_bound else None,
+        )
         built = ocp.build(self._spec)
         self.nx, self.nz, self.nr, self.ns = built.nx, built.nz, built.nr, built.ns
         self._buf = RtiBuffers.zeros(cfg.horizon, built.nx, built.nz)
@@ -298,8 +306,7 @@ class NMPCExpert:
         if ok:
             u = buf.U[0].copy()
             np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
-            sp = self._spec
-            speed_filter(u, buf.jac_t, sp.ee_speed_max_mps, sp.ee_angular_speed_max_radps)
+            speed_filter(u, buf.jac_t, *self._filter_limits)
             self._cold = False
         else:
             u = np.clip(
