@@ -453,13 +453,16 @@ def main(argv: list[str] | None = None) -> dict:
         rows = run(jobs, backend, len(jobs), "episodes")
         workers = backend.workers
     wall = time.perf_counter() - t0
-    write_csv(out / "autonomous.csv", auto_rows)
-    write_csv(out / "episodes.csv", rows)
+    for name, table in (("autonomous.csv", auto_rows), ("episodes.csv", rows)):
+        if table:
+            write_csv(out / name, table)
     numeric = [{k: v for k, v in r.items() if k != "goal_object"} for r in rows]
     summary = summarise(numeric)
     per_kind, auto_checks = auto_targets(auto_rows)
     best, user_checks = user_targets(summary, args.users, args.policies)
     auto_all = {k: mean_ci([r[k] for r in auto_rows]) for k in ("success", "any_knocked_over")}
+    if not rows:
+        raise SystemExit("no joystick episodes to run (--episodes, --users, --policies)")
     doc = {
         "method": {"env_id": ENV_ID, "autonomous_env_id": AUTO_ENV_ID, "targets": TARGETS},
         "machine": machine_info(),

@@ -138,7 +138,7 @@ class SharedAutonomyPolicy:
         pickup: PickUpAssist | bool = True,
     ):
         self.expert = expert
-        self.pickup = PickUpAssist() if pickup is True else (pickup or None)
+        self.pickup = PickUpAssist(dt_s=dt_s) if pickup is True else (pickup or None)
         self.arbitration = arbitration
         self.predictor = predictor or GoalPredictor()
         self.robot = AutonomousPolicy(expert, approach, robot_mode)
@@ -158,6 +158,8 @@ class SharedAutonomyPolicy:
             self.user.reset()
         self._hold.reset()
         self.arbitration.reset()
+        if self.pickup is not None:
+            self.pickup.reset()
         self.history = []
         self._started = False
 
@@ -176,7 +178,7 @@ class SharedAutonomyPolicy:
             step = self._home(obs)
         elif self.pickup is not None and self.pickup.applies(observation):
             assist = self.pickup.step(observation, obs, belief, goal_index)
-            step = self._pickup_step(obs, belief, goal_index, assist)
+            step = self._pickup_step(obs, belief, assist.goal_index, assist)
             finger = assist.finger_velocity
         else:
             context = ArbitrationContext(obs, belief, goal_index, self.robot, self.user, self._hold)

@@ -258,6 +258,12 @@ class PickUpAssistConfig:
     lift_height_m: float = 0.15
     """Once the predicted goal is in the hand, the robot's side aims this far above its
     grasp pose (m) instead of at it."""
+    release_confirm_s: float = 0.3
+    """An opening command of the user while the object in the hand is off the table
+    (``release_height_m``) passes once it has lasted this long (s): a deliberate
+    release, not a slip of the stick (a noisy user's random press would drop it)."""
+    release_height_m: float = 0.02
+    """Lift (m) above which an opening command needs ``release_confirm_s``."""
 
 
 @dataclass(frozen=True)
@@ -267,10 +273,14 @@ class PickUpAssistStep:
     goals: np.ndarray
     """Candidate targets (n, 7) of the robot's side: the grasp poses, the predicted one
     raised by ``lift_height_m`` while it is in the hand."""
+    goal_index: int
+    """The goal the robot's side works for: the candidate in the hand if any (the user
+    has chosen it), else the predicted one."""
     lifting: bool
-    """The predicted goal is in the hand (its target is the raised pose, no funnel)."""
+    """That goal is in the hand (its target is the raised pose, no funnel)."""
     finger_velocity: float
-    """Finger command (rad/s): the user's whenever the user gives one; else closing
+    """Finger command (rad/s): the user's whenever the user gives one (an opening one
+    with the object off the table once it lasted ``release_confirm_s``); else closing
     when the assistance grasps, else 0 (the hand keeps its state)."""
 
 
@@ -279,14 +289,21 @@ class PickUpAssist:
     confident and the hand is around the predicted object, and lifts a grasped object
     with the robot's share. The user stays in charge: a finger command of the user
     always wins, and the belief (so the robot's target) follows a user who steers
-    away.
+    away until an object is in the hand; then the robot's side stays with that object.
 
     Args:
         config: the thresholds.
+        dt_s: the control period (s).
     """
 
-    def __init__(self, config: PickUpAssistConfig | None = None):
+    def __init__(self, config: PickUpAssistConfig | None = None, dt_s: float = 0.05):
         self.config = config or PickUpAssistConfig()
+        self._confirm_steps = max(1, round(self.config.release_confirm_s / float(dt_s)))
+        self._opening = 0
+
+    def reset(self) -> None:
+        """Start an episode."""
+        self._opening = 0
 
     @staticmethod
     def applies(observation) -> bool:
@@ -305,19 +322,29 @@ class PickUpAssist:
         cfg = self.config
         contacts = np.asarray(observation["candidate_contacts"], dtype=float)
         contacts = contacts.reshape(-1)[: 3 * len(obs.goals)].reshape(-1, 3) > 0.5
-        in_hand = bool(contacts[goal_index, 0] and contacts[goal_index, 1:].any())
+        held = np.flatnonzero(contacts[:, 0] & contacts[:, 1:].any(axis=1))
+        in_hand = held.size > 0
+        if in_hand:  # stay with the object in the hand, whatever the belief does now
+            goal_index = int(held[0])
         goals = obs.goals
         if in_hand:
             goals = goals.copy()
             goals[goal_index, 2] += cfg.lift_height_m
         finger = float(obs.finger_vel)
+        lifts = np.asarray(observation["candidate_lift_m"], dtype=float).reshape(-1)
+        if in_hand and finger < 0.0 and lifts[goal_index] >= cfg.release_height_m:
+            self._opening += 1
+            if self._opening < self._confirm_steps:
+                finger = 0.0  # not yet a deliberate release: the hand keeps its grip
+        else:
+            self._opening = 0
         if finger == 0.0 and not in_hand and belief[goal_index] >= cfg.grasp_belief:
             goal = obs.goals[goal_index]
             pos = float(np.linalg.norm(obs.ee_pos - goal[:3]))
             ori = float(quat_angle(obs.ee_quat, goal[3:7]))
             if pos < cfg.grasp_position_m and ori < math.radians(cfg.grasp_orientation_deg):
                 finger = cfg.finger_velocity_radps
-        return PickUpAssistStep(goals, in_hand, finger)
+        return PickUpAssistStep(goals, goal_index, in_hand, finger)
 
 
 __all__ += ["PickUpAssist", "PickUpAssistConfig", "PickUpAssistStep"]

@@ -85,10 +85,11 @@ class JacoTeleopEnv(JacoBaseEnv):
     With ``task="pickup"`` the scene is ``JacoPickUp-v0``'s (free objects, the worm-gear
     hand: :mod:`jaco_env.envs.pickup`) and the user's goal must be grasped and lifted:
     success is the goal object held ``lift_height_m`` up for ``hold_time_s``
-    (``JacoPickUp-v0``'s rule), a wrong goal is another candidate grasped and lifted
-    ``drop_height_m`` off the table. The simulated users reach, close the hand in mode
-    3, switch to mode 1 and lift. The observation gains ``candidate_contacts`` (3
-    n_goals: which finger, thumb first, touches each candidate) and ``candidate_lift_m``
+    (``JacoPickUp-v0``'s rule), a wrong goal is another candidate picked up by the same
+    rule. The simulated users reach, close the hand in mode 3, switch to mode 1 and
+    lift (and open the hand on an object they no longer want). The observation gains
+    ``candidate_contacts`` (3 n_goals: which finger, thumb first, touches each
+    candidate) and ``candidate_lift_m``
     (n_goals: each candidate's height above its rest height, m), simulator truth;
     ``info`` gains ``is_grasped``, ``object_lift_m``, ``lift_held_s``,
     ``object_dropped`` (of the goal object) and ``objects_knocked_over``.
@@ -122,8 +123,7 @@ class JacoTeleopEnv(JacoBaseEnv):
         task: ``"reach"`` (reach the grasp pose) or ``"pickup"`` (grasp and lift).
         lift_height_m: pick-up: the lift that counts (m).
         hold_time_s: pick-up: how long it must be held (s).
-        drop_height_m: pick-up: a lift from which losing the object is a drop, and
-            another candidate lifted this high is a wrong goal (m).
+        drop_height_m: pick-up: a lift from which losing the object is a drop (m).
         settle_steps: pick-up: physics steps at reset that let the objects settle.
         **kwargs: forwarded to :class:`JacoBaseEnv`.
     """
@@ -272,16 +272,12 @@ class JacoTeleopEnv(JacoBaseEnv):
 
     def _evaluate_pickup(self, state: np.ndarray, dt: float) -> dict[str, Any]:
         """Pick-up: success on the goal object lifted and held, a wrong goal on another
-        candidate grasped and lifted ``drop_height_m``."""
+        candidate lifted and held by the same rule."""
         tracker = self.tracker
         tracker.update(dt)
         self._measure(state)
         goal = self.user.goal_index
-        wrong = any(
-            tracker.grasped(n) and tracker.lift_m(n) >= tracker.drop_height_m
-            for i, n in enumerate(self.objects)
-            if i != goal
-        )
+        wrong = any(tracker.lifted(n) for i, n in enumerate(self.objects) if i != goal)
         return {"is_success": tracker.lifted(self.objects[goal]), "is_wrong_goal": wrong}
 
     def _apply_action(self, action: np.ndarray) -> None:
@@ -365,6 +361,7 @@ class JacoTeleopEnv(JacoBaseEnv):
             "task": "pickup",
             "held_lift_m": None if held is None else self.tracker.lift_m(held),
             "lift_height_m": self.tracker.lift_height_m,
+            "held_index": None if held is None else self.objects.index(held),
         }
 
     @staticmethod

@@ -36,6 +36,7 @@ class UserView:
             object the hand holds (the thumb and another finger on it); None while the
             hand holds nothing.
         lift_height_m: with ``task="pickup"``, the lift that counts (m).
+        held_index: with ``task="pickup"``, the candidate the hand holds (None: none).
     """
 
     ee_pos: np.ndarray
@@ -51,6 +52,7 @@ class UserView:
     task: str = "reach"
     held_lift_m: float | None = None
     lift_height_m: float = 0.10
+    held_index: int | None = None
 
 
 def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:

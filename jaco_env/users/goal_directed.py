@@ -54,6 +54,10 @@ class GoalDirectedParams:
     before switching to mode 1 to lift (s)."""
     lift_margin_m: float = 0.03
     """Pick-up: the user lifts to ``lift_height_m`` plus this margin (m)."""
+    pickup_min_deflection: float = 0.15
+    """Pick-up: the least stick deflection the user applies while it still corrects
+    (the grasp needs the last millimetres, which a pure P-controller would leave to
+    deflections inside the joystick's dead zone, and stall)."""
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -71,7 +75,8 @@ class GoalDirectedUser(UserModel):
     grasp task close the fingers in mode 3. With the pick-up task
     (``view.task == "pickup"``), once the hand holds the object the user keeps closing
     for ``squeeze_time_s``, switches back to mode 1 and lifts (a P-controller on the
-    lift, to ``view.lift_height_m + lift_margin_m``), then lets go of the stick. Each
+    lift, to ``view.lift_height_m + lift_margin_m``), then lets go of the stick; holding
+    an object that is not (or no longer) its goal, it opens the hand in mode 3. Each
     switch is ``switch_time_s`` of idle stick followed by one button press. The mode is
     read from the view, so presses lost to lag or extra presses from noise are
     corrected.
@@ -133,6 +138,8 @@ class GoalDirectedUser(UserModel):
 
     def _choose_mode(self, view: UserView, e_pos: np.ndarray, e_rot: np.ndarray) -> Mode | None:
         p = self.params
+        if view.task == "pickup" and view.held_index not in (None, self._goal_index):
+            return Mode.FINGERS  # holding what it no longer wants: open the hand
         if view.task == "pickup" and view.held_lift_m is not None:
             if self._held_steps <= self._squeeze_steps and view.mode == Mode.FINGERS:
                 return Mode.FINGERS  # squeeze a little longer
@@ -167,7 +174,12 @@ class GoalDirectedUser(UserModel):
             axes = angular_ee2_to_axes(frame.T @ (p.orientation_gain_per_rad * e_rot))
         else:
             axes = np.zeros(3)
-            axes[AXIS_LEFT] = 1.0
+            release = view.task == "pickup" and view.held_index not in (None, self._goal_index)
+            axes[AXIS_LEFT] = -1.0 if release else 1.0
+        if view.task == "pickup":
+            n = vector_norm(axes)
+            if 0.0 < n < p.pickup_min_deflection:
+                axes = axes * (p.pickup_min_deflection / n)
         return clip_norm(axes, p.max_deflection)
 
 
