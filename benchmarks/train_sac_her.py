@@ -295,6 +295,7 @@ def train_one(args: Args, seed: int) -> dict[str, Any]:
     model.learn(total_timesteps=args.total_timesteps, callback=callback, log_interval=10)
     if args.eval_freq <= 0 or model.num_timesteps % args.eval_freq:
         callback.evaluate()
+    model.logger.dump(model.num_timesteps)  # the last updates (fewer than log_interval)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     train_wall = wall - callback.eval_s
     envs.close()

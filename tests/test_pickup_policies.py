@@ -165,3 +165,35 @@ def test_the_pickup_benchmark_runs_and_checks_its_targets(tmp_path):
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["meta"]["policies"] == ["teleop", "hindsight"]
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 3  # header + 2 rows
+
+
+def test_a_user_holding_what_it_no_longer_wants_opens_the_hand():
+    user = make_user("goal_directed")
+    user.reset(np.random.default_rng(0), goal_index=0, n_goals=2, dt_s=0.05)
+    goals = np.array([[0.3, -0.4, 0.1, 1, 0, 0, 0], [0.0, -0.5, 0.1, 1, 0, 0, 0]], float)
+    view = _view(candidate_goals=goals, held_index=1, held_lift_m=0.01)
+    assert user.act(view).axes[AXIS_LEFT] == -1.0  # mode 3, stick to open
+    lift = user.act(_view(candidate_goals=goals, held_index=0, held_lift_m=0.01))
+    assert lift.axes[AXIS_LEFT] == 1.0  # its own goal: squeeze, then lift
+
+
+def test_an_opening_command_in_the_air_must_last_before_it_passes():
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
+    obs, _ = env.reset(seed=0)
+    from policies.observation import parse_observation
+
+    assist = PickUpAssist(dt_s=0.05)
+    sure = np.array([0.05, 0.9, 0.05])
+    held = {
+        **obs,
+        "candidate_contacts": np.array([0, 0, 0, 1, 1, 0, 0, 0, 0], float),
+        "candidate_lift_m": np.array([0.0, 0.05, 0.0]),
+        "user_command": obs["user_command"].copy(),
+    }
+    held["user_command"][6] = -1.0  # the finger velocity: open
+    parsed = parse_observation(held)
+    fingers = [assist.step(held, parsed, sure, 1).finger_velocity for _ in range(8)]
+    assert fingers[:5] == [0.0] * 5 and fingers[5:] == [-1.0] * 3  # 0.3 s at 20 Hz
+    on_table = {**held, "candidate_lift_m": np.zeros(3)}
+    assist.reset()
+    assert assist.step(on_table, parse_observation(on_table), sure, 1).finger_velocity == -1.0
