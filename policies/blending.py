@@ -202,7 +202,7 @@ class SharedAutonomyPolicy:
     def _home(self, obs: ParsedObservation) -> ArbitrationStep:
         """The user's home request: both sides go home in joint space, their NMPCs start
         cold when homing ends; the user keeps the whole share."""
-        u = self.robot.home(obs.qpos)
+        u = self.robot.home(obs.qpos, obs.qvel)
         if self.user is not None:
-            self.user.home(obs.qpos)
+            self.user.home(obs.qpos, obs.qvel)
         return ArbitrationStep(u, 1.0, obs.twist, 0.0, 0.0, "homing")

@@ -55,6 +55,11 @@ class Homing:
         joint_limited: which joints have position limits (no wrap); the model's if None.
         ee_speed_max_mps: EE linear speed limit (m/s); None: none.
         ee_angular_speed_max_radps: EE angular speed limit (rad/s); None: none.
+        max_velocity_change_radps: largest change of each joint's command from its
+            measured velocity in one call (rad/s: an acceleration limit times the
+            control period), when :meth:`command` is given the velocities; None: none.
+            A jump from a fast motion into the homing direction would overshoot the EE
+            speed limit in the servos' transient (the soak measured 0.44 m/s).
     """
 
     def __init__(
@@ -65,6 +70,7 @@ class Homing:
         joint_limited: np.ndarray | None = None,
         ee_speed_max_mps: float | None = HOMING_EE_SPEED_MPS,
         ee_angular_speed_max_radps: float | None = HOMING_EE_ANGULAR_SPEED_RADPS,
+        max_velocity_change_radps: float | None = None,
     ):
         low, high, limited = model_joint_limits()
         self.gain_per_s = float(gain_per_s)
@@ -76,20 +82,28 @@ class Homing:
         for name, lim in (
             ("ee_speed_max_mps", ee_speed_max_mps),
             ("ee_angular_speed_max_radps", ee_angular_speed_max_radps),
+            ("max_velocity_change_radps", max_velocity_change_radps),
         ):
             if lim is not None and not lim > 0:
                 raise ValueError(f"{name} must be positive or None, got {lim}")
         self.ee_speed_max_mps = ee_speed_max_mps
         self.ee_angular_speed_max_radps = ee_angular_speed_max_radps
+        self.max_velocity_change_radps = max_velocity_change_radps
 
-    def command(self, qpos) -> np.ndarray:
-        """Joint velocities (6,), rad/s, toward the Kinova home pose from ``qpos``."""
+    def command(self, qpos, qvel=None) -> np.ndarray:
+        """Joint velocities (6,), rad/s, toward the Kinova home pose from ``qpos``; with
+        the measured joint velocities ``qvel`` (6,) and ``max_velocity_change_radps``,
+        each joint's command moves from its velocity by at most that much."""
         u = self.gain_per_s * home_error(qpos, self.joint_limited)
         hi = np.where(u >= 0, self.joint_vel_high, -self.joint_vel_low)
         scale = float(np.max(np.abs(u) / hi))
         if scale > 1.0:
             u = u / scale
         u = np.clip(u, self.joint_vel_low, self.joint_vel_high)
+        step = self.max_velocity_change_radps
+        if step is not None and qvel is not None:
+            v = np.asarray(qvel, dtype=float)
+            u = np.clip(np.clip(u, v - step, v + step), self.joint_vel_low, self.joint_vel_high)
         if self.ee_speed_max_mps is not None or self.ee_angular_speed_max_radps is not None:
             jac_t = np.asarray(jacobian(np.asarray(qpos, dtype=float))).T
             speed_filter(u, jac_t, self.ee_speed_max_mps, self.ee_angular_speed_max_radps)

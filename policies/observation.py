@@ -36,6 +36,8 @@ class ParsedObservation:
     """The user requested the home pose."""
     desired_goal: np.ndarray | None
     """The user's goal (7,) if the environment reveals it (oracle), else None."""
+    qvel: np.ndarray | None = None
+    """Measured joint velocities (6,), rad/s (the homing's rate limit starts from them)."""
 
 
 def require_keys(observation, keys: tuple[str, ...], who: str) -> None:
@@ -88,6 +90,7 @@ def parse_observation(observation) -> ParsedObservation:
         mode=cmd.mode,
         home=cmd.home_request,
         desired_goal=None if desired is None else np.asarray(desired, dtype=float),
+        qvel=robot[STATE_LAYOUT["qvel"]],
     )
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from jaco_env.users.joystick import Mode
 from policies.homing import Homing
+from policies.nmpc.expert import homing_velocity_change
 from policies.nmpc_expert import NMPCExpert
 from policies.observation import ParsedObservation, is_episode_start, parse_observation
 from policies.references import ApproachConfig, HoldReference, approach_target
@@ -42,7 +43,7 @@ class _NMPCSide:
 
     def __init__(self, expert: NMPCExpert):
         self.expert = expert
-        self._homing = Homing()
+        self._homing = Homing(max_velocity_change_radps=homing_velocity_change(expert.config))
         self.last_solve_time_s = self.last_feedback_time_s = 0.0
 
     def reset(self) -> None:
@@ -50,12 +51,12 @@ class _NMPCSide:
         self.expert.reset()
         self.last_solve_time_s = self.last_feedback_time_s = 0.0
 
-    def home(self, qpos: np.ndarray) -> np.ndarray:
-        """Joint velocities (6,), rad/s, toward the home pose (joint space, no NMPC); the
-        NMPC starts cold when homing ends."""
+    def home(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> np.ndarray:
+        """Joint velocities (6,), rad/s, toward the home pose (joint space, no NMPC),
+        rate-limited from the measured ``qvel``; the NMPC starts cold when homing ends."""
         self.expert.reset()
         self.last_solve_time_s = self.last_feedback_time_s = 0.0
-        return self._homing.command(qpos)
+        return self._homing.command(qpos, qvel)
 
     @property
     def last_status(self) -> str:
@@ -103,7 +104,7 @@ class NMPCTeleopPolicy(_NMPCSide):
                 switch (the user's half of a policy blend).
         """
         if obs.home:
-            return self.home(obs.qpos)
+            return self.home(obs.qpos, obs.qvel)
         if relatch:
             self._hold.reset()
         target, obj = self._reference(obs)
@@ -166,7 +167,10 @@ class AutonomousPolicy(_NMPCSide):
             raise ValueError(
                 "AutonomousPolicy needs 'desired_goal' (make the env with reveal_goal=True)"
             )
-        u = self.home(obs.qpos) if obs.home else self.joint_velocities(obs, obs.desired_goal)
+        if obs.home:
+            u = self.home(obs.qpos, obs.qvel)
+        else:
+            u = self.joint_velocities(obs, obs.desired_goal)
         return np.append(u, 0.0).astype(np.float32), state
 
 

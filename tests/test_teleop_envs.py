@@ -211,6 +211,31 @@ def test_homing_from_far_poses_keeps_the_measured_ee_speed_limit():
     assert 0.3 < worst <= 0.4 * 1.02
 
 
+def test_homing_moves_each_joint_command_from_its_velocity_by_at_most_the_step():
+    """A home request during a fast motion: the command leaves the measured joint
+    velocities by at most one acceleration step (the soak measured 0.44 m/s from a
+    jump), then the EE speed filter applies."""
+    homing = Homing(max_velocity_change_radps=0.4)
+    rng = np.random.default_rng(5)
+    limited = 0
+    for _ in range(50):
+        q = rng.uniform(0.5, 5.5, 6)
+        v = rng.uniform(-0.6, 0.6, 6)
+        u = homing.command(q, v)
+        twist = jacobian(q) @ u
+        filtered = np.linalg.norm(twist[:3]) >= homing.ee_speed_max_mps - 1e-6 or (
+            np.linalg.norm(twist[3:]) >= homing.ee_angular_speed_max_radps - 1e-6
+        )
+        # Only the EE filter's scaling (toward zero) may take a joint further.
+        assert filtered or np.all(np.abs(u - v) <= 0.4 + 1e-9)
+        limited += not filtered
+        free = Homing().command(q, v)  # no step limit: the former command
+        np.testing.assert_array_equal(free, Homing().command(q))
+    assert limited > 10
+    with pytest.raises(ValueError, match="max_velocity_change_radps"):
+        Homing(max_velocity_change_radps=0.0)
+
+
 def test_grasp_variant_closes_the_hand_on_the_goal():
     env = gym.make("JacoTeleop-v0", require_grasp=True)
     info = _episode(env, 0)

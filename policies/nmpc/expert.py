@@ -40,6 +40,13 @@ _SHOULDER_M = (0.0, 0.0, kin.D1)
 _OBS_KEYS = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref")
 
 
+def homing_velocity_change(cfg: NMPCConfig) -> float | None:
+    """The homing's largest command change per call (rad/s): the config's joint
+    acceleration limit over one control period (None without a limit)."""
+    a = cfg.joint_accel_limit_radps2
+    return None if a is None else a * cfg.control_dt_s
+
+
 class NMPCExpert:
     """The thesis NMPC as a policy: ``solve`` for joint velocities, ``predict`` for SB3.
 
@@ -76,6 +83,7 @@ class NMPCExpert:
                 HOMING_EE_ANGULAR_SPEED_RADPS,
                 cfg.speed_filter_margin * cfg.ee_angular_speed_max_radps,
             ),
+            max_velocity_change_radps=homing_velocity_change(cfg),
         )
         self._hold = HoldReference()
         self._spec = ocp_spec(cfg, limits)
@@ -440,7 +448,7 @@ class NMPCExpert:
         if user_command is not None:
             cmd = JoystickCommand.from_vector(user_command)
             if cmd.home_request:
-                return self._action(self._home(qpos), 0.0)
+                return self._action(self._home(qpos, robot[STATE_LAYOUT["qvel"]]), 0.0)
             twist, finger, joystick_mode = cmd.twist, cmd.finger_vel, cmd.mode
             mode = self.config.joystick_modes[int(cmd.mode) - 1]
         if twist_ref is not None:
@@ -456,9 +464,10 @@ class NMPCExpert:
         u = self.solve(qpos, target, twist, mode=mode, occlusion_target_m=obj)
         return self._action(u, finger)
 
-    def _home(self, qpos) -> np.ndarray:
-        """Joint-space homing on a joystick home request (the NMPC restarts cold after)."""
-        u = self._homing.command(finite("qpos", qpos, (6,)))
+    def _home(self, qpos, qvel=None) -> np.ndarray:
+        """Joint-space homing on a joystick home request (the NMPC restarts cold after),
+        rate-limited from the measured joint velocities ``qvel`` when given."""
+        u = self._homing.command(finite("qpos", qpos, (6,)), qvel)
         self.reset()
         self._last_command[:] = u
         self.last_record = self._record(
