@@ -172,7 +172,7 @@ def run_pickup_job(job: Job) -> dict[str, Any]:
     """Run one episode and return its metrics row."""
     env = _env(job)
     policy = _policy(job, env.unwrapped.dt)
-    for expert in _experts(policy):
+    for expert in nmpc_experts(policy):  # PickUpExpert's ``expert`` included
         expert.set_camera_position(env.unwrapped.camera_position_m)
     obs, info = env.reset(seed=job.seed)
     start, grasp_t, violations = True, math.nan, dict.fromkeys(VIOLATIONS, 0)
@@ -210,10 +210,6 @@ def run_pickup_job(job: Job) -> dict[str, Any]:
         "policy_time_mean_ms": 1e3 * (time.perf_counter() - t0) / steps,
     }
     return row
-
-
-def _experts(policy) -> list:
-    return nmpc_experts(policy)  # PickUpExpert's ``expert`` included
 
 
 # -- the runs -------------------------------------------------------------------------
@@ -473,7 +469,7 @@ def main(argv: list[str] | None = None) -> dict:
             "seeds": f"{args.seed}..{args.seed + args.episodes - 1}",
             "auto_per_kind": args.auto_per_kind,
             "auto_seed": args.auto_seed,
-            "limit_s": args.max_steps * 0.05,
+            "limit_s": args.max_steps * gym.make(ENV_ID, task="pickup").unwrapped.dt,
             "workers": workers,
             "wall_s": wall,
             "users": list(args.users),

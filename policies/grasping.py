@@ -41,6 +41,15 @@ __all__ = ["PHASES", "PickUpConfig", "PickUpExpert", "PickUpRecord"]
 PHASES = ("approach", "close", "lift", "hold")
 
 
+def at_grasp(ee_pos, ee_quat, goal, position_m: float, orientation_deg: float) -> bool:
+    """The EE pose is within ``position_m`` and ``orientation_deg`` of the grasp pose
+    ``goal`` (7,): where the hand may close."""
+    pos = float(np.linalg.norm(np.asarray(ee_pos, dtype=float) - goal[:3]))
+    return pos < position_m and float(quat_angle(ee_quat, goal[3:7])) < math.radians(
+        orientation_deg
+    )
+
+
 @dataclass(frozen=True)
 class PickUpConfig:
     """When each phase ends, and what it commands."""
@@ -159,14 +168,13 @@ class PickUpExpert:
             ValueError: a batch (one expert per env), or malformed entries.
         """
         joystick = "candidate_contacts" in observation and "finger_contacts" not in observation
-        keys = ("candidate_goals", "candidate_contacts", "candidate_lift_m")
+        if joystick:
+            task_keys = ("candidate_goals", "candidate_contacts", "candidate_lift_m")
+        else:
+            task_keys = ("finger_contacts", "object_lift_m")
         require_keys(
-            observation,
-            ("observation", "desired_goal", *(keys if joystick else keys[:0])),
-            "PickUpExpert.predict",
+            observation, ("observation", "desired_goal", *task_keys), "PickUpExpert.predict"
         )
-        if not joystick:
-            require_keys(observation, ("finger_contacts", "object_lift_m"), "PickUpExpert.predict")
         if is_episode_start(episode_start):
             self.reset()
         robot = np.asarray(observation["observation"], dtype=float)
@@ -220,9 +228,7 @@ class PickUpExpert:
         """The phase transitions of one step (before its command)."""
         cfg, steps = self.config, lambda s: max(1, round(s / self.dt))
         if self.phase == "approach" and self._reopen_steps == 0:
-            pos = float(np.linalg.norm(ee_pos - goal[:3]))
-            ori = float(quat_angle(ee_quat, goal[3:7]))
-            if pos < cfg.grasp_position_m and ori < math.radians(cfg.grasp_orientation_deg):
+            if at_grasp(ee_pos, ee_quat, goal, cfg.grasp_position_m, cfg.grasp_orientation_deg):
                 self._enter("close")
         elif self.phase == "close":
             self._confirm_steps = self._confirm_steps + 1 if grasped else 0
@@ -340,9 +346,9 @@ class PickUpAssist:
             self._opening = 0
         if finger == 0.0 and not in_hand and belief[goal_index] >= cfg.grasp_belief:
             goal = obs.goals[goal_index]
-            pos = float(np.linalg.norm(obs.ee_pos - goal[:3]))
-            ori = float(quat_angle(obs.ee_quat, goal[3:7]))
-            if pos < cfg.grasp_position_m and ori < math.radians(cfg.grasp_orientation_deg):
+            if at_grasp(
+                obs.ee_pos, obs.ee_quat, goal, cfg.grasp_position_m, cfg.grasp_orientation_deg
+            ):
                 finger = cfg.finger_velocity_radps
         return PickUpAssistStep(goals, goal_index, in_hand, finger)
 

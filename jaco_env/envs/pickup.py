@@ -113,6 +113,7 @@ from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
+from jaco_env.envs.reach import SingleTargetTask
 from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
 from jaco_env.robot import ASSETS_DIR, FINGER_JOINTS, STATE_EE_POSE, JacoRobot, load_model
 
@@ -377,7 +378,7 @@ def _as_infos(info) -> list[Mapping[str, Any]]:
     return list(np.asarray(info, dtype=object).ravel())
 
 
-class JacoPickUpEnv(JacoBaseEnv):
+class JacoPickUpEnv(SingleTargetTask, JacoBaseEnv):
     """Grasp the goal object and lift it ``lift_height_m`` for ``hold_time_s``; the
     observation, action, grasp and success rules, ``info``, reward, reset and keywords
     are in the module docstring (:mod:`jaco_env.envs.pickup`)."""
@@ -463,11 +464,6 @@ class JacoPickUpEnv(JacoBaseEnv):
         self.hand.reset()
         self.observed = self.observe_goals(self.objects, poses)
 
-    @property
-    def observed_goal(self) -> np.ndarray:
-        """``desired_goal`` (7,): the true goal, or the camera's view of it."""
-        return self.observed.poses[0] if self.observed.perceived else self.goal
-
     def _apply_action(self, action: np.ndarray) -> None:
         action = action.copy()
         action[6] = self.hand.command(action[6])
@@ -495,27 +491,14 @@ class JacoPickUpEnv(JacoBaseEnv):
             outcome["is_success"],
         )
 
-    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
-        return bool(self.terminate_on_success and outcome["is_success"])
-
     def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
         name = self.target_object
-        pose = self.scene.object_pose(name)
         return {
             "achieved_goal": state[STATE_EE_POSE].copy(),
             "desired_goal": self.observed_goal.copy(),
-            "object_pose": pose,
-            "object_lift_m": np.array([pose[2] - self.rest_pose[name][2]]),
+            "object_pose": self.scene.object_pose(name),
+            "object_lift_m": np.array([self.tracker.lift_m(name)]),
             "finger_contacts": self.tracker.contacts[OBJECT_NAMES.index(name)].astype(float),
-        }
-
-    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
-        return {
-            "target_object": self.target_object,
-            "goal_object": self.target_object,
-            "true_goal_pose": self.goal.copy(),
-            "goal_found": bool(self.observed.found[0]),
-            "objects_not_found": self.observed.not_found,
         }
 
     # -- reward --------------------------------------------------------------------

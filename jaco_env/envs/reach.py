@@ -28,7 +28,30 @@ POSITION_SUCCESS_M = 0.03
 _EE_POS = STATE_LAYOUT["ee_pos"]
 
 
-class JacoReachEnv(JacoBaseEnv):
+class SingleTargetTask:
+    """What every one-target task (``JacoReach-v0``, ``JacoPickUp-v0``) shares: the goal
+    the policy sees, the ``info`` naming the target, and ending on success when asked.
+    Needs ``goal``, ``target_object``, ``observed`` and ``terminate_on_success``."""
+
+    @property
+    def observed_goal(self) -> np.ndarray:
+        """``desired_goal`` (7,): the true goal, or the camera's view of it."""
+        return self.observed.poses[0] if self.observed.perceived else self.goal
+
+    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
+        return bool(self.terminate_on_success and outcome["is_success"])
+
+    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
+        return {
+            "target_object": self.target_object,
+            "goal_object": self.target_object,
+            "true_goal_pose": self.goal.copy(),
+            "goal_found": bool(self.observed.found[0]),
+            "objects_not_found": self.observed.not_found,
+        }
+
+
+class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
     """Reach the grasp pose of one of the objects on the table.
 
     Goal-conditioned in the Gymnasium-Robotics style. Observation (Dict, float64):
@@ -127,11 +150,6 @@ class JacoReachEnv(JacoBaseEnv):
         self.goal = poses[0]
         self.observed = self.observe_goals(self.objects, poses)
 
-    @property
-    def observed_goal(self) -> np.ndarray:
-        """``desired_goal`` (7,): the true goal, or the camera's view of it."""
-        return self.observed.poses[0] if self.observed.perceived else self.goal
-
     def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
         if self._position_only:
             return {
@@ -159,18 +177,6 @@ class JacoReachEnv(JacoBaseEnv):
 
     def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
         return self._terms(outcome["position_error_m"], outcome["orientation_error_rad"])
-
-    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
-        return bool(self.terminate_on_success and outcome["is_success"])
-
-    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
-        return {
-            "target_object": self.target_object,
-            "goal_object": self.target_object,
-            "true_goal_pose": self.goal.copy(),
-            "goal_found": bool(self.observed.found[0]),
-            "objects_not_found": self.observed.not_found,
-        }
 
     def _terms(self, pos_err, ori_err) -> dict[str, Any]:
         if self._position_only:
