@@ -88,9 +88,18 @@ def run_name(env_id: str, experiment: str, seed: int) -> str:
 
 
 def make_run_dir(name: str, args: Any, root: Path = RUNS_DIR) -> Path:
-    """Create ``root/name`` and write the arguments to ``args.json`` in it."""
-    path = root / name
-    path.mkdir(parents=True, exist_ok=True)
+    """Create ``root/name`` (``name-2``, ``name-3``, ... if it exists: two runs started
+    in the same second never share a directory) and write the arguments to
+    ``args.json`` in it."""
+    root.mkdir(parents=True, exist_ok=True)
+    path, n = root / name, 1
+    while True:
+        try:
+            path.mkdir()
+            break
+        except FileExistsError:
+            n += 1
+            path = root / f"{name}-{n}"
     (path / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
     return path
 

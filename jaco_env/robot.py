@@ -245,7 +245,20 @@ class JacoRobot:
         finger_qpos: float | np.ndarray | None = None,
     ) -> None:
         """Write joint positions (and optionally velocities, fingers), then run forward
-        kinematics so every derived quantity is current."""
+        kinematics so every derived quantity is current.
+
+        Raises:
+            ValueError: ``qpos`` (or ``qvel``) is missing, not six values, or not
+                finite; the simulation is untouched.
+        """
+        for name, value in (("qpos", qpos), ("qvel", qvel)):
+            if value is None and name == "qvel":
+                continue
+            arr = None if value is None else np.asarray(value, dtype=float)
+            if arr is None or arr.shape != (len(self.qpos_adr),) or not np.all(np.isfinite(arr)):
+                raise ValueError(
+                    f"{name} must be {len(self.qpos_adr)} finite joint values, got {value!r}"
+                )
         self.data.qpos[self.qpos_adr] = qpos
         self.data.qvel[self.dof_adr] = 0.0 if qvel is None else qvel
         if finger_qpos is not None:

@@ -24,6 +24,7 @@ be loaded gives an error that names it and says what is wrong with it.
 
 from __future__ import annotations
 
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -41,11 +42,23 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: runs each of them by default).
 SHIPPED_CHECKPOINTS = {"dagger_reach": "dagger_reach.pt"}
 #: Shipped checkpoints of other tasks, loadable by name but not run by the reaching
-#: benchmark: SAC + HER on ``JacoReachPosition-v0`` (``benchmarks/train_sac_her.py``).
-OTHER_CHECKPOINTS = {"sac_her_reach_position": "sac_her_reach_position.zip"}
+#: benchmark: SAC + HER and PPO on ``JacoReachPosition-v0`` (``benchmarks/train_sac_her.py``,
+#: ``benchmarks/train_ppo_reach.py``).
+OTHER_CHECKPOINTS = {
+    "sac_her_reach_position": "sac_her_reach_position.zip",
+    "ppo_reach_position": "ppo_reach_position.zip",
+}
+#: DAgger with intent on ``JacoSharedAutonomy-v0`` (``benchmarks/train_dagger_intent.py``;
+#: ``--policy dagger_assist`` in the reaching benchmark).
+OTHER_CHECKPOINTS["dagger_assist"] = "dagger_assist.pt"
+#: Residual PPO with intent features on ``JacoSharedAutonomy-v0`` with the
+#: ``laggy+noisy`` user (``benchmarks/train_residual.py``; ``--policy residual_laggy_noisy``).
+OTHER_CHECKPOINTS["residual_laggy_noisy"] = "residual_laggy_noisy.zip"
 _BY_NAME = {**SHIPPED_CHECKPOINTS, **OTHER_CHECKPOINTS}
 
 _SB3_ALGOS = ("SAC", "PPO", "TD3", "A2C", "DDPG")
+#: Algorithms of sb3-contrib a sidecar may name (``"algo": "TQC"``).
+_CONTRIB_ALGOS = ("TQC", "TRPO", "ARS", "CrossQ")
 #: Loaded for inference: an off-policy model gets the default replay buffer back
 #: (``HerReplayBuffer`` cannot be built without the training env).
 _NO_REPLAY = {"replay_buffer_class": None, "replay_buffer_kwargs": {}}
@@ -76,12 +89,20 @@ class SB3Policy:
         self.meta: dict[str, Any] = dict(spec or {})
         self._residual: ResidualAction | None = None
         if spec is None:
+            warnings.warn(
+                f"{path or 'this SB3 model'}: no sidecar (.json): observations and actions "
+                "pass unchanged, in the model's own spaces (an agent trained behind "
+                "RescaleAction acts in [-1, 1], not in rad/s)",
+                stacklevel=3,
+            )
             return
         self._shapes = {k: tuple(s) for k, s in spec["obs_shapes"].items()}
         self._dict_obs = spec.get("observation", "flat") == "dict"
         low, high = np.array(spec["action_low"]), np.array(spec["action_high"])
         if spec["wrapper"] == "residual":
-            self._residual = ResidualAction(low, high, spec["residual_scale"])
+            self._residual = ResidualAction(
+                low, high, spec["residual_scale"], intent=spec.get("intent")
+            )
         elif spec["wrapper"] == "plain":
             self._to_env = plain_action_map(low, high)
         else:
@@ -115,6 +136,14 @@ class SB3Policy:
         errors = []
         for name in names:
             algo = getattr(sb3, name, None)
+            if algo is None and name in _CONTRIB_ALGOS:
+                try:
+                    import sb3_contrib
+                except ImportError as exc:
+                    raise ValueError(
+                        f"{path}: a {name} model needs sb3-contrib (pip install sb3-contrib)"
+                    ) from exc
+                algo = getattr(sb3_contrib, name)
             if algo is None:
                 raise ValueError(f"{sidecar_path(path)}: unknown SB3 algorithm {name!r}")
             try:
@@ -148,7 +177,7 @@ class SB3Policy:
         obs = observation
         base = None
         if self._residual is not None:
-            obs, base = self._residual.augment(observation)
+            obs, base = self._residual.augment(observation, episode_start)
         if self._dict_obs:  # a MultiInputPolicy (e.g. SAC + HER): the Dict as it is
             model_obs = {k: np.asarray(obs[k], dtype=np.float32) for k in self._shapes}
         else:
@@ -184,7 +213,12 @@ def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
             f"(shipped: {', '.join(sorted(_BY_NAME))})"
         )
     if path.suffix == ".pt":
-        return MLPPolicy.load(path)
+        policy = MLPPolicy.load(path)
+        if "intent" in policy.meta:  # reads the goal belief: runs the predictor itself
+            from policies.intent_obs import IntentPolicy
+
+            return IntentPolicy(policy)
+        return policy
     if path.suffix == ".zip":
         return SB3Policy.load(path, device=device)
     raise ValueError(f"{path}: unknown policy file type {path.suffix!r} (expected .pt or .zip)")

@@ -11,6 +11,13 @@
   [-1, 1]^7, and sees ``a_h`` (in [-1, 1] units) as the extra observation entry
   ``base_action``. An optional penalty ``residual_penalty * mean(r^2)`` per step
   keeps the correction small unless it pays (reported as ``info["reward_residual"]``).
+- Intent-aware residual (``intent=``, :class:`IntentFeatures`): the agent also sees a
+  goal predictor's belief, the candidates' goal errors and ``assist``, joint
+  velocities toward the most likely candidate; optionally an 8th action entry, a
+  gain on ``assist``. The features are stateful (the belief) and are recomputed from
+  raw observations by the loader; ``episode_start`` resets them. Training-time reward
+  options: whole-step progress (potential-based) and the correction's own progress
+  toward the true goal (``benchmarks/train_residual.py``).
 
 :class:`ResidualAction` and :func:`plain_action_map` are the action maps themselves,
 shared by the wrappers and by the loader of trained agents
@@ -21,6 +28,7 @@ which env and which map an agent needs.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +44,8 @@ import jaco_env  # noqa: F401  (registers the ids for gym.make, also in subproce
 from policies.file_format import read_checked
 
 SB3_SPEC_FORMAT = "jaco-sb3-assistant-v1"
+#: Extra observation entries of the intent-aware residual (:class:`IntentFeatures`).
+INTENT_KEYS = ("belief", "goal_errors", "assist")
 #: Name of the extra observation entry of the residual wrapper.
 BASE_ACTION_KEY = "base_action"
 #: Sidecar entries the loader needs to replay the wrappers.
@@ -53,6 +63,158 @@ def plain_action_map(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray]
     return to_env
 
 
+class IntentFeatures:
+    """Goal-inference features for a residual agent on a hidden-goal env, recomputed
+    from raw observations (so a loaded agent rebuilds them itself).
+
+    Per step, after the belief update of a maximum-entropy goal predictor
+    (:class:`policies.intent.GoalPredictor`) with the user's twist:
+
+    - ``belief`` (n,): the predictor's belief over the candidates;
+    - ``goal_errors`` (6 n,): per candidate, position and quaternion errors
+      (:func:`policies.obs_features.goal_features`) squashed, ``tanh(e / scale)``;
+    - ``assist`` (7,): the joint velocities (damped least squares) of a P-controlled
+      twist toward the most likely candidate, in correction units (a correction equal
+      to ``assist`` adds exactly them, up to the clip at +-1); zero during a home
+      request.
+
+    The env obs alone does not say which candidate the user wants; with these a
+    correction toward the believed goal is a function the network can learn early.
+    The predictor is stateful: reset it with ``episode_start`` (one per batch row).
+
+    Args:
+        half: half range of the env's action box (7,).
+        residual_scale: the residual's largest correction, fraction of ``half``.
+        config: settings (see :data:`INTENT_DEFAULTS`), e.g. from the sidecar.
+    """
+
+    def __init__(self, half: np.ndarray, residual_scale: float, config: dict | None = None):
+        from policies.intent import GoalPredictor, PredictorConfig
+
+        self.config = {**INTENT_DEFAULTS, **(config or {})}
+        unknown = set(self.config) - set(INTENT_DEFAULTS)
+        if unknown:
+            raise ValueError(f"unknown intent feature settings {sorted(unknown)}")
+        self._unit = residual_scale * np.asarray(half, dtype=np.float64)[:6]
+        self._predictor_config = PredictorConfig(
+            rationality_per_s=float(self.config["rationality_per_s"])
+        )
+        self._make = functools.partial(GoalPredictor, self._predictor_config, seed=0)
+        self._predictors: list = []
+        self._started: list[bool] = []
+
+    def spaces(self, n_goals: int) -> dict[str, spaces.Box]:
+        """Observation spaces of the entries."""
+        return {
+            "belief": spaces.Box(0.0, 1.0, shape=(n_goals,), dtype=np.float32),
+            "goal_errors": _unit_box(6 * n_goals),
+            "assist": _unit_box(7),
+        }
+
+    def reset(self, rows: int = 1) -> None:
+        """Forget every episode; ``rows`` parallel episodes follow."""
+        self._predictors = [self._make() for _ in range(rows)]
+        self._started = [False] * rows
+
+    def __call__(self, obs: dict[str, np.ndarray], episode_start=None) -> dict[str, np.ndarray]:
+        """The entries for one observation or a batch (``episode_start``: bool or
+        (B,) flags that start a new episode in that row)."""
+        state = np.asarray(obs["observation"], dtype=np.float64)
+        batch = state.ndim == 2
+        rows = state.shape[0] if batch else 1
+        if len(self._predictors) != rows:
+            self.reset(rows)
+        starts = (
+            np.zeros(rows, bool)
+            if episode_start is None
+            else np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (rows,))
+        )
+        if not batch:
+            return self._one(obs, 0, bool(starts[0]))
+        outs = [
+            self._one({k: np.asarray(v)[i] for k, v in obs.items()}, i, bool(starts[i]))
+            for i in range(rows)
+        ]
+        return {k: np.stack([o[k] for o in outs]) for k in INTENT_KEYS}
+
+    def _one(self, obs: dict[str, np.ndarray], row: int, start: bool) -> dict[str, np.ndarray]:
+        from jaco_env.kinematics import rotation_error
+        from jaco_env.robot import STATE_LAYOUT
+        from jaco_env.users.joystick import COMMAND_LAYOUT
+        from policies.obs_features import goal_features
+        from policies.teleop import scale_to_limits
+
+        cfg = self.config
+        state = np.asarray(obs["observation"], dtype=np.float64)
+        cmd = np.asarray(obs["user_command"], dtype=np.float64)
+        goals = np.asarray(obs["candidate_goals"], dtype=np.float64).reshape(-1, 7)
+        ee_pos, ee_quat = state[STATE_LAYOUT["ee_pos"]], state[STATE_LAYOUT["ee_quat"]]
+        pred = self._predictors[row]
+        if start or not self._started[row] or pred.n_goals != len(goals):
+            pred.reset(len(goals), seed=0)
+            self._started[row] = True
+        twist = cmd[COMMAND_LAYOUT["twist"]]
+        belief = pred.update(ee_pos, ee_quat, twist, goals, float(cfg["dt_s"]))
+        errors = goal_features(
+            {"observation": state, "candidate_goals": goals.ravel()},
+            batch=False,
+            keys=("candidate_goals",),
+            scales=(float(cfg["position_scale_m"]), float(cfg["quat_scale"])),
+        )
+        assist = np.zeros(7)
+        if cmd[COMMAND_LAYOUT["home_request"]][0] <= 0.5:
+            goal = goals[pred.predicted_goal]
+            v = _clip_norm(cfg["gain_per_s"] * (goal[:3] - ee_pos), cfg["max_linear_mps"])
+            w = _clip_norm(
+                cfg["gain_per_s"] * rotation_error(goal[3:7], ee_quat), cfg["max_angular_radps"]
+            )
+            jac = _jacobian(state[STATE_LAYOUT["qpos"]])
+            qdot = jac.T @ np.linalg.solve(jac @ jac.T + 0.05**2 * np.eye(6), np.r_[v, w])
+            assist[:6] = np.clip(scale_to_limits(qdot, self._unit) / self._unit, -1.0, 1.0)
+        return {
+            "belief": belief.astype(np.float32),
+            "goal_errors": errors.astype(np.float32),
+            "assist": assist.astype(np.float32),
+        }
+
+
+#: Settings of :class:`IntentFeatures`.
+INTENT_DEFAULTS: dict[str, float | bool] = {
+    "assist_action": False,
+    "dt_s": 0.05,
+    "rationality_per_s": 30.0,
+    "position_scale_m": 0.1,
+    "quat_scale": 0.25,
+    "gain_per_s": 2.0,
+    "max_linear_mps": 0.2,
+    "max_angular_radps": 0.4,
+}
+
+
+def _jacobian(qpos: np.ndarray) -> np.ndarray:
+    """:func:`jaco_env.kinematics.jacobian` with one vectorised cross product (the
+    per-column ``np.cross`` calls cost most of its ~1 ms)."""
+    from jaco_env.kinematics import DH_SIGN, frame_chain
+
+    frames = frame_chain(qpos)
+    chain = np.stack(frames[:6])
+    z, d = chain[:, 0:3, 2], frames[-1][0:3, 3] - chain[:, 0:3, 3]
+    lin = np.stack(
+        [
+            z[:, 1] * d[:, 2] - z[:, 2] * d[:, 1],
+            z[:, 2] * d[:, 0] - z[:, 0] * d[:, 2],
+            z[:, 0] * d[:, 1] - z[:, 1] * d[:, 0],
+        ],
+        axis=1,
+    )
+    return (np.concatenate([lin, z], axis=1) * np.asarray(DH_SIGN)[:, None]).T
+
+
+def _clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
+    n = float(np.linalg.norm(x))
+    return x * (float(limit) / n) if n > limit else x
+
+
 class ResidualAction:
     """Base action from the user's command plus a bounded agent correction.
 
@@ -62,9 +224,13 @@ class ResidualAction:
         residual_scale: largest correction, as a fraction of the half range.
         base_policy: SB3-``predict`` policy giving the base action from the raw
             observation; :class:`policies.teleop.TeleopPolicy` if None.
+        intent: settings of :class:`IntentFeatures` to add its entries to the
+            observation (None: none, the plain residual).
     """
 
-    def __init__(self, low, high, residual_scale: float = 0.5, base_policy=None):
+    def __init__(
+        self, low, high, residual_scale: float = 0.5, base_policy=None, intent: dict | None = None
+    ):
         if base_policy is None:
             from policies.teleop import TeleopPolicy
 
@@ -75,18 +241,48 @@ class ResidualAction:
         self.half = 0.5 * (self.high - self.low)
         self.residual_scale = float(residual_scale)
         self.base_policy = base_policy
+        self.intent = None if intent is None else IntentFeatures(self.half, residual_scale, intent)
+        #: The agent's action has an 8th entry, a gain on ``assist`` added to the
+        #: correction (:data:`INTENT_DEFAULTS` ``assist_action``).
+        self.assist_action = bool(self.intent is not None and self.intent.config["assist_action"])
+        self._assist = np.zeros(7)
 
-    def augment(self, obs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """The observation with ``base_action`` (unit scale) added, and the base action
-        in env units; works on one observation or a batch."""
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any]) -> ResidualAction:
+        """The map a sidecar (:func:`sb3_spec`) describes."""
+        return cls(
+            np.array(spec["action_low"]),
+            np.array(spec["action_high"]),
+            spec["residual_scale"],
+            intent=spec.get("intent"),
+        )
+
+    def augment(
+        self, obs: dict[str, np.ndarray], episode_start=None
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The observation with ``base_action`` (unit scale) added (and the intent
+        entries, if any), and the base action in env units; works on one observation
+        or a batch. ``episode_start`` resets the intent features' belief."""
         base, _ = self.base_policy.predict(obs, deterministic=True)
         base = np.asarray(base, dtype=np.float64)
         unit = np.clip((base - self.mid) / self.half, -1.0, 1.0).astype(np.float32)
-        return {**obs, BASE_ACTION_KEY: unit}, base
+        extra = {} if self.intent is None else self.intent(obs, episode_start)
+        if self.assist_action:
+            self._assist = np.asarray(extra["assist"], dtype=np.float64)
+        return {**obs, BASE_ACTION_KEY: unit, **extra}, base
+
+    @property
+    def action_dim(self) -> int:
+        """Size of the agent's action: 7, or 8 with the assist gain."""
+        return 8 if self.assist_action else 7
 
     def env_action(self, correction: np.ndarray, base: np.ndarray) -> np.ndarray:
-        """``clip(base + residual_scale * half_range * correction)`` in env units."""
+        """``clip(base + residual_scale * half_range * correction)`` in env units; with
+        ``assist_action`` the correction is ``clip(r[:7] + r[7] * assist)`` (``assist``
+        of the latest :meth:`augment`)."""
         r = np.clip(np.asarray(correction, dtype=np.float64), -1.0, 1.0)
+        if self.assist_action:
+            r = np.clip(r[..., :7] + r[..., 7:8] * self._assist, -1.0, 1.0)
         return np.clip(base + self.residual_scale * self.half * r, self.low, self.high)
 
 
@@ -100,6 +296,19 @@ class ResidualAssistWrapper(gym.Wrapper):
         residual_scale: largest correction, fraction of the action half range.
         residual_penalty: reward penalty per step on ``mean(correction^2)``.
         base_policy: base policy (default :class:`policies.teleop.TeleopPolicy`).
+        intent: settings of :class:`IntentFeatures` (None: no intent entries); needs
+            ``candidate_goals`` in the observation.
+        progress_weight: training-time shaping ``progress_weight * (V(s) - V(s'))``,
+            with ``V`` the true goal's time to go at joystick speed (s, from
+            ``info``'s errors; potential-based, so it keeps the optimal policy),
+            reported as ``info["reward_progress"]``; 0: none.
+        correction_weight: training-time reward for the correction's own part of the
+            progress: ``correction_weight * dt * grad(-V) . (J dq)``, with ``dq`` the
+            joint velocities the correction added to the base action (after the clip)
+            and ``V`` as above, toward the true goal (``info["true_goal_pose"]``);
+            unlike the whole step's progress it does not carry the user's own motion,
+            so it tells the correction's effect apart from the user's noise. Reported
+            as ``info["reward_correction"]``; 0: none.
     """
 
     def __init__(
@@ -108,31 +317,97 @@ class ResidualAssistWrapper(gym.Wrapper):
         residual_scale: float = 0.5,
         residual_penalty: float = 0.0,
         base_policy=None,
+        intent: dict | None = None,
+        progress_weight: float = 0.0,
+        correction_weight: float = 0.0,
     ):
         super().__init__(env)
         box = env.action_space
-        self.residual = ResidualAction(box.low, box.high, residual_scale, base_policy)
+        self.residual = ResidualAction(box.low, box.high, residual_scale, base_policy, intent)
         self.residual_penalty = float(residual_penalty)
-        self.action_space = _unit_box(box.shape[0])
+        self.progress_weight = float(progress_weight)
+        self.correction_weight = float(correction_weight)
+        self.action_space = _unit_box(self.residual.action_dim)
+        extra = {}
+        if self.residual.intent is not None:
+            n_goals = env.observation_space["candidate_goals"].shape[0] // 7
+            extra = self.residual.intent.spaces(n_goals)
         self.observation_space = spaces.Dict(
-            {**env.observation_space.spaces, BASE_ACTION_KEY: _unit_box(box.shape[0])}
+            {**env.observation_space.spaces, BASE_ACTION_KEY: _unit_box(box.shape[0]), **extra}
         )
         self._base = np.zeros(box.shape[0])
+        self._to_go = 0.0
+        self._qpos = np.zeros(6)
+        self._goal = None
+
+    def _time_to_go(self, info: dict) -> float:
+        from jaco_env.users.joystick import JoystickConfig
+
+        cfg = JoystickConfig()
+        pos = float(info.get("position_error_m", 0.0))
+        ori = float(info.get("orientation_error_rad", 0.0))
+        return pos / cfg.max_linear_speed_mps + ori / cfg.max_angular_speed_rps
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        obs, self._base = self.residual.augment(obs)
+        self._remember(obs, info)
+        obs, self._base = self.residual.augment(obs, episode_start=True)
+        self._to_go = self._time_to_go(info)
         return obs, info
+
+    def _remember(self, obs: dict, info: dict) -> None:
+        """What the correction reward of the next step needs: the EE pose, the joint
+        angles and the true goal."""
+        if self.correction_weight:
+            from jaco_env.robot import STATE_LAYOUT
+
+            state = np.asarray(obs["observation"], dtype=np.float64)
+            self._qpos = state[STATE_LAYOUT["qpos"]].copy()
+            self._ee = state[STATE_LAYOUT["ee_pos"]].copy(), state[STATE_LAYOUT["ee_quat"]].copy()
+            self._goal = np.asarray(info["true_goal_pose"], dtype=np.float64)
+
+    def _correction_progress(self, added: np.ndarray) -> float:
+        """Rate (s of time to go per s) at which the added joint velocities ``added``
+        (6,) bring the EE toward the true goal, to first order."""
+        from jaco_env.kinematics import rotation_error
+        from jaco_env.users.joystick import JoystickConfig
+
+        cfg = JoystickConfig()
+        twist = _jacobian(self._qpos) @ added
+        e_pos = self._goal[:3] - self._ee[0]
+        e_rot = rotation_error(self._goal[3:7], self._ee[1])
+        rate = 0.0
+        for err, part, speed in (
+            (e_pos, twist[:3], cfg.max_linear_speed_mps),
+            (e_rot, twist[3:], cfg.max_angular_speed_rps),
+        ):
+            n = float(np.linalg.norm(err))
+            if n > 1e-9:
+                rate += float(err @ part) / (n * speed)
+        return rate
 
     def step(self, action):
         r = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        obs, reward, terminated, truncated, info = self.env.step(
-            self.residual.env_action(r, self._base)
-        )
+        env_action = self.residual.env_action(r, self._base)
+        obs, reward, terminated, truncated, info = self.env.step(env_action)
         penalty = -self.residual_penalty * float(np.mean(r * r))
         info["reward_residual"] = penalty
+        progress = 0.0
+        if self.progress_weight:
+            to_go = self._time_to_go(info)
+            progress = self.progress_weight * (self._to_go - to_go)
+            self._to_go = to_go
+            info["reward_progress"] = progress
+        correction = 0.0
+        if self.correction_weight:
+            added = (env_action - self._base)[:6]
+            dt = float(self.env.unwrapped.dt)
+            correction = self.correction_weight * dt * self._correction_progress(added)
+            info["reward_correction"] = correction
+            self._remember(obs, info)
         obs, self._base = self.residual.augment(obs)
-        return obs, float(reward) + penalty, terminated, truncated, info
+        reward = float(reward) + penalty + progress + correction
+        return obs, reward, terminated, truncated, info
 
 
 def make_sb3_env(
@@ -141,13 +416,24 @@ def make_sb3_env(
     residual: bool = False,
     residual_scale: float = 0.5,
     residual_penalty: float = 0.0,
+    intent: dict | None = None,
+    progress_weight: float = 0.0,
+    correction_weight: float = 0.0,
 ) -> gym.Env:
     """``gym.make(env_id)`` with the plain or residual action map and a flattened
     observation, ready for ``MlpPolicy`` agents (picklable for ``SubprocVecEnv``
-    through ``functools.partial``)."""
+    through ``functools.partial``); ``intent``, ``progress_weight`` and
+    ``correction_weight``: see :class:`ResidualAssistWrapper` (residual only)."""
     env = gym.make(env_id, **(env_kwargs or {}))
     if residual:
-        env = ResidualAssistWrapper(env, residual_scale, residual_penalty)
+        env = ResidualAssistWrapper(
+            env,
+            residual_scale,
+            residual_penalty,
+            intent=intent,
+            progress_weight=progress_weight,
+            correction_weight=correction_weight,
+        )
     else:
         env = RescaleAction(env, -1.0, 1.0)
     return FlattenObservation(env)
@@ -164,7 +450,8 @@ def sb3_spec(
     **extra: Any,
 ) -> dict[str, Any]:
     """Sidecar content for an agent trained on ``env`` (a :func:`make_sb3_env` env):
-    what :func:`policies.learned.load_policy` needs to replay the wrappers.
+    what :func:`policies.learned.load_policy` needs to replay the wrappers (with
+    ``intent``, the :class:`IntentFeatures` settings, when the residual has them).
 
     ``obs_shapes`` is the Dict observation's key order before flattening (that of
     ``FlattenObservation``); ``action_low``/``action_high`` the raw env's box.
@@ -186,8 +473,18 @@ def sb3_spec(
         "obs_shapes": {k: list(s.shape) for k, s in dict_space.spaces.items()},
         "action_low": raw_box.low.tolist(),
         "action_high": raw_box.high.tolist(),
+        **_intent_entry(env),
         **extra,
     }
+
+
+def _intent_entry(env: gym.Env) -> dict[str, Any]:
+    """``{"intent": settings}`` of the residual wrapper in ``env``, if it has them."""
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, ResidualAssistWrapper) and env.residual.intent is not None:
+            return {"intent": dict(env.residual.intent.config)}
+        env = env.env
+    return {}
 
 
 def sidecar_path(model_path: str | Path) -> Path:
@@ -224,7 +521,10 @@ def read_sidecar(model_path: str | Path) -> dict[str, Any] | None:
 
 __all__ = [
     "BASE_ACTION_KEY",
+    "INTENT_DEFAULTS",
+    "INTENT_KEYS",
     "SB3_SPEC_FORMAT",
+    "IntentFeatures",
     "ResidualAction",
     "ResidualAssistWrapper",
     "make_sb3_env",

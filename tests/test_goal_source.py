@@ -43,8 +43,8 @@ def camera_envs(calibration):
 
 
 def observed_goals(obs) -> np.ndarray:
-    """The goals the policy is shown, one per row: poses (7), or the grasp positions
-    (3) of the position goal (``JacoReachPosition-v0``)."""
+    """The goals the policy is shown, one per row: poses (7), or the target points (3)
+    of the position goal (``JacoReachPosition-v0``)."""
     if "candidate_goals" in obs:
         return np.asarray(obs["candidate_goals"]).reshape(-1, 7)
     goal = np.asarray(obs["desired_goal"])
@@ -56,12 +56,20 @@ def true_goals(env) -> np.ndarray:
     return base.candidate_goals if hasattr(base, "candidate_goals") else base.goal[None]
 
 
+def true_targets(env) -> np.ndarray:
+    """What ``observed_goals`` shows when perception is perfect: the true poses, or the
+    true target points of the position goal."""
+    base = env.unwrapped
+    if getattr(base, "goal_kind", "pose") == "position":
+        return base.goal_position[None]
+    return true_goals(env)
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_camera_goals_are_perceived_close_to_but_not_the_truth(env_id, camera_envs):
     env = camera_envs[env_id]
     obs, info = env.reset(seed=11)
-    seen, truth = observed_goals(obs), true_goals(env)
-    truth = truth[:, : seen.shape[1]]  # the position goal shows positions only
+    seen, truth = observed_goals(obs), true_targets(env)
     assert seen.shape == truth.shape
     pos = np.linalg.norm(seen[:, :3] - truth[:, :3], axis=1)
     assert np.all(pos < 0.012), pos
@@ -88,8 +96,7 @@ def test_info_names_the_true_goal_in_both_sources(env_id, source, camera_envs):
     np.testing.assert_array_equal(info["true_goal_pose"], true_goals(env)[index])
     if source == "ground_truth":
         assert info["objects_not_found"] == ()
-        seen = observed_goals(obs)[index]
-        np.testing.assert_array_equal(seen, info["true_goal_pose"][: seen.size])
+        np.testing.assert_array_equal(observed_goals(obs)[index], true_targets(env)[index])
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

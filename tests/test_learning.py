@@ -426,9 +426,10 @@ def test_load_policy_names_a_broken_or_missing_sidecar(tmp_path):
     path = tmp_path / "model.zip"
     PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu").save(str(path))
     raw, _ = gym.make(SHARED).reset(seed=0)
-    # Without a sidecar the model loads on its own (flat) spaces, and says what is
-    # missing when given the env's Dict observation.
-    policy = load_policy(path)
+    # Without a sidecar the model loads on its own (flat) spaces with a warning, and
+    # says what is missing when given the env's Dict observation.
+    with pytest.warns(UserWarning, match="no sidecar.*own spaces"):
+        policy = load_policy(path)
     shapes = {k: s.shape for k, s in gym.make(SHARED).observation_space.spaces.items()}
     assert policy.predict(flatten_dict_obs(raw, shapes).astype(np.float32))[0].shape == (7,)
     with _error_naming(path, " acts on flat observations.*sidecar"):
@@ -443,7 +444,7 @@ def test_load_policy_names_a_broken_or_missing_sidecar(tmp_path):
 
 
 def test_load_policy_names_an_unknown_name_or_type(tmp_path):
-    with pytest.raises(FileNotFoundError, match=r"dagger_rech.*shipped: dagger_reach"):
+    with pytest.raises(FileNotFoundError, match=r"dagger_rech.*shipped: .*dagger_reach"):
         load_policy("dagger_rech")
     path = tmp_path / "model.onnx"
     path.write_bytes(b"")
@@ -494,3 +495,19 @@ def test_policy_speed_benchmark_smoke(tmp_path):
     assert set(rows) == {"learned dagger_reach", "NMPC riccati", "NMPC condensed"}
     assert all(r["predict_ms"] > 0 and r["steps"] > 0 for r in rows.values())
     assert json.loads(out.read_text())["args"]["episodes"] == 1
+
+
+def test_two_runs_started_in_the_same_second_get_their_own_directories(tmp_path):
+    from dataclasses import dataclass
+
+    from benchmarks._args import make_run_dir
+
+    @dataclass(frozen=True)
+    class Args:
+        seed: int = 0
+
+    first = make_run_dir("Env__exp__0__1700000000", Args(), root=tmp_path)
+    second = make_run_dir("Env__exp__0__1700000000", Args(seed=1), root=tmp_path)
+    assert first != second and second.name == "Env__exp__0__1700000000-2"
+    assert json.loads((first / "args.json").read_text())["seed"] == 0
+    assert json.loads((second / "args.json").read_text())["seed"] == 1

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pytest
 
 from jaco_env import HOME_QPOS
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
@@ -88,3 +89,11 @@ def test_named_readers_are_copies(robot):
         assert not np.array_equal(getattr(robot, name), value), name
     np.testing.assert_array_equal(robot.qpos, HOME_QPOS)
     np.testing.assert_array_equal(robot.finger_qpos, [0.3] * 3)
+
+
+@pytest.mark.parametrize("qpos", [None, np.zeros(5), np.full(6, np.nan)])
+def test_set_state_rejects_bad_joint_positions(robot, qpos):
+    before = robot.data.qpos.copy()
+    with pytest.raises(ValueError, match="qpos must be 6 finite joint values"):
+        robot.set_state(qpos)
+    np.testing.assert_array_equal(robot.data.qpos, before)

@@ -12,6 +12,7 @@ from gymnasium import spaces
 
 from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
+from jaco_env.kinematics import quat_z_axis
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT
 
 #: Goal kinds of :class:`JacoReachEnv` (``goal=``).
@@ -24,6 +25,12 @@ GOALS = ("pose", "position")
 #: a fingertip touching the outside of a jar would count. Tighter than 3 cm asks a
 #: policy that is not told the grasp orientation for precision the task does not need.
 POSITION_SUCCESS_M = 0.03
+#: Default stand-off of ``JacoReachPosition-v0``'s goal (m): the point this far in front
+#: of the grasp along its approach axis (the pre-grasp point, where the autonomous
+#: reach's funnel aims first). It lies in free space, like FetchReach's goals; the grasp
+#: point itself is inside the object, which the hand collides with, and a policy pushing
+#: toward it stalls against the object's surface 3-4 cm away (measured with SAC + HER).
+PREGRASP_STANDOFF_M = 0.10
 
 _EE_POS = STATE_LAYOUT["ee_pos"]
 
@@ -74,11 +81,14 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
     reached, 0 once reached. ``compute_reward`` evaluates the same on batches (HER).
 
     Position goal (``goal="position"``, ``JacoReachPosition-v0``): ``achieved_goal``
-    (3,) is the EE position and ``desired_goal`` (3,) the grasp position of the
-    target; success is a position error under ``success_position_m``, by default
+    (3,) is the EE position and ``desired_goal`` (3,) the target point: the grasp
+    position moved ``standoff_m`` back along the grasp's approach axis (0 by default;
+    ``JacoReachPosition-v0``: :data:`PREGRASP_STANDOFF_M`, the pre-grasp point in free
+    space). Success is a distance to that point under ``success_position_m``, by default
     :data:`POSITION_SUCCESS_M` (3 cm) instead of 1 cm; the dense reward is ``position``
-    = -distance (m) alone, the sparse one ``success`` = -1 / 0 as above. The
-    orientation error is still reported in ``info`` but judges nothing.
+    = -distance (m) alone, the sparse one ``success`` = -1 / 0 as above;
+    ``position_error_m`` is that distance and ``true_goal_position`` (3,) the true
+    point. The orientation error (to the grasp) is still reported but judges nothing.
     The reward, success and errors are judged against the true goal: with perceived
     goals ``compute_reward(achieved, info["true_goal_pose"], info)`` is the step's
     reward, while ``desired_goal`` gives the reward toward what the policy saw.
@@ -98,7 +108,9 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
         orientation_weight: metres of position error worth one radian (dense reward).
         n_objects: objects on the table (1-5); the target is one of them.
         terminate_on_success: end the episode when the goal is reached.
-        goal: ``"pose"`` (grasp pose, 7) or ``"position"`` (grasp position, 3).
+        goal: ``"pose"`` (grasp pose, 7) or ``"position"`` (a position, 3).
+        standoff_m: position goal only: distance of the target point in front of the
+            grasp along its approach axis (m, >= 0).
         **kwargs: forwarded to :class:`JacoBaseEnv` (control_dt, render_mode, ...).
     """
 
@@ -109,15 +121,22 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
         n_objects: int = 3,
         terminate_on_success: bool = False,
         goal: str = "pose",
+        standoff_m: float = 0.0,
         **kwargs: Any,
     ):
         if goal not in GOALS:
             raise ValueError(f"goal must be one of {GOALS}, got {goal!r}")
+        standoff_m = float(standoff_m)
+        if not (math.isfinite(standoff_m) and standoff_m >= 0.0):
+            raise ValueError(f"standoff_m must be a finite distance >= 0 (m), got {standoff_m}")
+        if standoff_m and goal != "position":
+            raise ValueError("standoff_m applies to goal='position' only")
         if goal == "position":
             kwargs.setdefault("success_position_m", POSITION_SUCCESS_M)
         super().__init__(**kwargs)
         self.goal_kind = goal
         self._position_only = goal == "position"
+        self.standoff_m = standoff_m
         if reward_type not in ("dense", "sparse"):
             raise ValueError(f"reward_type must be 'dense' or 'sparse', got {reward_type!r}")
         self.reward_type = reward_type
@@ -137,6 +156,9 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
         )
         self.goal = np.zeros(7)
         """True grasp pose (7,) of the target: what success is judged against."""
+        self.goal_position = np.zeros(3)
+        """Position goal: the true target point (3,), ``standoff_m`` in front of the
+        grasp; the grasp position with no stand-off."""
         self.target_object = ""
         self.objects: list[str] = []
         self.observed: ObservedGoals | None = None
@@ -148,13 +170,28 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
         self.objects, poses = self.sample_scene(self.n_objects, n_checked=1)
         self.target_object = self.objects[0]
         self.goal = poses[0]
+        self.goal_position = self.target_point(self.goal)
         self.observed = self.observe_goals(self.objects, poses)
+
+    def target_point(self, pose: np.ndarray) -> np.ndarray:
+        """Position goal of a grasp pose (7,): ``standoff_m`` back along its approach
+        axis (the hand's z)."""
+        pose = np.asarray(pose, dtype=float)
+        if not self.standoff_m:
+            return pose[:3].copy()
+        return pose[:3] - self.standoff_m * quat_z_axis(pose[3:7])
+
+    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
+        info = super()._task_info(state)
+        if self._position_only:
+            info["true_goal_position"] = self.goal_position.copy()
+        return info
 
     def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
         if self._position_only:
             return {
                 "achieved_goal": state[_EE_POS].copy(),
-                "desired_goal": self.observed_goal[:3].copy(),
+                "desired_goal": self.target_point(self.observed_goal),
             }
         return {
             "achieved_goal": state[STATE_EE_POSE].copy(),
@@ -164,6 +201,7 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
     def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
         pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
         if self._position_only:
+            pos = float(np.linalg.norm(state[_EE_POS] - self.goal_position))
             return {
                 "is_success": pos < self.success_position_m,
                 "position_error_m": pos,
@@ -229,9 +267,12 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
 
 
 class JacoReachPositionEnv(JacoReachEnv):
-    """``JacoReachPosition-v0``: :class:`JacoReachEnv` with ``goal="position"`` by
-    default (3-dim goals, 3 cm success radius), 100 steps (5 s) per episode; the
-    SAC + HER benchmark task (``benchmarks/train_sac_her.py``)."""
+    """``JacoReachPosition-v0``: :class:`JacoReachEnv` with ``goal="position"`` and
+    the pre-grasp point (``standoff_m`` = :data:`PREGRASP_STANDOFF_M`) by default
+    (3-dim goals in free space, 3 cm success radius), 100 steps (5 s) per episode; the
+    RL benchmark task (``benchmarks/train_sac_her.py``, ``benchmarks/train_ppo_reach.py``)."""
 
-    def __init__(self, goal: str = "position", **kwargs: Any):
-        super().__init__(goal=goal, **kwargs)
+    def __init__(
+        self, goal: str = "position", standoff_m: float = PREGRASP_STANDOFF_M, **kwargs: Any
+    ):
+        super().__init__(goal=goal, standoff_m=standoff_m, **kwargs)

@@ -1,0 +1,226 @@
+"""Held-out evaluation and learning curves of the goal-reaching RL scripts
+(``train_sac_her``, ``train_ppo_reach``, ``train_tqc_reach``): one callback, one CSV
+format, one plot, so their curves compare."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+
+from policies.residual import SB3_SPEC_FORMAT, write_sidecar
+
+
+class EvalCallback(BaseCallback):
+    """Deterministic evaluation on held-out seeds every ``freq`` env steps (counted over
+    all vectorised envs); rows (``env_steps``, ``success_rate``, ``mean_return``,
+    ``final_distance_m``, ``wall_s``) go to ``eval.csv``. ``eval_s`` sums the time spent
+    evaluating, so a script can report its training speed without it."""
+
+    FIELDS = ("env_steps", "success_rate", "mean_return", "final_distance_m", "wall_s")
+
+    def __init__(self, env: gym.Env, path: Path, freq: int, episodes: int, seed: int):
+        super().__init__()
+        self.env, self.path, self.freq = env, Path(path), int(freq)
+        self.episodes, self.seed = int(episodes), int(seed)
+        self.t0 = time.perf_counter()
+        self.eval_s = 0.0
+        self.last_at = -1
+        self._next = self.freq
+        with self.path.open("w", newline="") as fh:
+            csv.writer(fh).writerow(self.FIELDS)
+
+    def evaluate(self) -> dict[str, float]:
+        """Run the held-out episodes now; append and return the row."""
+        t0 = time.perf_counter()
+        successes, returns, dists = [], [], []
+        for i in range(self.episodes):
+            obs, _ = self.env.reset(seed=self.seed + i)
+            done, ret, info = False, 0.0, {}
+            while not done:
+                action, _ = self.model.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = self.env.step(action)
+                ret += float(reward)
+                done = terminated or truncated
+            successes.append(bool(info["is_success"]))
+            returns.append(ret)
+            dists.append(float(info["position_error_m"]))
+        row = {
+            "env_steps": int(self.num_timesteps),
+            "success_rate": float(np.mean(successes)),
+            "mean_return": float(np.mean(returns)),
+            "final_distance_m": float(np.mean(dists)),
+            "wall_s": time.perf_counter() - self.t0,
+        }
+        with self.path.open("a", newline="") as fh:
+            csv.writer(fh).writerow([row[k] for k in self.FIELDS])
+        self.logger.record("eval/success_rate", row["success_rate"])
+        self.logger.record("eval/mean_return", row["mean_return"])
+        self.eval_s += time.perf_counter() - t0
+        self.last_at = row["env_steps"]
+        print(
+            f"eval @ {row['env_steps']} steps: success {row['success_rate']:.2f}, return "
+            f"{row['mean_return']:.1f}, final distance {row['final_distance_m'] * 100:.1f} cm",
+            flush=True,
+        )
+        return row
+
+    def finish(self) -> None:
+        """Evaluate the final model (after its last update) unless already done."""
+        if self.last_at != int(self.num_timesteps):
+            self.evaluate()
+
+    def _on_training_start(self) -> None:
+        self.evaluate()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.model._total_timesteps:
+            return True  # the last update is still to come: ``finish`` evaluates after it
+        if self.freq > 0 and self.num_timesteps >= self._next:
+            self._next += self.freq * max(1, (self.num_timesteps - self._next) // self.freq + 1)
+            self.evaluate()
+        return True
+
+
+def read_curve(path: Path) -> dict[str, np.ndarray]:
+    """An ``eval.csv`` as columns."""
+    with Path(path).open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in EvalCallback.FIELDS}
+
+
+def first_at(curve: dict[str, np.ndarray], level: float) -> int | None:
+    """The first evaluated env step at which the success rate reached ``level``."""
+    hit = np.flatnonzero(curve["success_rate"] >= level)
+    return int(curve["env_steps"][hit[0]]) if hit.size else None
+
+
+def plot_curves(csv_paths: list[Path], out: Path, title: str = "", goal: float = 0.9) -> Path:
+    """Success rate and mean return vs environment steps; several runs (seeds): their
+    mean, with the min-max band and each run thin. ``goal`` draws a dashed line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = [read_curve(p) for p in csv_paths]
+    n = min(len(c["env_steps"]) for c in curves)
+    steps = curves[0]["env_steps"][:n]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, key, label in (
+        (axes[0], "success_rate", "success rate (held-out seeds)"),
+        (axes[1], "mean_return", "mean return"),
+    ):
+        ys = np.stack([c[key][:n] for c in curves])
+        if len(curves) > 1:
+            for y in ys:
+                ax.plot(steps, y, color="tab:blue", alpha=0.25, lw=0.8)
+            ax.fill_between(steps, ys.min(0), ys.max(0), color="tab:blue", alpha=0.15)
+        ax.plot(steps, ys.mean(0), color="tab:blue", lw=2, label=f"mean of {len(curves)}")
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].axhline(goal, color="grey", ls="--", lw=0.8)
+    axes[0].legend(loc="lower right")
+    fig.suptitle(title or "learning curve")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def run_seeds(train_one, args, script: str, title: str) -> list[dict[str, Any]]:
+    """``train_one(args, seed)`` for each of ``args.seeds`` in turn; with several, also
+    ``runs/<env>__<script>__seeds_<a-b>__<time>/``: their mean-and-spread
+    ``learning_curve.png`` and ``summary.json`` (run names, final success, wall times)."""
+    from benchmarks._args import make_run_dir, run_name
+
+    runs = [train_one(args, seed) for seed in args.seeds]
+    if len(runs) > 1:
+        seeds = f"{min(args.seeds)}-{max(args.seeds)}"
+        out = make_run_dir(run_name(args.env_id, script, f"seeds_{seeds}"), args)
+        csvs = [Path(r["run_dir"]) / "eval.csv" for r in runs]
+        plot_curves(csvs, out / "learning_curve.png", f"{title}, {args.env_id}, seeds {seeds}")
+        summary = {
+            "runs": [r["run_name"] for r in runs],
+            "success_rate": [r["evaluation"]["success_rate"] for r in runs],
+            "wall_s": [r["wall_s"] for r in runs],
+        }
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"{out}: success {summary['success_rate']}")
+    return runs
+
+
+class RandomPolicy:
+    """Uniform random actions (the baseline), seeded; SB3's ``predict``."""
+
+    def __init__(self, space: gym.spaces.Box, seed: int = 0):
+        self.space = space
+        self.space.seed(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.space.sample(), state
+
+
+def goal_sidecar(
+    env: gym.Env,
+    algo: str,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    seed: int,
+    hyperparameters: dict[str, Any],
+    total_timesteps: int,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The sidecar of a goal-conditioned agent: what ``policies.learned.load_policy``
+    needs to act on raw observations (``observation: dict``: the Dict goes to a
+    ``MultiInputPolicy`` unflattened; actions in [-1, 1] rescaled onto the env's box),
+    and the run's provenance."""
+    raw = env.unwrapped
+    return {
+        "format": SB3_SPEC_FORMAT,
+        "algo": algo,
+        "env_id": env_id,
+        "env_kwargs": env_kwargs,
+        "wrapper": "plain",
+        "observation": "dict",
+        "residual_scale": 0.0,
+        "residual_penalty": 0.0,
+        "base_policy": None,
+        "obs_shapes": {k: list(s.shape) for k, s in raw.observation_space.spaces.items()},
+        "action_low": raw.action_space.low.tolist(),
+        "action_high": raw.action_space.high.tolist(),
+        **extra,
+        "seed": seed,
+        "hyperparameters": hyperparameters,
+        "total_timesteps": total_timesteps,
+    }
+
+
+def export_small(model: BaseAlgorithm, spec: dict[str, Any], target: Path) -> Path:
+    """Save ``model`` without its optimisers' moments (an inference copy: SB3 loads
+    it, a resumed training restarts Adam) and its sidecar at ``target``."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    found = [
+        getattr(owner, "optimizer", None)
+        for owner in (model.policy, getattr(model, "actor", None), getattr(model, "critic", None))
+    ]
+    found.append(getattr(model, "ent_coef_optimizer", None))
+    opts = list({id(o): o for o in found if o is not None}.values())
+    saved = [o.state_dict() for o in opts]
+    for o in opts:
+        o.state.clear()
+    model.save(str(target))
+    for o, s in zip(opts, saved, strict=True):
+        o.load_state_dict(s)
+    write_sidecar(target, spec)
+    return target

@@ -1,0 +1,495 @@
+"""Residual RL on a hard user: PPO learns a correction of teleoperation that helps a
+laggy and noisy user reach a hidden goal on ``JacoSharedAutonomy-v0``.
+
+Schaff & Walter 2020 ("Residual policy learning for shared autonomy"): the action is
+``clip(a_h + residual_scale * half_range * r)``, ``a_h`` the user's command through
+the reference teleoperation (:class:`policies.teleop.TeleopPolicy`), ``r`` the agent's
+correction in [-1, 1]^7. The correction's mean layer starts at zero, so the agent
+starts as pure teleoperation (``benchmarks._sb3.zero_init_residual``).
+
+What the plain residual lacks, and this one has (:class:`policies.residual.IntentFeatures`):
+the env's observation does not say which candidate the user wants. The agent also
+sees the belief of a maximum-entropy goal predictor (updated with the user's twist
+every step), each candidate's goal errors (squashed), and ``assist``, the joint
+velocities of a P-controlled twist toward the most likely candidate, in correction
+units. With ``--assist-action`` (default) its action has an 8th entry, a gain on
+``assist`` added to the 7-D correction (zero-initialised as well). The loaded policy
+(``policies.learned.load_policy``) recomputes the features from raw observations and
+resets the belief on ``episode_start``.
+
+Training reward (the evaluation keeps the env's own): the env's terms without the
+agreement bonus (``--train-env-kwargs``: success +1, wrong goal -1, time), plus
+``--correction-weight`` x the correction's own progress toward the true goal (first
+order: its joint velocities through the Jacobian, onto the gradient of the time to
+go at joystick speed, x dt), which does not carry the user's noisy motion the way the
+whole step's progress (``--progress-weight``, potential-based) does. The true goal
+is only in ``info``, never in the agent's observation. Measured in pilots (100k-step
+budgets, 20 held-out episodes): with the env's reward plus whole-step progress, PPO
+drifted from teleoperation's 0.35 down to 0.05-0.20; with the correction reward it
+rose (7-D correction 0.40 at 40k steps, with the assist gain 0.55).
+
+The defaults are the shipped checkpoint's recipe (``residual_laggy_noisy``: 401,408
+steps, 772 s of CPU on one core, 340 steps/s; 200 held-out seeds 10,000-10,199:
+success 0.700, wrong goal 0.010, against teleoperation's 0.375 on the same seeds,
++32.5 pp, paired bootstrap 95 % CI 24-41 pp). The same recipe with
+``--lr-schedule linear`` gave 0.615 (+24.0 pp): the result is not far above the goal.
+A fixed assist (correction = ``assist`` whenever the largest belief exceeds 0.5, no
+learning) reaches 0.78 on the same seeds (0.85 with the assist always on), so the
+agent has not yet learnt all that its input offers.
+
+    taskset -c 0 python -m benchmarks.train_residual              # the shipped recipe
+    taskset -c 0 python -m benchmarks.train_residual --export \\
+        policies/checkpoints/residual_laggy_noisy.zip
+
+Every ``--eval-freq`` environment steps the deterministic policy is evaluated on
+held-out reset seeds ``--eval-seed`` ... (the training envs are seeded from
+``--seed``, then run on their own streams), teleoperation once on the same seeds.
+Outputs under ``runs/JacoSharedAutonomy-v0__train_residual__<seed>__<time>/``:
+``args.json``, ``progress.csv`` (SB3 logger), ``train_episodes.csv`` (every training
+episode: env steps, return, length, success, wrong goal), ``eval.csv`` (env steps,
+held-out success and wrong-goal rates, mean return, wall time),
+``learning_curve.png`` (success rate and return vs env steps, held-out and training,
+with teleoperation's), ``model.zip`` + ``model.json`` (sidecar) and ``results.json``:
+the final model through ``load_policy`` beside teleoperation on
+``--final-eval-episodes`` held-out seeds.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+
+import jaco_env  # noqa: F401  (registers the environments)
+from benchmarks._args import make_run_dir, parse_args, run_name
+from benchmarks._goal_eval import export_small
+from benchmarks._machine import machine_line
+from benchmarks._sb3 import configure_logger, zero_init_residual
+from policies.learned import SB3Policy, load_policy
+from policies.residual import INTENT_DEFAULTS, make_sb3_env, sb3_spec, write_sidecar
+from policies.teleop import TeleopPolicy
+
+EXPERIMENT = "train_residual"
+
+
+@dataclass(frozen=True)
+class Args:
+    env_id: str = "JacoSharedAutonomy-v0"
+    """Environment id (a hidden-goal env with ``candidate_goals``)."""
+    env_kwargs: str = '{"user": "laggy+noisy"}'
+    """JSON dict of keyword arguments for gym.make (training and evaluation)."""
+    train_env_kwargs: str = '{"agreement_weight": 0.0}'
+    """JSON dict of keyword arguments added for the training envs only (reward terms)."""
+    seed: int = 0
+    """Seed of the training envs, the networks and the sampling."""
+    total_timesteps: int = 400_000
+    """Environment steps over all envs."""
+    num_envs: int = 8
+    """Environments stepped in this process (DummyVecEnv: one core, batched inference)."""
+    residual_scale: float = 0.25
+    """Largest correction, as a fraction of the action half range."""
+    residual_penalty: float = 0.0
+    """Reward penalty per step on the mean squared correction."""
+    progress_weight: float = 0.0
+    """Weight of the potential-based progress reward (per second of time to go gained)."""
+    correction_weight: float = 5.0
+    """Weight of the reward for the correction's own progress toward the true goal."""
+    intent: bool = True
+    """Give the agent the goal predictor's belief, the goal errors and the assist twist."""
+    assist_action: bool = True
+    """An 8th action entry: a gain on the assist joint velocities, added to the 7-D
+    correction (zero-initialised too; needs --intent)."""
+    learning_rate: float = 3e-4
+    """Adam learning rate (the initial one with --lr-schedule linear)."""
+    lr_schedule: Literal["constant", "linear"] = "constant"
+    """Learning rate over training: constant, or linear down to 0 at the end."""
+    n_steps: int = 512
+    """Rollout length per environment between updates."""
+    batch_size: int = 512
+    """Minibatch size."""
+    n_epochs: int = 10
+    """Optimisation epochs per rollout."""
+    gamma: float = 0.95
+    """Discount factor."""
+    gae_lambda: float = 0.8
+    """GAE lambda."""
+    clip_range: float = 0.2
+    """PPO clipping parameter."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    log_std_init: float = -1.0
+    """Initial log-std of the Gaussian correction (unit action scale)."""
+    net_arch: tuple[int, ...] = (128, 128)
+    """Hidden layer widths of the policy and value networks."""
+    eval_freq: int = 50_000
+    """Evaluate on the held-out seeds every this many env steps (0: only at the end)."""
+    eval_episodes: int = 30
+    """Held-out episodes per evaluation during training."""
+    eval_seed: int = 10_000
+    """First held-out reset seed (episode i: eval_seed + i)."""
+    final_eval_episodes: int = 200
+    """Held-out episodes of the final evaluation (agent and teleoperation, same seeds)."""
+    export: str = ""
+    """Also save the final model (without optimiser state) and its sidecar here."""
+    torch_threads: int = 1
+    """Torch CPU threads (the machine is shared)."""
+
+
+def env_settings(args: Args) -> dict[str, Any]:
+    """Keyword arguments of :func:`policies.residual.make_sb3_env` for ``args``."""
+    return {
+        "residual": True,
+        "residual_scale": args.residual_scale,
+        "residual_penalty": args.residual_penalty,
+        "intent": {**INTENT_DEFAULTS, "assist_action": args.assist_action} if args.intent else None,
+    }
+
+
+def make_train_envs(args: Args, env_kwargs: dict[str, Any]):
+    """``num_envs`` seeded training envs (with the progress reward) in this process."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    settings = env_settings(args)
+
+    def factory():
+        return make_sb3_env(
+            args.env_id,
+            {**env_kwargs, **json.loads(args.train_env_kwargs)},
+            **settings,
+            progress_weight=args.progress_weight,
+            correction_weight=args.correction_weight,
+        )
+
+    return make_vec_env(
+        factory,
+        n_envs=args.num_envs,
+        seed=args.seed,
+        vec_env_cls=DummyVecEnv,
+        monitor_kwargs={"info_keywords": ("is_success", "is_wrong_goal")},
+    )
+
+
+def held_out(env: gym.Env, policy, episodes: int, seed: int) -> dict[str, Any]:
+    """Deterministic episodes on reset seeds ``seed ... seed + episodes - 1`` of the raw
+    env: success and wrong-goal rates, mean env return and length, per-episode outcome."""
+    outcomes, returns, lengths = [], [], []
+    for i in range(episodes):
+        obs, info = env.reset(seed=seed + i)
+        start, done, ret, k = True, False, 0.0, 0
+        while not done:
+            action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+            start = False
+            obs, reward, terminated, truncated, info = env.step(action)
+            ret += float(reward)
+            k += 1
+            done = terminated or truncated
+        outcomes.append(
+            "success" if info["is_success"] else "wrong" if info["is_wrong_goal"] else "timeout"
+        )
+        returns.append(ret)
+        lengths.append(k)
+    out = np.array(outcomes)
+    return {
+        "episodes": episodes,
+        "first_seed": seed,
+        "success_rate": float(np.mean(out == "success")),
+        "wrong_goal_rate": float(np.mean(out == "wrong")),
+        "timeout_rate": float(np.mean(out == "timeout")),
+        "mean_return": float(np.mean(returns)),
+        "mean_length": float(np.mean(lengths)),
+        "steps": int(np.sum(lengths)),
+        "outcomes": outcomes,
+    }
+
+
+class CurveCallback(BaseCallback):
+    """Logs every training episode to ``train_episodes.csv`` and evaluates the current
+    policy (through :class:`policies.learned.SB3Policy`, as it will be loaded) on the
+    held-out seeds every ``freq`` env steps into ``eval.csv``."""
+
+    EVAL_FIELDS = (
+        "env_steps",
+        "success_rate",
+        "wrong_goal_rate",
+        "mean_return",
+        "mean_length",
+        "wall_s",
+    )
+    EPISODE_FIELDS = ("env_steps", "return", "length", "is_success", "is_wrong_goal")
+
+    def __init__(self, spec, env, run_dir: Path, freq: int, episodes: int, seed: int):
+        super().__init__()
+        self.spec, self.env = spec, env
+        self.freq, self.episodes, self.seed = int(freq), int(episodes), int(seed)
+        self.eval_path = run_dir / "eval.csv"
+        self.episodes_path = run_dir / "train_episodes.csv"
+        for path, fields in (
+            (self.eval_path, self.EVAL_FIELDS),
+            (self.episodes_path, self.EPISODE_FIELDS),
+        ):
+            with path.open("w", newline="") as fh:
+                csv.writer(fh).writerow(fields)
+        self.t0 = time.perf_counter()
+        self.eval_s = 0.0
+        self.last_at = -1
+        self._next = self.freq
+
+    def evaluate(self) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        res = held_out(self.env, SB3Policy(self.model, self.spec), self.episodes, self.seed)
+        row = {
+            "env_steps": int(self.num_timesteps),
+            **{k: res[k] for k in self.EVAL_FIELDS[1:-1]},
+            "wall_s": time.perf_counter() - self.t0,
+        }
+        with self.eval_path.open("a", newline="") as fh:
+            csv.writer(fh).writerow([row[k] for k in self.EVAL_FIELDS])
+        self.logger.record("eval/success_rate", row["success_rate"])
+        self.logger.record("eval/wrong_goal_rate", row["wrong_goal_rate"])
+        self.eval_s += time.perf_counter() - t0
+        self.last_at = row["env_steps"]
+        print(
+            f"eval @ {row['env_steps']} steps: success {row['success_rate']:.2f}, wrong goal "
+            f"{row['wrong_goal_rate']:.2f}, return {row['mean_return']:.2f}, "
+            f"{row['mean_length']:.0f} steps/episode ({row['wall_s']:.0f} s)",
+            flush=True,
+        )
+        return row
+
+    def finish(self) -> None:
+        if self.last_at != int(self.num_timesteps):
+            self.evaluate()
+
+    def _on_training_start(self) -> None:
+        self.evaluate()
+
+    def _on_step(self) -> bool:
+        rows = []
+        for info in self.locals.get("infos", []):
+            ep = info.get("episode")
+            if ep is not None:
+                rows.append(
+                    [
+                        int(self.num_timesteps),
+                        float(ep["r"]),
+                        int(ep["l"]),
+                        int(bool(info.get("is_success", False))),
+                        int(bool(info.get("is_wrong_goal", False))),
+                    ]
+                )
+        if rows:
+            with self.episodes_path.open("a", newline="") as fh:
+                csv.writer(fh).writerows(rows)
+        if self.freq > 0 and self.num_timesteps >= self._next:
+            self._next += self.freq * max(1, (self.num_timesteps - self._next) // self.freq + 1)
+            self.evaluate()
+        return True
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    with Path(path).open() as fh:
+        rows = list(csv.DictReader(fh))
+    keys = rows[0].keys() if rows else []
+    return {k: np.array([float(r[k]) for r in rows]) for k in keys}
+
+
+def plot_curve(run_dir: Path, out: Path, teleop: dict[str, Any], title: str) -> Path:
+    """Held-out success rate and mean env return vs env steps, teleoperation's on the
+    same seeds as a dashed line; the training episodes' rolling means (stochastic
+    policy; their return is the training reward, on its own axis) in orange."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    ev = _read_csv(run_dir / "eval.csv")
+    tr = _read_csv(run_dir / "train_episodes.csv")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    window = 100
+    kilo = FuncFormatter(lambda x, _: f"{x / 1000:.0f}k")
+    for ax, key, tkey, tele, label in (
+        (axes[0], "success_rate", "is_success", teleop["success_rate"], "success rate"),
+        (axes[1], "mean_return", "return", teleop["mean_return"], "return (env reward)"),
+    ):
+        train_ax = ax if key == "success_rate" else ax.twinx()
+        if tr and len(tr["env_steps"]) >= window:
+            roll = np.convolve(tr[tkey], np.ones(window) / window, mode="valid")
+            train_ax.plot(
+                tr["env_steps"][window - 1 :],
+                roll,
+                color="tab:orange",
+                alpha=0.7,
+                lw=1,
+                label=f"training episodes (mean of {window})",
+            )
+            if train_ax is not ax:
+                train_ax.set_ylabel("training return (training reward)", color="tab:orange")
+        if ev:
+            ax.plot(
+                ev["env_steps"],
+                ev[key],
+                "o-",
+                color="tab:blue",
+                lw=2,
+                label=f"agent, held-out seeds (n={teleop.get('eval_episodes', '?')})",
+            )
+        ax.axhline(
+            tele,
+            color="grey",
+            ls="--",
+            lw=1,
+            label=f"teleoperation (n={teleop.get('episodes', '?')})",
+        )
+        ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_formatter(kilo)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=7)
+    axes[0].set_ylim(-0.02, 1.02)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _linear(start: float, progress_remaining: float) -> float:
+    """SB3 schedule: ``start`` at the beginning, 0 at the end."""
+    return start * progress_remaining
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = parse_args(Args, argv)
+    torch.set_num_threads(args.torch_threads)
+    env_kwargs = json.loads(args.env_kwargs)
+    run_dir = make_run_dir(run_name(args.env_id, EXPERIMENT, args.seed), args)
+    envs = make_train_envs(args, env_kwargs)
+    local = make_sb3_env(args.env_id, env_kwargs, **env_settings(args))
+    hyper = {
+        k: v
+        for k, v in asdict(args).items()
+        if k not in ("env_id", "env_kwargs", "seed", "export", "torch_threads")
+    }
+    spec = sb3_spec(
+        local,
+        "PPO",
+        args.env_id,
+        env_kwargs,
+        True,
+        args.residual_scale,
+        args.residual_penalty,
+        run_name=run_dir.name,
+        seed=args.seed,
+        hyperparameters=hyper,
+        train_env_kwargs=json.loads(args.train_env_kwargs),
+        progress_weight=args.progress_weight,
+        correction_weight=args.correction_weight,
+    )
+    local.close()
+    model = PPO(
+        "MlpPolicy",
+        envs,
+        learning_rate=(
+            args.learning_rate
+            if args.lr_schedule == "constant"
+            else functools.partial(_linear, args.learning_rate)
+        ),
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        clip_range=args.clip_range,
+        ent_coef=args.ent_coef,
+        policy_kwargs={"net_arch": list(args.net_arch), "log_std_init": args.log_std_init},
+        seed=args.seed,
+        device="cpu",
+    )
+    zero_init_residual(model)
+    configure_logger(model, run_dir)
+    eval_env = gym.make(args.env_id, **env_kwargs)
+    callback = CurveCallback(
+        spec, eval_env, run_dir, args.eval_freq, args.eval_episodes, args.eval_seed
+    )
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    model.learn(total_timesteps=args.total_timesteps, callback=callback)
+    callback.finish()
+    wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    envs.close()
+    train_s = wall - callback.eval_s
+    steps = int(model.num_timesteps)
+
+    # Final evaluation: the saved model through load_policy, teleoperation, same seeds.
+    t1 = time.perf_counter()
+    spec = {
+        **spec,
+        "total_timesteps": steps,
+        "train_wall_s": wall,
+        "train_cpu_s": cpu,
+        "train_steps_per_s": steps / max(train_s, 1e-9),
+    }
+    path = export_small(model, spec, run_dir / "model.zip")
+    teleop = held_out(eval_env, TeleopPolicy(), args.final_eval_episodes, args.eval_seed)
+    agent = held_out(eval_env, load_policy(path), args.final_eval_episodes, args.eval_seed)
+    evaluation = {
+        "env_id": args.env_id,
+        "env_kwargs": env_kwargs,
+        "episodes": args.final_eval_episodes,
+        "reset_seeds": [args.eval_seed, args.eval_seed + args.final_eval_episodes - 1],
+        "agent": {k: v for k, v in agent.items() if k != "outcomes"},
+        "teleop": {k: v for k, v in teleop.items() if k != "outcomes"},
+        "success_gain_pp": 100.0 * (agent["success_rate"] - teleop["success_rate"]),
+    }
+    spec = {**spec, "evaluation": evaluation}
+    write_sidecar(path, spec)
+    if args.export:
+        export_small(model, spec, Path(args.export))
+    results = {
+        "run_name": run_dir.name,
+        "machine": machine_line(),
+        "total_timesteps": steps,
+        "train_wall_s": wall,
+        "train_cpu_s": cpu,
+        "train_s_without_eval": train_s,
+        "train_steps_per_s": steps / max(train_s, 1e-9),
+        "evaluation": evaluation,
+        "agent_outcomes": agent["outcomes"],
+        "teleop_outcomes": teleop["outcomes"],
+        "final_eval_wall_s": time.perf_counter() - t1,
+    }
+    (run_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    plot_curve(
+        run_dir,
+        run_dir / "learning_curve.png",
+        {**teleop, "eval_episodes": args.eval_episodes},
+        f"Residual PPO, {args.env_id} {env_kwargs}: held-out success vs steps",
+    )
+    print(f"Machine: {results['machine']}")
+    print(
+        f"{run_dir.name}: {steps} steps in {wall:.0f} s ({train_s:.0f} s without the "
+        f"evaluations, {results['train_steps_per_s']:.0f} steps/s; CPU {cpu:.0f} s); "
+        f"{args.final_eval_episodes} held-out episodes: success {agent['success_rate']:.3f} "
+        f"(wrong goal {agent['wrong_goal_rate']:.3f}) vs teleoperation "
+        f"{teleop['success_rate']:.3f} ({teleop['wrong_goal_rate']:.3f}), "
+        f"{evaluation['success_gain_pp']:+.1f} pp",
+        flush=True,
+    )
+    return results
+
+
+if __name__ == "__main__":
+    main()
