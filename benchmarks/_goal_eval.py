@@ -18,22 +18,53 @@ from stable_baselines3.common.callbacks import BaseCallback
 from policies.residual import SB3_SPEC_FORMAT, write_sidecar
 
 
-class EvalCallback(BaseCallback):
-    """Deterministic evaluation on held-out seeds every ``freq`` env steps (counted over
-    all vectorised envs); rows (``env_steps``, ``success_rate``, ``mean_return``,
+class PeriodicEvalCallback(BaseCallback):
+    """Calls :meth:`evaluate` at the start, every ``freq`` env steps (counted over all
+    vectorised envs) and, through :meth:`finish`, once after the last update: the
+    scheduling every training script's held-out curve shares. Subclasses write
+    ``evaluate`` (returning the row, whose ``env_steps`` it records) and add to
+    ``eval_s`` the time it took."""
+
+    def __init__(self, freq: int):
+        super().__init__()
+        self.freq = int(freq)
+        self.t0 = time.perf_counter()
+        self.eval_s = 0.0
+        self.last_at = -1
+        self._next = self.freq
+
+    def evaluate(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def finish(self) -> None:
+        """Evaluate the final model (after its last update) unless already done."""
+        if self.last_at != int(self.num_timesteps):
+            self.evaluate()
+
+    def _on_training_start(self) -> None:
+        self.evaluate()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.model._total_timesteps:
+            return True  # the last update is still to come: ``finish`` evaluates after it
+        if self.freq > 0 and self.num_timesteps >= self._next:
+            self._next += self.freq * max(1, (self.num_timesteps - self._next) // self.freq + 1)
+            self.evaluate()
+        return True
+
+
+class EvalCallback(PeriodicEvalCallback):
+    """Deterministic evaluation on held-out seeds (:class:`PeriodicEvalCallback`'s
+    schedule); rows (``env_steps``, ``success_rate``, ``mean_return``,
     ``final_distance_m``, ``wall_s``) go to ``eval.csv``. ``eval_s`` sums the time spent
     evaluating, so a script can report its training speed without it."""
 
     FIELDS = ("env_steps", "success_rate", "mean_return", "final_distance_m", "wall_s")
 
     def __init__(self, env: gym.Env, path: Path, freq: int, episodes: int, seed: int):
-        super().__init__()
-        self.env, self.path, self.freq = env, Path(path), int(freq)
+        super().__init__(freq)
+        self.env, self.path = env, Path(path)
         self.episodes, self.seed = int(episodes), int(seed)
-        self.t0 = time.perf_counter()
-        self.eval_s = 0.0
-        self.last_at = -1
-        self._next = self.freq
         with self.path.open("w", newline="") as fh:
             csv.writer(fh).writerow(self.FIELDS)
 
@@ -72,28 +103,14 @@ class EvalCallback(BaseCallback):
         )
         return row
 
-    def finish(self) -> None:
-        """Evaluate the final model (after its last update) unless already done."""
-        if self.last_at != int(self.num_timesteps):
-            self.evaluate()
-
-    def _on_training_start(self) -> None:
-        self.evaluate()
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self.model._total_timesteps:
-            return True  # the last update is still to come: ``finish`` evaluates after it
-        if self.freq > 0 and self.num_timesteps >= self._next:
-            self._next += self.freq * max(1, (self.num_timesteps - self._next) // self.freq + 1)
-            self.evaluate()
-        return True
-
 
 def read_curve(path: Path) -> dict[str, np.ndarray]:
-    """An ``eval.csv`` as columns."""
+    """A CSV of numbers (``eval.csv``, ``train_episodes.csv``) as columns; an empty
+    file gives no columns."""
     with Path(path).open() as fh:
         rows = list(csv.DictReader(fh))
-    return {k: np.array([float(r[k]) for r in rows]) for k in EvalCallback.FIELDS}
+    keys = rows[0].keys() if rows else []
+    return {k: np.array([float(r[k]) for r in rows]) for k in keys}
 
 
 def first_at(curve: dict[str, np.ndarray], level: float) -> int | None:

@@ -68,11 +68,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
 
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._args import make_run_dir, parse_args, run_name
-from benchmarks._goal_eval import export_small
+from benchmarks._goal_eval import PeriodicEvalCallback, export_small, read_curve
 from benchmarks._machine import machine_line
 from benchmarks._sb3 import configure_logger, zero_init_residual
 from policies.learned import SB3Policy, load_policy
@@ -213,10 +212,11 @@ def held_out(env: gym.Env, policy, episodes: int, seed: int) -> dict[str, Any]:
     }
 
 
-class CurveCallback(BaseCallback):
+class CurveCallback(PeriodicEvalCallback):
     """Logs every training episode to ``train_episodes.csv`` and evaluates the current
     policy (through :class:`policies.learned.SB3Policy`, as it will be loaded) on the
-    held-out seeds every ``freq`` env steps into ``eval.csv``."""
+    held-out seeds into ``eval.csv`` (the schedule of
+    :class:`benchmarks._goal_eval.PeriodicEvalCallback`)."""
 
     EVAL_FIELDS = (
         "env_steps",
@@ -229,9 +229,9 @@ class CurveCallback(BaseCallback):
     EPISODE_FIELDS = ("env_steps", "return", "length", "is_success", "is_wrong_goal")
 
     def __init__(self, spec, env, run_dir: Path, freq: int, episodes: int, seed: int):
-        super().__init__()
+        super().__init__(freq)
         self.spec, self.env = spec, env
-        self.freq, self.episodes, self.seed = int(freq), int(episodes), int(seed)
+        self.episodes, self.seed = int(episodes), int(seed)
         self.eval_path = run_dir / "eval.csv"
         self.episodes_path = run_dir / "train_episodes.csv"
         for path, fields in (
@@ -240,10 +240,6 @@ class CurveCallback(BaseCallback):
         ):
             with path.open("w", newline="") as fh:
                 csv.writer(fh).writerow(fields)
-        self.t0 = time.perf_counter()
-        self.eval_s = 0.0
-        self.last_at = -1
-        self._next = self.freq
 
     def evaluate(self) -> dict[str, Any]:
         t0 = time.perf_counter()
@@ -267,13 +263,6 @@ class CurveCallback(BaseCallback):
         )
         return row
 
-    def finish(self) -> None:
-        if self.last_at != int(self.num_timesteps):
-            self.evaluate()
-
-    def _on_training_start(self) -> None:
-        self.evaluate()
-
     def _on_step(self) -> bool:
         rows = []
         for info in self.locals.get("infos", []):
@@ -291,17 +280,7 @@ class CurveCallback(BaseCallback):
         if rows:
             with self.episodes_path.open("a", newline="") as fh:
                 csv.writer(fh).writerows(rows)
-        if self.freq > 0 and self.num_timesteps >= self._next:
-            self._next += self.freq * max(1, (self.num_timesteps - self._next) // self.freq + 1)
-            self.evaluate()
-        return True
-
-
-def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    with Path(path).open() as fh:
-        rows = list(csv.DictReader(fh))
-    keys = rows[0].keys() if rows else []
-    return {k: np.array([float(r[k]) for r in rows]) for k in keys}
+        return super()._on_step()
 
 
 def plot_curve(run_dir: Path, out: Path, teleop: dict[str, Any], title: str) -> Path:
@@ -314,8 +293,8 @@ def plot_curve(run_dir: Path, out: Path, teleop: dict[str, Any], title: str) -> 
     import matplotlib.pyplot as plt
     from matplotlib.ticker import FuncFormatter
 
-    ev = _read_csv(run_dir / "eval.csv")
-    tr = _read_csv(run_dir / "train_episodes.csv")
+    ev = read_curve(run_dir / "eval.csv")
+    tr = read_curve(run_dir / "train_episodes.csv")
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     window = 100
     kilo = FuncFormatter(lambda x, _: f"{x / 1000:.0f}k")
