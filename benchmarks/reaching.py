@@ -37,6 +37,7 @@ from benchmarks.reaching_episode import Job, Result, run_job
 from benchmarks.reaching_policies import (
     POLICIES,
     PolicySpec,
+    filtered_spec,
     learned_name,
     learned_spec,
     shipped_learned,
@@ -93,6 +94,9 @@ class Args:
     the true objects)."""
     calibration_seed: int = 0
     """Seed of the four-point camera calibration made at env construction (camera)."""
+    safety_filter: bool = False
+    """Run every policy behind the predictive safety filter (policies.safety); the
+    table names gain "+filter"."""
     out: str = "results/reaching"
     """Output directory."""
     plots: bool = True
@@ -130,6 +134,8 @@ def policy_specs(args: Args) -> dict[str, PolicySpec]:
     """Table name -> entry of every policy to run: the built-ins, then the learned."""
     specs = {name: POLICIES[name] for name in args.policies}
     specs.update({learned_name(p): learned_spec(p) for p in args.policy})
+    if args.safety_filter:
+        specs = {f"{name}+filter": filtered_spec(spec) for name, spec in specs.items()}
     return specs
 
 

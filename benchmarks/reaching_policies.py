@@ -8,7 +8,7 @@ the entry of a learned checkpoint. A new policy is one more entry.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -16,6 +16,7 @@ from typing import Any
 from jaco_env.robot import STATE_LAYOUT
 from policies import blending as bl
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
+from policies.safety import SafetyFilter
 from policies.sides import ThesisTeleopPolicy
 
 #: NMPC weight modes of joystick modes 1, 2, 3 for the user's side: ``position_fast``
@@ -41,6 +42,19 @@ class PolicySpec:
     """The policy acts on the user's true goal, so the env reveals it."""
     arbitration: bool = False
     """An assisted policy: a candidate for the best arbitration of a user."""
+
+
+def _filtered_build(build: Callable[[float], Any], control_dt_s: float) -> SafetyFilter:
+    return SafetyFilter(build(control_dt_s), control_dt_s=control_dt_s)
+
+
+def filtered_spec(spec: PolicySpec) -> PolicySpec:
+    """``spec``'s policy behind the predictive safety filter (``policies.safety``)."""
+    return replace(
+        spec,
+        description=f"{spec.description}, behind the safety filter",
+        build=partial(_filtered_build, spec.build),
+    )
 
 
 def nmpc_expert(control_dt_s: float) -> NMPCExpert:

@@ -299,7 +299,14 @@ class CostBlending(Arbitration):
         target = _lerp_pose(robot.target(obs, context.goal), hold, alpha)
         # the robot's share keeps the predicted goal in view; alpha = 1 is teleoperation
         obj = expert.occlusion_target(context.goal) if alpha < 1.0 else None
-        u = expert.solve(obs.qpos, target, obs.twist, weights=weights, occlusion_target_m=obj)
+        u = expert.solve(
+            obs.qpos,
+            target,
+            obs.twist,
+            weights=weights,
+            occlusion_target_m=obj,
+            obstacles=obs.obstacles,
+        )
         return _nmpc_step(expert, u, alpha, obs.twist)
 
 
@@ -354,5 +361,12 @@ class HindsightAssist(Arbitration):
         ref[3:] = clip_norm(ref[3:], TWIST_SCALE[3])
         hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
         obj = expert.occlusion_target(context.goal)
-        u = expert.solve(obs.qpos, hold, ref, weights=self.track_weights, occlusion_target_m=obj)
+        u = expert.solve(
+            obs.qpos,
+            hold,
+            ref,
+            weights=self.track_weights,
+            occlusion_target_m=obj,
+            obstacles=obs.obstacles,
+        )
         return _nmpc_step(expert, u, self.user_share(obs.twist, assist), ref)

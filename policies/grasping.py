@@ -32,7 +32,7 @@ import numpy as np
 from jaco_env.kinematics import quat_angle
 from jaco_env.robot import STATE_LAYOUT
 from policies.nmpc import NMPCConfig, NMPCExpert, NMPCRecord
-from policies.observation import is_episode_start, require_keys
+from policies.observation import is_episode_start, obstacle_rows, require_keys
 from policies.references import approach_target
 
 __all__ = ["PHASES", "PickUpConfig", "PickUpExpert", "PickUpRecord"]
@@ -213,7 +213,9 @@ class PickUpExpert:
             target = goal.copy()
             target[2] += cfg.lift_height_m
             mode, finger = self._approach_mode, cfg.finger_velocity_radps
-        u = self.expert.solve(qpos, target, mode=mode, occlusion_target_m=obj)
+        u = self.expert.solve(
+            qpos, target, mode=mode, occlusion_target_m=obj, obstacles=obstacle_rows(observation)
+        )
         self._phase_steps += 1
         self.phase_log.append(self.phase)
         self.last_record = PickUpRecord(

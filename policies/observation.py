@@ -8,10 +8,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from jaco_env.users.joystick import JoystickCommand, Mode
 
-__all__ = ["ParsedObservation", "is_episode_start", "parse_observation", "require_keys"]
+__all__ = [
+    "ParsedObservation",
+    "is_episode_start",
+    "obstacle_rows",
+    "parse_observation",
+    "require_keys",
+]
 
 
 @dataclass(frozen=True)
@@ -38,6 +45,8 @@ class ParsedObservation:
     """The user's goal (7,) if the environment reveals it (oracle), else None."""
     qvel: np.ndarray | None = None
     """Measured joint velocities (6,), rad/s (the homing's rate limit starts from them)."""
+    obstacles: np.ndarray | None = None
+    """The objects as obstacle capsules (k, 5) (``jaco_env.obstacles``), if observed."""
 
 
 def require_keys(observation, keys: tuple[str, ...], who: str) -> None:
@@ -91,7 +100,14 @@ def parse_observation(observation) -> ParsedObservation:
         home=cmd.home_request,
         desired_goal=None if desired is None else np.asarray(desired, dtype=float),
         qvel=robot[STATE_LAYOUT["qvel"]],
+        obstacles=obstacle_rows(observation),
     )
+
+
+def obstacle_rows(observation) -> np.ndarray | None:
+    """The observation's ``obstacles`` (k, 5) as floats, None if it has none."""
+    rows = observation.get("obstacles")
+    return None if rows is None else obstacle_array(rows)
 
 
 def is_episode_start(episode_start) -> bool:

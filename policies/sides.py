@@ -67,7 +67,9 @@ class _NMPCSide:
         """One NMPC step toward ``target`` (7,) with the user's twist as the velocity
         reference, in weight mode ``mode``, keeping the line of sight to ``obj`` (3,), m
         (None: to ``target``); records its times."""
-        u = self.expert.solve(obs.qpos, target, obs.twist, mode=mode, occlusion_target_m=obj)
+        u = self.expert.solve(
+            obs.qpos, target, obs.twist, mode=mode, occlusion_target_m=obj, obstacles=obs.obstacles
+        )
         self.last_solve_time_s, self.last_feedback_time_s = solve_times(self.expert)
         return u
 

@@ -112,7 +112,7 @@ def test_goal_features_one_observation_equals_batch_and_sign_invariant():
 def test_dataset_roundtrip(tmp_path, reach, p_expert):
     data = collect(reach, p_expert, 400, seed=0, progress=False)
     assert len(data) == 400 and data.meta["env_id"] == REACH
-    assert set(data.obs) == {"observation", "achieved_goal", "desired_goal"}
+    assert set(data.obs) == {"observation", "achieved_goal", "desired_goal", "obstacles"}
     assert data.episode_index.max() == 1  # 300-step episodes
     back = ExpertDataset.load(data.save(tmp_path / "d.npz"))
     for k, v in data.obs.items():

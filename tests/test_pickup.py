@@ -259,6 +259,7 @@ def test_observation_and_info_keys():
         "desired_goal",
         "object_pose",
         "object_lift_m",
+        "obstacles",
         "finger_contacts",
     }
     assert env.observation_space.contains(obs)

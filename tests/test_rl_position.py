@@ -53,6 +53,7 @@ def test_observation_shapes_and_goals():
         "observation": (28,),
         "achieved_goal": (3,),
         "desired_goal": (3,),
+        "obstacles": (25,),
     }
     assert env.observation_space.contains(obs)
     np.testing.assert_array_equal(obs["achieved_goal"], obs["observation"][15:18])

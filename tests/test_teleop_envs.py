@@ -71,7 +71,7 @@ def test_literature_default_users_are_slower_and_combined_noise_fails_more():
 def test_shared_autonomy_hides_the_true_goal_unless_revealed():
     env = gym.make("JacoSharedAutonomy-v0")
     obs, info = env.reset(seed=0)
-    assert set(obs) == {"observation", "candidate_goals", "user_command"}
+    assert set(obs) == {"observation", "candidate_goals", "user_command", "obstacles"}
     assert obs["candidate_goals"].shape == (3 * 7,)
     assert info["true_goal_index"] in range(3)
     oracle = gym.make("JacoSharedAutonomy-v0", reveal_goal=True, n_goals=4)

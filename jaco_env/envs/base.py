@@ -40,8 +40,9 @@ from gymnasium import spaces
 
 from jaco_env import HOME_QPOS
 from jaco_env.envs.goals import ObservedGoals, make_goal_source
-from jaco_env.envs.scene import TableScene, Workspace
+from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
 from jaco_env.kinematics import quat_angle
+from jaco_env.obstacles import MAX_OBSTACLES, OBSTACLE_DIM, ObjectCapsules
 from jaco_env.perception.calibration import CameraCalibration
 from jaco_env.perception.pipeline import PerceptionResult
 from jaco_env.robot import (
@@ -189,6 +190,9 @@ class JacoBaseEnv(gym.Env):
         self._renderer = None
         self._time_s = 0.0
         self._last_violations: dict[str, bool] = {}
+        self.capsules = ObjectCapsules(self.model, OBJECT_NAMES)
+        """The objects' obstacle capsules (``jaco_env.obstacles``)."""
+        self._obstacles_at_reset = np.zeros((0, 5))
 
     @property
     def dt(self) -> float:
@@ -225,6 +229,8 @@ class JacoBaseEnv(gym.Env):
             self.goal_source.reseed(self.np_random_seed)  # draws nothing from np_random
         self._reset_robot()
         self._reset_task()
+        self._obstacles_at_reset = self._placed_obstacles()
+        self._show_obstacles = "obstacles" in getattr(self.observation_space, "spaces", {})
         state = self.robot.state_vector()
         outcome, terms = self._reset_outcome(state)
         return self._get_obs(state), self._get_info(state, outcome, terms)
@@ -241,7 +247,35 @@ class JacoBaseEnv(gym.Env):
         return obs, float(sum(terms.values())), terminated, False, info
 
     def _get_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        return {"observation": state, **self._task_obs(state)}
+        obs = {"observation": state, **self._task_obs(state)}
+        if self._show_obstacles:  # a task whose observation space has the entry
+            obs["obstacles"] = self.obstacles()
+        return obs
+
+    # -- obstacles -------------------------------------------------------------------
+    #: Whether the objects are free bodies that move (the pick-up scene): then the
+    #: obstacle rows follow the simulation every step.
+    objects_move: ClassVar[bool] = False
+
+    def _placed_obstacles(self) -> np.ndarray:
+        observed = getattr(self, "observed", None)
+        names = getattr(self, "objects", [])
+        if observed is None:
+            return np.zeros((0, 5))
+        if observed.perceived:
+            return self.capsules.from_goals(names, observed.poses[:, :3], observed.found)
+        return self.capsules.from_simulation(self.data, names)
+
+    def obstacles(self) -> np.ndarray:
+        """The observation's ``obstacles`` (``jaco_env.obstacles``): a capsule per
+        placed object, from the goal source in use (the simulation, followed every step
+        where the objects move, or the camera's view at reset), zero rows after them."""
+        rows = self._obstacles_at_reset
+        if self.objects_move and not self.goal_source.perceived:
+            return self.capsules.from_simulation(self.data, getattr(self, "objects", [])).ravel()
+        if rows.shape[0] == 0:
+            return np.zeros(MAX_OBSTACLES * OBSTACLE_DIM)
+        return rows.flatten()  # a copy: the policy may keep or change it
 
     def _get_info(
         self, state: np.ndarray, outcome: dict[str, Any], terms: dict[str, float]

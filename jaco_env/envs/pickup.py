@@ -115,6 +115,7 @@ from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
 from jaco_env.envs.reach import SingleTargetTask
 from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
+from jaco_env.obstacles import obstacle_space
 from jaco_env.robot import ASSETS_DIR, FINGER_JOINTS, STATE_EE_POSE, JacoRobot, load_model
 
 #: The pick-up scene (free objects).
@@ -384,6 +385,7 @@ class JacoPickUpEnv(SingleTargetTask, JacoBaseEnv):
     are in the module docstring (:mod:`jaco_env.envs.pickup`)."""
 
     scene_xml = PICKUP_SCENE_XML
+    objects_move = True
     scene_class = PickUpScene
 
     def __init__(
@@ -434,6 +436,7 @@ class JacoPickUpEnv(SingleTargetTask, JacoBaseEnv):
                 "object_pose": pose_space,
                 "object_lift_m": spaces.Box(-3.0, 3.0, (1,), dtype=np.float64),
                 "finger_contacts": spaces.Box(0.0, 1.0, (3,), dtype=np.float64),
+                "obstacles": obstacle_space(),
             }
         )
         self.tracker = PickUpTracker(

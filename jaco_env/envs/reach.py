@@ -13,6 +13,7 @@ from gymnasium import spaces
 from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
 from jaco_env.kinematics import quat_z_axis
+from jaco_env.obstacles import obstacle_space
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT
 
 #: Goal kinds of :class:`JacoReachEnv` (``goal=``).
@@ -152,6 +153,7 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
                 "observation": spaces.Box(low, high, dtype=np.float64),
                 "achieved_goal": pose_space,
                 "desired_goal": pose_space,
+                "obstacles": obstacle_space(),
             }
         )
         self.goal = np.zeros(7)

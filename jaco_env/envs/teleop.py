@@ -25,6 +25,7 @@ from jaco_env.envs.pickup import (
     settle_objects,
 )
 from jaco_env.envs.scene import OBJECT_NAMES
+from jaco_env.obstacles import obstacle_space
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT, home_error
 from jaco_env.users import make_user
 from jaco_env.users.core import UserModel, UserView
@@ -205,7 +206,9 @@ class JacoTeleopEnv(JacoBaseEnv):
             n = self.n_goals
             obs_spaces["candidate_contacts"] = spaces.Box(0.0, 1.0, (3 * n,), dtype=np.float64)
             obs_spaces["candidate_lift_m"] = spaces.Box(-3.0, 3.0, (n,), dtype=np.float64)
+        obs_spaces["obstacles"] = obstacle_space()
         self.observation_space = spaces.Dict(obs_spaces)
+        self.objects_move = task == "pickup"
 
         self._object_geoms = {
             n: np.flatnonzero(self.model.geom_bodyid == self.model.body(n).id) for n in OBJECT_NAMES

@@ -91,6 +91,7 @@ def ocp_spec(cfg: NMPCConfig, limits: RobotLimits) -> OcpSpec:
         slack_penalty=cfg.slack_penalty,
         slack_hessian=cfg.slack_hessian,
         speed_rows_stages=cfg.speed_rows_stages,
+        obstacles=int(cfg.obstacle_slots) if cfg.obstacle_bound else 0,
     )
 
 

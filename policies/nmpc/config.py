@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from jaco_env.kinematics import THESIS_JOINT_HIGH_RAD, THESIS_JOINT_LOW_RAD
 from jaco_env.robot import SCENE_CAMERA
 from policies.nmpc.codegen import DEFAULT_FLAGS
-from policies.nmpc.ocp import NH, NHN
+from policies.nmpc.ocp import MAX_OBSTACLES, NH, NHN
 from policies.references import ApproachConfig
 
 __all__ = ["MODE_PRESETS", "OCCLUSION_TARGETS", "QP_SOLVERS", "ModeWeights", "NMPCConfig"]
@@ -162,6 +162,14 @@ class NMPCConfig:
     """Factor on the EE speed limits of the filter on the applied command (at the
     measured joints): the wrist servos lag fast command changes by up to 0.3 rad/s,
     which the soak measured as up to 7 % more EE speed than commanded."""
+    obstacle_bound: bool = True
+    """Soft distance rows that keep the forearm, wrist and hand out of the obstacle
+    capsules (``NMPCExpert.set_obstacles``: the objects on the table); rows with no
+    obstacle set are inactive."""
+    obstacle_slots: int = MAX_OBSTACLES
+    """Obstacle capsules the problem has room for (rows per stage: 5 arm points each)."""
+    obstacle_margin_m: float = 0.01
+    """Clearance added to each obstacle's radius (m)."""
     approach: ApproachConfig = DEFAULT_APPROACH
     """Pre-grasp funnel of ``predict`` on a ``desired_goal``: the hand approaches the
     grasp along its z axis from up to ``distance_m`` back, so it does not sweep
@@ -209,6 +217,14 @@ class NMPCConfig:
         for name in ("speed_margin", "speed_filter_margin"):
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        slots = self.obstacle_slots
+        if isinstance(slots, bool) or not isinstance(slots, int) or not 0 <= slots <= MAX_OBSTACLES:
+            raise ValueError(
+                f"obstacle_slots must be an integer in [0, {MAX_OBSTACLES}], "
+                f"got {self.obstacle_slots!r}"
+            )
+        if not (math.isfinite(self.obstacle_margin_m) and self.obstacle_margin_m >= 0.0):
+            raise ValueError(f"obstacle_margin_m must be >= 0, got {self.obstacle_margin_m}")
         if len(self.joystick_modes) != 3:
             raise ValueError("joystick_modes needs three mode names (modes 1, 2, 3)")
         if self.qp_solver not in QP_SOLVERS:

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from jaco_env import kinematics as kin
+from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from jaco_env.users.joystick import JoystickCommand
 from policies.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS, Homing
@@ -27,7 +28,13 @@ from policies.nmpc.backend import QPBackend, RtiBuffers
 from policies.nmpc.build import make_backend, ocp_spec, robot_limits
 from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
 from policies.nmpc.numerics import finite, shift_matrices, speed_filter
-from policies.nmpc.ocp import NU, P_LAYOUT, SLACK_GROUPS
+from policies.nmpc.ocp import (
+    INACTIVE_OBSTACLE,
+    NU,
+    OBSTACLE_WIDTH,
+    P_LAYOUT,
+    SLACK_GROUPS,
+)
 from policies.nmpc.record import NMPCRecord
 from policies.observation import require_keys
 from policies.references import HoldReference, approach_target
@@ -37,7 +44,11 @@ __all__ = ["NMPCExpert", "NMPCRecord"]
 #: Upper bound of the distance from the shoulder (joint 2 axis) to the tool, m.
 REACH_M = kin.D2 + kin.D3 + kin.D4 + kin.D5 + kin.D6 + kin.E2
 _SHOULDER_M = (0.0, 0.0, kin.D1)
-_OBS_KEYS = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref")
+_OBS_KEYS = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref", "obstacles")
+#: How far (m) beyond its radius the target of a ``solve`` may lie from an obstacle's
+#: axis for that obstacle to count as the object the hand goes for: the pre-grasp
+#: funnel's approach point is up to 0.12 m back from the grasp.
+GOAL_CAPTURE_M = 0.15
 
 
 def homing_velocity_change(cfg: NMPCConfig) -> float | None:
@@ -101,6 +112,7 @@ class NMPCExpert:
         self._U_tmp = np.zeros_like(self._buf.U)
         self._shift = shift_matrices(cfg.horizon, cfg.control_dt_s, cfg.ts_s)
         self.set_camera_position(limits.camera_pos_m)
+        self.clear_obstacles()
         self._weight_cache: dict[ModeWeights, np.ndarray] = {}
         self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
         self._mode = ""
@@ -131,6 +143,127 @@ class NMPCExpert:
         ``solve`` without a rebuild. The default is the MJCF camera ``config.camera_name``.
         """
         self._buf.P[P_LAYOUT["camera"]] = finite("camera position", pos_m, (3,))
+
+    @property
+    def spec(self) -> ocp.OcpSpec:
+        """The formulation as built (constraints resolved against the model)."""
+        return self._spec
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The parameter vector of the latest call (``ocp.P_LAYOUT``; a copy)."""
+        return self._buf.P.copy()
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """The command the joint-acceleration limit of the next call starts from (6,)."""
+        return self._last_command.copy()
+
+    def set_last_command(self, u) -> None:
+        """Take ``u`` (6,), rad/s, as the command applied last (e.g. a safety filter that
+        sent the proposal itself where its solution was within tolerance of it)."""
+        self._last_command[:] = finite("u", u, (NU,))
+
+    # -- obstacles -------------------------------------------------------------------
+    @property
+    def obstacle_slots(self) -> int:
+        """How many obstacle capsules the problem holds (``config.obstacle_slots``, 0
+        with ``obstacle_bound=False``)."""
+        return self._spec.obstacles
+
+    def set_obstacles(self, capsules, hand=None) -> None:
+        """Keep the arm out of upright capsules (the objects on the table) from the next
+        ``solve`` on; a parameter, no rebuild. Replaces the previous set.
+
+        Args:
+            capsules: (k, 5) array, one row per obstacle in the base frame: axis x, y
+                (m), lowest and highest z of the axis (m), radius (m);
+                ``config.obstacle_margin_m`` is added to the radius. ``k`` may be 0.
+            hand: (k,) bools: True keeps the hand (palm, fingers, tips) out as well as
+                the wrist and forearm, False only the wrist and forearm (the object the
+                hand is to grasp). Default: all True.
+
+        Raises:
+            ValueError: more than ``obstacle_slots`` capsules, a wrong shape, NaN/inf,
+                a negative radius or ``z_low > z_high``.
+        """
+        caps = np.asarray(capsules, dtype=float)
+        if caps.size == 0:
+            caps = caps.reshape(0, 5)
+        if caps.ndim != 2 or caps.shape[1] != 5:
+            raise ValueError(f"capsules must have shape (k, 5), got {caps.shape}")
+        k = caps.shape[0]
+        if k > self.obstacle_slots:
+            raise ValueError(
+                f"{k} obstacles but the NMPC has {self.obstacle_slots} obstacle slots "
+                "(NMPCConfig.obstacle_slots, obstacle_bound)"
+            )
+        if not np.all(np.isfinite(caps)):
+            raise ValueError("capsules must be finite")
+        if np.any(caps[:, 4] < 0.0) or np.any(caps[:, 2] > caps[:, 3]):
+            raise ValueError("capsules need radius >= 0 and z_low <= z_high")
+        flags = np.ones(k) if hand is None else np.asarray(hand, dtype=bool).astype(float)
+        if flags.shape != (k,):
+            raise ValueError(f"hand must have shape ({k},), got {flags.shape}")
+        self._observed_obstacles = np.zeros((0, 5))
+        block = self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)
+        block[:] = INACTIVE_OBSTACLE
+        block[:k, :4] = caps[:, :4]
+        block[:k, 4] = caps[:, 4] + self.config.obstacle_margin_m
+        block[:k, 5] = flags
+
+    def clear_obstacles(self) -> None:
+        """No obstacles from the next ``solve`` on."""
+        self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)[:] = INACTIVE_OBSTACLE
+        self._observed_obstacles = np.zeros((0, 5))
+
+    def observe_obstacles(self, rows) -> None:
+        """Take the objects of an observation's ``obstacles`` entry
+        (``jaco_env.obstacles``: rows of radius 0 are empty) as the obstacles of the
+        next calls. Each ``solve`` then lets the hand close around the object it
+        steers to (the capsule nearest its target, within the capsule's radius plus
+        ``GOAL_CAPTURE_M``) and keeps the whole arm out of the others.
+
+        Raises:
+            ValueError: not rows of 5 (flat or (k, 5)), NaN/inf, or more objects than
+                obstacle slots.
+        """
+        r = obstacle_array(rows)
+        if not np.all(np.isfinite(r)):
+            raise ValueError("obstacles must be finite")
+        r = r[r[:, 4] > 0.0]
+        if r.shape[0] > self.obstacle_slots:
+            if self.obstacle_slots == 0:
+                r = r[:0]
+            else:
+                raise ValueError(
+                    f"{r.shape[0]} obstacles but the NMPC has {self.obstacle_slots} slots"
+                )
+        self._observed_obstacles = r.copy()
+
+    def _flag_goal_obstacle(self, target_xyz: np.ndarray) -> None:
+        """Write the observed obstacles, the one nearest ``target_xyz`` (if within its
+        radius + ``GOAL_CAPTURE_M``) with its hand rows off."""
+        rows = self._observed_obstacles
+        if rows.shape[0] == 0:
+            return
+        d = np.hypot(rows[:, 0] - target_xyz[0], rows[:, 1] - target_xyz[1])
+        i = int(np.argmin(d))
+        hand = np.ones(rows.shape[0], dtype=bool)
+        if d[i] < rows[i, 4] + GOAL_CAPTURE_M:
+            hand[i] = False
+        block = self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)
+        k = rows.shape[0]
+        block[:] = INACTIVE_OBSTACLE
+        block[:k, :4] = rows[:, :4]
+        block[:k, 4] = rows[:, 4] + self.config.obstacle_margin_m
+        block[:k, 5] = hand
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        """The obstacle slots as set (MAX_OBSTACLES, 6): x, y, z_low, z_high, radius
+        with margin, hand flag (a copy; unused slots at ``ocp.INACTIVE_OBSTACLE``)."""
+        return self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH).copy()
 
     def occlusion_target(self, goal) -> np.ndarray | None:
         """alpha of eq. 4.4 for a known goal object ``goal`` (grasp pose (7,) or
@@ -252,6 +385,8 @@ class NMPCExpert:
         mode: str | None = None,
         weights: ModeWeights | None = None,
         occlusion_target_m=None,
+        u_ref=None,
+        obstacles=None,
     ) -> np.ndarray:
         """One RTI step: joint velocities (6,) in rad/s for the measured joints.
 
@@ -266,6 +401,10 @@ class NMPCExpert:
                 frame: alpha of the occlusion constraint (eq. 4.4; the thesis code's
                 object position). None: the target position, so the line of sight to
                 the tracked pose is kept (e.g. the hold pose of goal-free teleoperation).
+            u_ref: joint-velocity reference (6,), rad/s, of the joint-velocity residual
+                (the safety filter's proposed action); zero if None.
+            obstacles: an observation's ``obstacles`` rows (:meth:`observe_obstacles`)
+                for this and the next calls; None keeps the latest.
 
         Returns:
             Joint velocity command (6,), always within ``joint_vel_low/high``.
@@ -284,7 +423,15 @@ class NMPCExpert:
                 raise KeyError(f"unknown mode {mode_name!r}") from None
         else:
             mode_name = "custom"
+        if obstacles is not None:
+            self.observe_obstacles(obstacles)
         self._set_parameters(target_pose, twist_ref, weights, occlusion_target_m)
+        self._flag_goal_obstacle(self._buf.P[P_LAYOUT["p_obj"]])
+        u_slot = self._buf.P[P_LAYOUT["u_ref"]]
+        if u_ref is None:
+            u_slot[:] = 0.0
+        else:
+            u_slot[:] = finite("u_ref", u_ref, (NU,))
         buf, backend = self._buf, self._backend
         buf.qpos[:] = qpos
         t_prep = t_fb = 0.0
@@ -441,7 +588,9 @@ class NMPCExpert:
             self._batch_memory[i] = self._save_memory()
         return out, state
 
-    def _predict_one(self, robot, desired_goal, user_command, twist_ref, finger_vel_ref):
+    def _predict_one(self, robot, desired_goal, user_command, twist_ref, finger_vel_ref, obstacles):
+        if obstacles is not None:
+            self.observe_obstacles(obstacles)
         qpos = robot[STATE_LAYOUT["qpos"]]
         ee_pos, ee_quat = robot[STATE_LAYOUT["ee_pos"]], robot[STATE_LAYOUT["ee_quat"]]
         twist = finger = mode = joystick_mode = obj = None

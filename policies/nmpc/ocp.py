@@ -22,14 +22,17 @@ import numpy as np
 from jaco_env import kinematics as kin
 
 NU = 6
-#: Stage residual h (thesis eq. 3.11): [p_ee 3, dq 3, v_ee 3, w_ee 3, theta_dot 6].
+#: Stage residual h (thesis eq. 3.11): [p_ee 3, dq 3, v_ee 3, w_ee 3, theta_dot 6]; the
+#: last block is ``theta_dot - u_ref``, with ``u_ref`` zero for the expert (the thesis's
+#: residual) and the proposed action for the safety filter (``policies.safety``).
 NH = 18
 #: Terminal residual hN (eq. 3.12): [p_ee 3, dq 3].
 NHN = 6
 #: Parameter vector layout: the tracking reference (pose, twist), the weights, the
-#: Levenberg-Marquardt term, and the two points of the line of sight (eq. 4.4): the
+#: Levenberg-Marquardt term, the two points of the line of sight (eq. 4.4): the
 #: object it must reach (``p_obj``, the thesis code's ``OnlineData prx, pry, prz``)
-#: and its apex, the camera (``camera``), both in the base frame (m).
+#: and its apex, the camera (``camera``), both in the base frame (m), the joint
+#: velocity reference ``u_ref`` (rad/s) and the obstacle capsules.
 P_LAYOUT = {
     "p_ref": slice(0, 3),
     "q_ref": slice(3, 7),
@@ -40,12 +43,43 @@ P_LAYOUT = {
     "lm": slice(37, 38),
     "p_obj": slice(38, 41),
     "camera": slice(41, 44),
+    "u_ref": slice(44, 50),
+    "obstacles": slice(50, 80),
 }
-NP = 44
+NP = 80
+#: Obstacles: up to ``MAX_OBSTACLES`` vertical capsules (upright objects on the table),
+#: each ``OBSTACLE_WIDTH`` parameters in ``P_LAYOUT["obstacles"]``: axis x, y (m), axis
+#: z from ``z_low`` to ``z_high`` (m), radius (m, with its safety margin), and
+#: ``hand`` (1: every arm point is kept out; 0: only the wrist and forearm points, so
+#: the fingers may close around it: the goal object). An unused slot sits at
+#: ``INACTIVE_OBSTACLE``, far from the arm.
+MAX_OBSTACLES = 5
+OBSTACLE_WIDTH = 6
+INACTIVE_OBSTACLE = (1e3, 1e3, -1e3, -1e3, 0.0, 0.0)
+#: Arm points kept out of the obstacles: name -> (DH frame a, DH frame b, t, radius m,
+#: hand point). The point is ``(1 - t) o_a + t o_b`` of the frame origins (frame 6 is
+#: the tool point between the finger tips); the radius covers the link or the hand
+#: around it (the Jaco's forearm tube is 0.04 m wide at the wrist, the three-finger
+#: hand 0.1 m across the finger bases).
+ARM_POINTS = {
+    "forearm": (3, 4, 0.5, 0.045, False),
+    "wrist": (5, 5, 0.0, 0.045, False),
+    "palm": (5, 6, 0.45, 0.05, True),
+    "fingers": (5, 6, 0.75, 0.05, True),
+    "tips": (6, 6, 0.0, 0.03, True),
+}
 #: State layout of the ``"jacobian"`` model (the ``"kinematic"`` one has ``theta`` only).
 X_LAYOUT = {"theta": slice(0, 6), "p_ee": slice(6, 9), "q_ee": slice(9, 13)}
 #: Slack groups: each is one L1 slack shared by its rows over the horizon.
-SLACK_GROUPS = ("ee_speed", "ee_angular_speed", "ground", "occlusion", "joint_low", "joint_high")
+SLACK_GROUPS = (
+    "ee_speed",
+    "ee_angular_speed",
+    "ground",
+    "occlusion",
+    "joint_low",
+    "joint_high",
+    "obstacle",
+)
 _NORM_EPS = 1e-3
 
 
@@ -69,6 +103,10 @@ class OcpSpec:
     slack_hessian: float
     speed_rows_stages: int | None = None
     """EE speed rows only on stages k < this (None: every stage)."""
+    obstacles: int = 0
+    """Obstacle slots with distance rows (0: no obstacle rows; at most MAX_OBSTACLES)."""
+    arm_points: tuple[str, ...] = tuple(ARM_POINTS)
+    """Arm points (``ARM_POINTS`` names) kept out of the obstacles."""
 
     @property
     def nx(self) -> int:
@@ -258,7 +296,37 @@ def _constraints(m: _Model, spec: OcpSpec, stage: str):
                 vals.append(m.x[j])
                 lo.append(spec.joint_low[j]), hi.append(spec.joint_high[j])
                 slk.append([(4, 1.0), (5, -1.0)])
+        for value in _obstacle_rows(m, spec):
+            vals.append(value)
+            lo.append(-inf), hi.append(0.0), slk.append([(6, -1.0)])
     return vals, lo, hi, slk
+
+
+def arm_point(frames, ee, name: str):
+    """The arm point ``name`` of ``ARM_POINTS`` from the DH frame origins ``frames``
+    (frames 1..6, ``kinematics.joint_positions``) and the EE position ``ee``."""
+    a, b, t, _, _ = ARM_POINTS[name]
+    pa = ee if a == 6 else frames[a - 1]
+    pb = ee if b == 6 else frames[b - 1]
+    return pa if t == 0.0 else (1.0 - t) * pa + t * pb
+
+
+def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
+    """``flag (r^2 - d^2) <= 0`` for every obstacle slot and arm point: d is the
+    distance from the point to the capsule's axis segment, r the capsule's radius plus
+    the point's; ``flag`` is the slot's ``hand`` for hand points, 1 otherwise."""
+    rows = []
+    obs = m.obstacles
+    for i in range(spec.obstacles):
+        x, y, z_lo, z_hi, radius, hand = (obs[OBSTACLE_WIDTH * i + k] for k in range(6))
+        for name in spec.arm_points:
+            p = arm_point(m.joints, m.p_ee, name)
+            _, _, _, r_point, is_hand = ARM_POINTS[name]
+            dz = ca.fmax(ca.fmax(z_lo - p[2], p[2] - z_hi), 0.0)
+            d2 = (p[0] - x) ** 2 + (p[1] - y) ** 2 + dz * dz
+            row = (radius + r_point) ** 2 - d2
+            rows.append(hand * row if is_hand else row)
+    return rows
 
 
 def _gauss_newton(res, weights, x, u=None):
@@ -281,11 +349,13 @@ def build(spec: OcpSpec) -> Ocp:
     par = ca.SX.sym("p", NP)
     m.occlusion_target = par[P_LAYOUT["p_obj"]]
     m.camera = par[P_LAYOUT["camera"]]
+    m.obstacles = par[P_LAYOUT["obstacles"]]
     p_ref, q_ref = par[P_LAYOUT["p_ref"]], par[P_LAYOUT["q_ref"]]
     v_ref, w_ref = par[P_LAYOUT["v_ref"]], par[P_LAYOUT["w_ref"]]
     w_stage, w_term = par[P_LAYOUT["w_stage"]], par[P_LAYOUT["w_term"]]
     dq = kin.quat_error(q_ref, m.q_ee)
-    h = ca.vertcat(m.p_ee - p_ref, dq, m.twist[0:3] - v_ref, m.twist[3:6] - w_ref, m.u)
+    u_ref = par[P_LAYOUT["u_ref"]]
+    h = ca.vertcat(m.p_ee - p_ref, dq, m.twist[0:3] - v_ref, m.twist[3:6] - w_ref, m.u - u_ref)
     hn = ca.vertcat(m.p_ee - p_ref, dq)
     x, u = m.x, m.u
 

@@ -1,0 +1,204 @@
+"""The predictive safety filter behind every shipped learned policy and the expert.
+
+For each policy, the same seeded episodes run twice, unfiltered and behind
+``policies.safety.SafetyFilter``; the report gives success, the steps that raised a
+safety flag (EE speed, ground, joint limits), the filter's intervention rate, the
+steps whose proposal passed bitwise unchanged, the size of the changes, the
+constraints named, and the filter's step time (median, one core) beside the NMPC
+expert's own.
+
+    python -m benchmarks.safety_filter                     # 50 episodes per policy
+    python -m benchmarks.safety_filter --episodes 5 --policies sac_her_reach_position
+
+Seeds: ``--seed`` (default 70000, a range no training, tuning or other benchmark
+uses) to ``--seed + episodes - 1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import Counter
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import jaco_env  # noqa: F401
+from benchmarks._machine import machine_line
+from policies.learned import OTHER_CHECKPOINTS, SHIPPED_CHECKPOINTS, load_policy
+from policies.nmpc_expert import NMPCExpert
+from policies.safety import SafetyFilter, SafetyFilterConfig, filter_nmpc_config
+
+METHOD = (
+    "policies.safety.SafetyFilter: the NMPC (Gauss-Newton RTI, Riccati QP) with the "
+    "cost ||u_k - u_proposed||^2 over a {n}-step horizon of {ts} s, every constraint "
+    "of the expert (joint boxes and speeds, EE speeds, ground, line of sight, objects "
+    "as obstacles, the joint acceleration limit on the applied command), then the "
+    "expert's filter on the applied command; a result within 1e-6 rad/s of the "
+    "proposal is the proposal"
+)
+#: Policies measured by default: the shipped checkpoints and the autonomous expert.
+DEFAULT_POLICIES = (*SHIPPED_CHECKPOINTS, *OTHER_CHECKPOINTS, "nmpc_expert")
+_FLAGS = ("violation_speed", "violation_ground", "violation_joint_limits")
+
+
+def _env_for(name: str):
+    if name == "nmpc_expert":
+        return "JacoReach-v0", {}, NMPCExpert()
+    policy = load_policy(name)
+    meta = getattr(policy, "meta", {}) or {}
+    return meta.get("env_id", "JacoReach-v0"), dict(meta.get("env_kwargs", {})), policy
+
+
+def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int) -> dict:
+    """Episodes of one policy, filtered or not: per-episode success and counts."""
+    env_id, kwargs, policy = _env_for(name)
+    env = gym.make(env_id, **kwargs)
+    sf = None
+    if filtered:
+        cfg = SafetyFilterConfig(nmpc=filter_nmpc_config(horizon=horizon))
+        sf = SafetyFilter(policy, cfg, control_dt_s=env.unwrapped.dt)
+    rows, times, active = [], [], Counter()
+    changes = []
+    for ep in range(episodes):
+        obs, info = env.reset(seed=seed + ep)
+        start = True
+        flags = dict.fromkeys(_FLAGS, 0)
+        steps = interventions = 0
+        done = False
+        while not done:
+            agent = sf if sf is not None else policy
+            action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
+            start = False
+            if sf is not None:
+                rec = sf.last_record
+                times.append(rec.solve_s)
+                if rec.intervened:
+                    interventions += 1
+                    changes.append(rec.change_radps)
+                    active.update(rec.active)
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            for k in _FLAGS:
+                flags[k] += bool(info[k])
+            done = terminated or truncated
+        rows.append(
+            {
+                "seed": seed + ep,
+                "success": bool(info.get("is_success", False)),
+                "steps": steps,
+                "interventions": interventions,
+                **{f"{k}_steps": v for k, v in flags.items()},
+            }
+        )
+    env.close()
+    steps = sum(r["steps"] for r in rows)
+    out = {
+        "policy": name,
+        "env_id": env_id,
+        "filtered": filtered,
+        "episodes": episodes,
+        "success": float(np.mean([r["success"] for r in rows])),
+        "violation_steps": int(sum(sum(r[f"{k}_steps"] for k in _FLAGS) for r in rows)),
+        **{f"{k}_steps": int(sum(r[f"{k}_steps"] for r in rows)) for k in _FLAGS},
+        "steps": steps,
+        "episodes_with_violation": int(sum(any(r[f"{k}_steps"] for k in _FLAGS) for r in rows)),
+    }
+    if filtered:
+        out |= {
+            "intervention_rate": sum(r["interventions"] for r in rows) / steps,
+            "passed_unchanged": 1.0 - sum(r["interventions"] for r in rows) / steps,
+            "change_median_radps": float(np.median(changes)) if changes else 0.0,
+            "active": dict(active.most_common()),
+            "filter_step_median_ms": float(np.median(times) * 1e3),
+            "filter_step_p99_ms": float(np.percentile(times, 99) * 1e3),
+        }
+    return out
+
+
+def expert_step_ms(steps: int = 400) -> float:
+    """Median wall time of the NMPC expert's own ``predict`` on ``JacoReach-v0`` (ms)."""
+    env = gym.make("JacoReach-v0")
+    expert = NMPCExpert()
+    obs, _ = env.reset(seed=1)
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        a, _ = expert.predict(obs)
+        times.append(time.perf_counter() - t0)
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            obs, _ = env.reset()
+            expert.reset()
+    return float(np.median(times) * 1e3)
+
+
+def report(results: list[dict], args, expert_ms: float) -> str:
+    lines = [
+        "# The safety filter behind every policy",
+        "",
+        f"Method: {METHOD.format(n=args.horizon, ts=0.05)}.",
+        f"Machine: {machine_line()}.",
+        f"Seeds: {args.seed}-{args.seed + args.episodes - 1} ({args.episodes} episodes per "
+        "policy, the same with and without the filter).",
+        f"NMPC expert step (predict, median): {expert_ms:.3f} ms.",
+        "",
+        "| policy | env | filter | success | violation steps (speed/ground/joint) | "
+        "episodes with one | intervention rate | change median rad/s | step median ms | "
+        "constraints named |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        viol = (
+            f"{r['violation_steps']} ({r['violation_speed_steps']}/"
+            f"{r['violation_ground_steps']}/{r['violation_joint_limits_steps']})"
+        )
+        if r["filtered"]:
+            extra = (
+                f"{r['intervention_rate']:.3f} | {r['change_median_radps']:.3f} | "
+                f"{r['filter_step_median_ms']:.3f} | "
+                + ", ".join(f"{k} {v}" for k, v in r["active"].items())
+            )
+        else:
+            extra = "- | - | - | -"
+        lines.append(
+            f"| {r['policy']} | {r['env_id']} | {'on' if r['filtered'] else 'off'} | "
+            f"{r['success']:.2f} | {viol} | {r['episodes_with_violation']} | {extra} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=70000)
+    p.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES))
+    p.add_argument("--horizon", type=int, default=filter_nmpc_config().horizon)
+    p.add_argument("--out", default="results/safety_filter")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.horizon < 1:
+        p.error(f"--horizon must be >= 1, got {args.horizon}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for name in args.policies:
+        for filtered in (False, True):
+            r = run_policy(name, args.episodes, args.seed, filtered, args.horizon)
+            results.append(r)
+            print(json.dumps(r), flush=True)
+    expert_ms = expert_step_ms()
+    doc = {"machine": machine_line(), "seed": args.seed, "results": results}
+    doc["expert_step_median_ms"] = expert_ms
+    (out / "summary.json").write_text(json.dumps(doc, indent=2))
+    text = report(results, args, expert_ms)
+    (out / "report.md").write_text(text)
+    print(text)
+    return doc
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,291 @@
+"""The predictive safety filter (policies.safety) and the objects as NMPC obstacles."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import jaco_env  # noqa: F401  (registers the ids)
+from jaco_env import kinematics as kin
+from jaco_env.obstacles import MAX_OBSTACLES, OBSTACLE_DIM, obstacle_array
+from jaco_env.robot import STATE_LAYOUT
+from policies.nmpc import NMPCConfig, NMPCExpert
+from policies.nmpc.ocp import ARM_POINTS, arm_point
+from policies.safety import (
+    SafetyFilter,
+    SafetyFilterConfig,
+    SafetyFilterWrapper,
+    filter_nmpc_config,
+)
+
+QPOS, EE_POS = STATE_LAYOUT["qpos"], STATE_LAYOUT["ee_pos"]
+
+
+@pytest.fixture(scope="module")
+def safety():
+    return SafetyFilter(control_dt_s=0.05)
+
+
+def _twist_action(obs, twist) -> np.ndarray:
+    """Joint velocities (7,) that give the EE ``twist`` (6,) (damped least squares)."""
+    jac = kin.jacobian(obs["observation"][QPOS])
+    u = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), np.asarray(twist, float))
+    return np.append(u, 0.0)
+
+
+def _drive(env, propose, safety, steps, seed=0):
+    """Run ``steps`` steps of ``propose(obs)`` (through ``safety`` unless None); the
+    safety flags raised and the records."""
+    obs, _ = env.reset(seed=seed)
+    if safety is not None:
+        safety.reset()
+    flags = {"violation_ground": 0, "violation_joint_limits": 0, "violation_speed": 0}
+    records = []
+    for _ in range(steps):
+        a = propose(obs)
+        if safety is not None:
+            a = safety.filter(obs, a)
+            records.append(safety.last_record)
+        obs, _, _, _, info = env.step(a)
+        for k in flags:
+            flags[k] += bool(info[k])
+    return flags, records
+
+
+def _toward(target):
+    """A P-controller of the EE position toward ``target`` at <= 0.25 m/s."""
+
+    def propose(obs):
+        v = 2.0 * (np.asarray(target) - obs["observation"][EE_POS])
+        v *= min(1.0, 0.25 / np.linalg.norm(v))
+        return _twist_action(obs, np.r_[v, 0.0, 0.0, 0.0])
+
+    return propose
+
+
+def test_an_action_into_the_table_is_corrected():
+    # The fingers touch the table top at about 0.05 m, so the test raises the floor to
+    # 0.15 m for the env's flag and the filter alike.
+    env = gym.make("JacoReach-v0", ground_height_m=0.15).unwrapped
+    low = SafetyFilter(config=SafetyFilterConfig(nmpc=filter_nmpc_config(ee_height_min_m=0.15)))
+    down = _toward([0.22, -0.27, -0.1])  # straight down from home, clear of the objects
+    raw, _ = _drive(env, down, None, 80)
+    assert raw["violation_ground"] > 0
+    safe, records = _drive(env, down, low, 80)
+    assert safe["violation_ground"] == 0
+    assert any("ground" in r.active for r in records if r.intervened)
+
+
+def test_an_action_past_a_joint_box_is_corrected(safety):
+    env = gym.make("JacoReach-v0").unwrapped
+    push = lambda obs: np.array([0.0, 0.0, -0.5, 0.0, 0.0, 0.0, 0.0])  # noqa: E731
+    raw, _ = _drive(env, push, None, 80)
+    assert raw["violation_joint_limits"] > 0
+    safe, records = _drive(env, push, safety, 80)
+    assert safe["violation_joint_limits"] == 0
+    assert any(r.intervened for r in records)
+
+
+def test_an_action_faster_than_the_speed_limit_is_slowed(safety):
+    env = gym.make("JacoReach-v0").unwrapped
+    fast = lambda obs: np.array([-0.62, -0.62, -0.62, 0.8, 0.8, 0.8, 0.0])  # noqa: E731
+    raw, _ = _drive(env, fast, None, 25)
+    assert raw["violation_speed"] > 0
+    safe, records = _drive(env, fast, safety, 25)
+    assert safe["violation_speed"] == 0
+    assert any("ee_speed" in r.active for r in records)
+
+
+def test_a_safe_action_passes_unchanged(safety):
+    env = gym.make("JacoReach-v0").unwrapped
+    obs, _ = env.reset(seed=1)
+    safety.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = np.append(rng.uniform(-0.02, 0.02, 6), 0.3).astype(np.float32)
+        out = safety.filter(obs, a)
+        assert np.array_equal(out, a)
+        assert not safety.last_record.intervened and safety.last_record.change_radps == 0.0
+        obs, *_ = env.step(out)
+
+
+def test_the_expert_passes_the_filter_unchanged_most_of_the_time(safety):
+    env = gym.make("JacoReach-v0")
+    expert = NMPCExpert()
+    passed = total = 0
+    for seed in (3, 4):
+        obs, _ = env.reset(seed=seed)
+        expert.reset()
+        safety.reset()
+        done = False
+        while not done:
+            a, _ = expert.predict(obs)
+            out = safety.filter(obs, a)
+            passed += np.array_equal(out, a)
+            total += 1
+            obs, _, term, trunc, _ = env.step(out)
+            done = term or trunc
+    assert passed >= 0.95 * total
+
+
+def test_an_object_between_the_hand_and_the_goal_is_avoided():
+    env = gym.make("JacoReach-v0", n_objects=1).unwrapped
+    obs, _ = env.reset(seed=2)
+    goal = obs["desired_goal"]
+    ee0 = obs["observation"][EE_POS]
+    mid = 0.5 * (ee0 + goal[:3])
+    wall = np.array([mid[0], mid[1], 0.0, mid[2] + 0.2, 0.04])
+    rows = np.zeros((MAX_OBSTACLES, OBSTACLE_DIM))
+    rows[0] = obstacle_array(obs["obstacles"])[0]
+    rows[1] = wall
+
+    def clearance(with_wall: bool) -> tuple[float, float]:
+        o, _ = env.reset(seed=2)
+        expert = NMPCExpert()
+        closest = math.inf
+        for _ in range(200):
+            o = dict(o, obstacles=(rows if with_wall else rows * [[1], [0], [0], [0], [0]]))
+            a, _ = expert.predict(o)
+            o, _, term, _, _ = env.step(a)
+            q = o["observation"][QPOS]
+            frames = kin.joint_positions(q)
+            for name in ("palm", "fingers", "tips", "wrist", "forearm"):
+                p = arm_point(frames, frames[5], name)
+                d = math.hypot(p[0] - wall[0], p[1] - wall[1]) - ARM_POINTS[name][3]
+                if p[2] <= wall[3]:
+                    closest = min(closest, d)
+            if term:
+                break
+        pos_err = np.linalg.norm(o["observation"][EE_POS] - goal[:3])
+        return closest, pos_err
+
+    free, _ = clearance(False)
+    kept, err = clearance(True)
+    assert free < 0.04  # the straight path goes through the capsule
+    assert kept > 0.04 - 0.005  # the arm kept out of it (5 mm of slack)
+    assert err < 0.1  # and still reached past it
+
+
+def test_filter_is_deterministic():
+    env = gym.make("JacoReach-v0").unwrapped
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(-0.8, 0.8, (40, 7))
+    outs = []
+    for _ in range(2):
+        f = SafetyFilter(control_dt_s=0.05)
+        obs, _ = env.reset(seed=9)
+        seq = []
+        for a in actions:
+            out = f.filter(obs, a)
+            seq.append(out)
+            obs, *_ = env.step(out)
+        outs.append(np.array(seq))
+    np.testing.assert_array_equal(outs[0], outs[1])
+
+
+def test_policy_wrapper_and_batches():
+    env = gym.make("JacoReach-v0")
+    obs, _ = env.reset(seed=0)
+
+    class Fast:
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            batch = np.ndim(observation["observation"]) == 2
+            a = np.full(7, 0.6, dtype=np.float32)
+            return (np.stack([a, a]) if batch else a), state
+
+    f = SafetyFilter(Fast(), control_dt_s=env.unwrapped.dt)
+    one, _ = f.predict(obs)
+    assert one.shape == (7,) and f.last_record.intervened
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}
+    two, _ = f.predict(batch, episode_start=np.array([True, True]))
+    assert two.shape == (2, 7) and len(f.records) == 2
+    np.testing.assert_array_equal(two[0], two[1])
+
+
+def test_gym_wrapper_reports_and_checks():
+    from gymnasium.utils.env_checker import check_env
+
+    env = SafetyFilterWrapper(gym.make("JacoReachPosition-v0").unwrapped)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.full(7, 0.6, dtype=np.float32))
+    rec = info["safety_filter"]
+    assert set(rec) >= {"intervened", "change_radps", "active", "status", "soft_fallback"}
+    assert rec["intervened"] and rec["change_radps"] > 0
+
+
+def test_bad_input_is_named(safety):
+    env = gym.make("JacoReach-v0")
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        safety.filter(obs, np.full(7, np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        safety.filter(obs, np.zeros(5))
+    with pytest.raises(TypeError, match="dict"):
+        safety.filter(np.zeros(28), np.zeros(7))
+    with pytest.raises(ValueError, match="observation"):
+        safety.filter({"observation": np.full(28, np.nan)}, np.zeros(7))
+    with pytest.raises(TypeError, match="predict"):
+        SafetyFilter(object())
+    with pytest.raises(RuntimeError, match="no policy"):
+        SafetyFilter().predict(obs)
+    with pytest.raises(ValueError, match="control_dt_s"):
+        SafetyFilter(control_dt_s=float("nan"))
+    wrapped = SafetyFilterWrapper(gym.make("JacoReach-v0").unwrapped)
+    with pytest.raises(RuntimeError, match="reset"):
+        wrapped.step(np.zeros(7))
+    with pytest.raises(ValueError, match="intervention_penalty"):
+        SafetyFilterWrapper(gym.make("JacoReach-v0").unwrapped, intervention_penalty=-1)
+
+
+def test_set_obstacles_checks_its_input():
+    expert = NMPCExpert()
+    with pytest.raises(ValueError, match="shape"):
+        expert.set_obstacles(np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="slots"):
+        expert.set_obstacles(np.zeros((MAX_OBSTACLES + 1, 5)))
+    with pytest.raises(ValueError, match="finite"):
+        expert.set_obstacles(np.full((1, 5), np.nan))
+    with pytest.raises(ValueError, match="z_low"):
+        expert.set_obstacles(np.array([[0.3, -0.5, 0.2, 0.1, 0.04]]))
+    with pytest.raises(ValueError, match="rows of 5"):
+        expert.observe_obstacles(np.zeros(7))
+    expert.set_obstacles([[0.3, -0.5, 0.0, 0.1, 0.04]], hand=[False])
+    row = expert.obstacles[0]
+    assert row[4] == pytest.approx(0.04 + expert.config.obstacle_margin_m) and row[5] == 0.0
+    with pytest.raises(ValueError, match="obstacle_slots"):
+        NMPCConfig(obstacle_slots=2.5)
+
+
+def test_env_obstacles_follow_the_objects():
+    env = gym.make("JacoPickUp-v0", n_objects=3).unwrapped
+    obs, _ = env.reset(seed=4)
+    rows = obstacle_array(obs["obstacles"])
+    assert obs["obstacles"].shape == (MAX_OBSTACLES * OBSTACLE_DIM,)
+    for name, row in zip(env.objects, rows, strict=False):
+        pos = env.data.body(name).xpos
+        assert np.hypot(*(row[:2] - pos[:2])) < 1e-6
+        radius, height = env.capsules.upright_shape(name)
+        assert row[4] == pytest.approx(radius, abs=1e-3)
+        assert row[3] - row[2] == pytest.approx(height, abs=2e-3)
+    assert np.all(rows[len(env.objects) :] == 0.0)
+    # a free object moved by hand: its row follows it
+    name = env.objects[1]
+    jnt = env.model.body(name).jntadr[0]
+    adr = env.model.jnt_qposadr[jnt]
+    env.data.qpos[adr : adr + 2] += 0.05
+    import mujoco
+
+    mujoco.mj_forward(env.model, env.data)
+    moved = obstacle_array(env.obstacles())[1]
+    assert moved[0] == pytest.approx(rows[1][0] + 0.05, abs=1e-6)
+
+
+def test_filter_pickles_its_config():
+    f = SafetyFilter(control_dt_s=0.05)
+    cfg = pickle.loads(pickle.dumps(f.config))
+    assert cfg == f.config
