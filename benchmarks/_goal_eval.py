@@ -53,25 +53,52 @@ class PeriodicEvalCallback(BaseCallback):
         return True
 
 
+#: The env's safety flags counted in ``eval.csv`` (``jaco_env.envs.base``).
+VIOLATION_KEYS = ("violation_ground", "violation_joint_limits", "violation_speed")
+
+
+def _violated(info: dict) -> bool:
+    return any(bool(info.get(k, False)) for k in VIOLATION_KEYS)
+
+
 class EvalCallback(PeriodicEvalCallback):
     """Deterministic evaluation on held-out seeds (:class:`PeriodicEvalCallback`'s
-    schedule); rows (``env_steps``, ``success_rate``, ``mean_return``,
-    ``final_distance_m``, ``wall_s``) go to ``eval.csv``. ``eval_s`` sums the time spent
-    evaluating, so a script can report its training speed without it."""
+    schedule); rows go to ``eval.csv``: ``env_steps``, ``success_rate``,
+    ``mean_return``, ``final_distance_m``, ``violation_steps`` (evaluation steps with a
+    ground, joint-box or EE-speed flag, over all its episodes), ``filter_share`` (share
+    of evaluation steps the safety filter changed; NaN without one),
+    ``train_violation_steps`` (training steps with a flag so far, every vectorised env)
+    and ``wall_s``. ``eval_s`` sums the time spent evaluating, so a script can report
+    its training speed without it."""
 
-    FIELDS = ("env_steps", "success_rate", "mean_return", "final_distance_m", "wall_s")
+    FIELDS = (
+        "env_steps",
+        "success_rate",
+        "mean_return",
+        "final_distance_m",
+        "violation_steps",
+        "filter_share",
+        "train_violation_steps",
+        "wall_s",
+    )
 
     def __init__(self, env: gym.Env, path: Path, freq: int, episodes: int, seed: int):
         super().__init__(freq)
         self.env, self.path = env, Path(path)
         self.episodes, self.seed = int(episodes), int(seed)
+        self.train_violation_steps = 0
         with self.path.open("w", newline="") as fh:
             csv.writer(fh).writerow(self.FIELDS)
+
+    def _on_step(self) -> bool:
+        self.train_violation_steps += sum(_violated(i) for i in self.locals.get("infos", ()))
+        return super()._on_step()
 
     def evaluate(self) -> dict[str, float]:
         """Run the held-out episodes now; append and return the row."""
         t0 = time.perf_counter()
         successes, returns, dists = [], [], []
+        violations, changed, steps = 0, 0, 0
         for i in range(self.episodes):
             obs, _ = self.env.reset(seed=self.seed + i)
             done, ret, info = False, 0.0, {}
@@ -80,25 +107,35 @@ class EvalCallback(PeriodicEvalCallback):
                 obs, reward, terminated, truncated, info = self.env.step(action)
                 ret += float(reward)
                 done = terminated or truncated
+                steps += 1
+                violations += _violated(info)
+                changed += bool(info.get("safety_filter", {}).get("intervened", False))
             successes.append(bool(info["is_success"]))
             returns.append(ret)
             dists.append(float(info["position_error_m"]))
+        filtered = "safety_filter" in info
         row = {
             "env_steps": int(self.num_timesteps),
             "success_rate": float(np.mean(successes)),
             "mean_return": float(np.mean(returns)),
             "final_distance_m": float(np.mean(dists)),
+            "violation_steps": int(violations),
+            "filter_share": changed / max(steps, 1) if filtered else float("nan"),
+            "train_violation_steps": int(self.train_violation_steps),
             "wall_s": time.perf_counter() - self.t0,
         }
         with self.path.open("a", newline="") as fh:
             csv.writer(fh).writerow([row[k] for k in self.FIELDS])
         self.logger.record("eval/success_rate", row["success_rate"])
         self.logger.record("eval/mean_return", row["mean_return"])
+        self.logger.record("eval/violation_steps", row["violation_steps"])
         self.eval_s += time.perf_counter() - t0
         self.last_at = row["env_steps"]
         print(
             f"eval @ {row['env_steps']} steps: success {row['success_rate']:.2f}, return "
-            f"{row['mean_return']:.1f}, final distance {row['final_distance_m'] * 100:.1f} cm",
+            f"{row['mean_return']:.1f}, final distance {row['final_distance_m'] * 100:.1f} cm, "
+            f"{row['violation_steps']} violation steps ({row['train_violation_steps']} in "
+            "training so far)",
             flush=True,
         )
         return row
@@ -152,6 +189,40 @@ def plot_curves(csv_paths: list[Path], out: Path, title: str = "", goal: float =
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_compare(labelled: dict[str, Path], out: Path, title: str = "", goal: float = 0.9):
+    """Runs side by side (e.g. trained with and without the safety filter): success
+    rate, evaluation violation steps and the training's cumulative violation steps
+    against environment steps, one line per labelled ``eval.csv``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    panels = (
+        ("success_rate", "success rate (held-out seeds)"),
+        ("violation_steps", "violation steps in the evaluation"),
+        ("train_violation_steps", "violation steps in training (cumulative)"),
+    )
+    for label, path in labelled.items():
+        curve = read_curve(path)
+        for ax, (key, _) in zip(axes, panels, strict=True):
+            if key in curve:
+                ax.plot(curve["env_steps"], curve[key], lw=2, marker=".", label=label)
+    for ax, (_, name) in zip(axes, panels, strict=True):
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].axhline(goal, color="grey", ls="--", lw=0.8)
+    axes[0].legend(loc="lower right")
+    fig.suptitle(title or "learning curves")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)
 
 
 def run_seeds(train_one, args, script: str, title: str) -> list[dict[str, Any]]:

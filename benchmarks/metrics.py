@@ -88,6 +88,13 @@ class EpisodeTrace:
     policy_time_s: np.ndarray | None = None
     """Wall time of the policy's ``predict`` per step (T,), s (parsing, intent, the
     arbitration and every solve), or None."""
+    other_object_touched: np.ndarray | None = None
+    """Whether the arm touched a placed object other than the user's goal after each
+    step (T,) (``info["objects_touched"]``; in the mocap scenes, where a real object
+    would have been pushed), or None (not recorded)."""
+    filter_intervened: np.ndarray | None = None
+    """Whether the predictive safety filter changed the step's action (T,), or None
+    (no filter)."""
 
     @property
     def steps(self) -> int:
@@ -249,6 +256,9 @@ def episode_metrics(
         m["intent_accuracy"] = nan
         for b in range(INTENT_BINS):
             m[f"intent_acc_{b}"] = nan
+    touched, filtered = trace.other_object_touched, trace.filter_intervened
+    m["touched_other_object"] = float(np.any(touched)) if touched is not None else nan
+    m["filter_intervention_share"] = float(np.mean(filtered)) if filtered is not None and T else nan
     m["alpha_mean"] = float(np.nanmean(trace.alpha)) if trace.alpha is not None and T else nan
     if trace.solve_time_s is not None and T:
         m["solver_time_mean_ms"] = float(np.mean(trace.solve_time_s) * 1e3)

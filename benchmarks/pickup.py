@@ -15,6 +15,10 @@ Two parts, one command:
    the belief is confident and the hand is around the predicted object, and lifts a
    grasped one with the robot's share).
 
+Safety (every policy, all users pooled): the share of episodes in which an object was
+knocked over, the violation steps and, with ``--safety-filter`` (every policy behind
+:class:`policies.safety.SafetyFilter`), the share of steps the filter changed.
+
     python -m benchmarks.pickup                      # defaults -> results/pickup/
     python -m benchmarks.pickup --quick --out /tmp/pq  # a minute or two
 
@@ -48,6 +52,7 @@ from benchmarks.reaching_report import summarise
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.users import USER_MODELS
 from policies.grasping import PickUpExpert
+from policies.safety import SafetyFilter
 
 ENV_ID = "JacoSharedAutonomy-v0"
 AUTO_ENV_ID = "JacoPickUp-v0"
@@ -66,7 +71,9 @@ POLICY_NAMES = (
 TELEOP_BASELINES = ("teleop", "thesis_teleop")
 ARBITRATIONS = ("fixed", "ramp", "predict_then_act", "hindsight", "cost_blend")
 #: Targets (issue 12): the autonomous expert per object kind; teleoperation with
-#: ``goal_directed``; each user's best arbitration against the stronger teleoperation.
+#: ``goal_directed``; each user's best arbitration against the stronger teleoperation;
+#: (issue 21) objects knocked over in at most 2 % of the episodes of the autonomous
+#: expert and of every arbitration, all users pooled.
 TARGETS = {
     "auto_success_min": 0.95,
     "auto_no_knock_min": 0.95,
@@ -76,6 +83,7 @@ TARGETS = {
     "assist_time_cut_min": 0.40,
     "assist_effort_cut_min": 0.50,
     "wrong_max": 0.05,
+    "knock_max": 0.02,
 }
 VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 
@@ -110,6 +118,9 @@ class Args:
     """Output directory."""
     plots: bool = True
     """Write ``pickup.png``."""
+    safety_filter: bool = False
+    """Run every policy, the autonomous expert included, behind the predictive safety
+    filter (``policies.safety``); the rows gain the share of steps it changed."""
 
     def resolved(self) -> Args:
         """Defaults filled in and ``--quick`` applied; unknown names rejected."""
@@ -135,6 +146,7 @@ class Job:
     user: str | None
     seed: int
     max_steps: int
+    safety_filter: bool = False
 
 
 # -- one episode (module level: workers unpickle it) --------------------------------------
@@ -159,12 +171,11 @@ def _env(job: Job):
 
 
 def _policy(job: Job, dt: float):
-    key = ("policy", job.policy, dt)
+    key = ("policy", job.policy, dt, job.safety_filter)
     if key not in _CACHE:
-        if job.policy == "autonomous":
-            _CACHE[key] = PickUpExpert(dt)
-        else:
-            _CACHE[key] = POLICIES[job.policy].build(dt)
+        auto = job.policy == "autonomous"
+        policy = PickUpExpert(dt) if auto else POLICIES[job.policy].build(dt)
+        _CACHE[key] = SafetyFilter(policy, control_dt_s=dt) if job.safety_filter else policy
     return _CACHE[key]
 
 
@@ -177,12 +188,14 @@ def run_pickup_job(job: Job) -> dict[str, Any]:
     obs, info = env.reset(seed=job.seed)
     start, grasp_t, violations = True, math.nan, dict.fromkeys(VIOLATIONS, 0)
     t0 = time.perf_counter()
-    steps = 0
+    steps = changed = 0
     while True:
         action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
         start = False
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
+        if job.safety_filter:
+            changed += policy.last_record.intervened
         if info["is_grasped"] and math.isnan(grasp_t):
             grasp_t = info["time_s"]
         for k in VIOLATIONS:
@@ -208,6 +221,7 @@ def run_pickup_job(job: Job) -> dict[str, Any]:
         "user_effort_s": float(info.get("user_effort_s", 0.0)),
         **{k.replace("violation_", "violation_steps_"): float(v) for k, v in violations.items()},
         "policy_time_mean_ms": 1e3 * (time.perf_counter() - t0) / steps,
+        "filter_intervention_share": changed / steps if job.safety_filter else math.nan,
     }
     return row
 
@@ -223,13 +237,13 @@ def auto_jobs(args: Args):
         kind = probe.target_object
         if counts[kind] < args.auto_per_kind:
             counts[kind] += 1
-            yield Job("autonomous", None, seed, args.max_steps)
+            yield Job("autonomous", None, seed, args.max_steps, args.safety_filter)
         seed += 1
 
 
 def user_jobs(args: Args) -> list[Job]:
     return [
-        Job(p, u, args.seed + i, args.max_steps)
+        Job(p, u, args.seed + i, args.max_steps, args.safety_filter)
         for p in args.policies
         for u in args.users
         for i in range(args.episodes)
@@ -336,6 +350,72 @@ def user_targets(summary: dict, users, policies) -> tuple[dict, list[dict]]:
     return best, checks
 
 
+#: Columns of the pooled safety table: row key -> header.
+SAFETY_COLUMNS = {
+    "any_knocked_over": "knocked over (% of episodes)",
+    "knocked_over": "objects knocked over (mean)",
+    "any_violation": "episodes with a violation (%)",
+    "filter_intervention_share": "filter changed the action (% of steps)",
+}
+
+
+def pooled_safety(auto_rows: list[dict], rows: list[dict], policies) -> dict[str, dict]:
+    """Per policy over every user and seed (and the autonomous part as
+    ``autonomous (JacoPickUp-v0)``): :data:`SAFETY_COLUMNS` as mean and 95 % CI."""
+    groups = {f"autonomous ({AUTO_ENV_ID})": auto_rows}
+    groups.update({p: [r for r in rows if r["policy"] == p] for p in policies})
+    out = {}
+    for name, sel in groups.items():
+        if not sel:
+            continue
+        stats = {"episodes": len(sel)}
+        for key in SAFETY_COLUMNS:
+            if key == "any_violation":
+                values = [
+                    float(any(r[k.replace("violation_", "violation_steps_")] for k in VIOLATIONS))
+                    for r in sel
+                ]
+            else:
+                values = [float(r.get(key, math.nan)) for r in sel]
+            stats[key] = mean_ci(values)
+        out[name] = stats
+    return out
+
+
+def knock_targets(pooled: dict[str, dict]) -> list[dict]:
+    """Objects knocked over in at most ``knock_max`` of the episodes of the autonomous
+    expert and of every assisted policy (all users pooled)."""
+    limit = TARGETS["knock_max"]
+    checks = []
+    for name, stats in pooled.items():
+        if name.startswith("autonomous (") or name in ARBITRATIONS:
+            v = stats["any_knocked_over"]["mean"]
+            checks.append(_check(f"{name}: knocked over <= 2 % (all users)", v, limit, v <= limit))
+    return checks
+
+
+def _safety_section(pooled: dict[str, dict]) -> list[str]:
+    from benchmarks.reaching_report import format_stat
+
+    lines = ["## Knocked over, violations and the safety filter per policy (all users)", ""]
+    lines += ["| policy | episodes | " + " | ".join(SAFETY_COLUMNS.values()) + " |"]
+    lines += ["|---" * (len(SAFETY_COLUMNS) + 2) + "|"]
+    for name, stats in pooled.items():
+        cells = [
+            format_stat(stats[k], 100.0 if "%" in h else 1.0) for k, h in SAFETY_COLUMNS.items()
+        ]
+        lines.append(f"| {name} | {stats['episodes']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Knocked over: a placed object other than the one grasped moved more than "
+        "KNOCK_MOVE_M or tilted more than KNOCK_TILT_RAD (jaco_env.envs.pickup). "
+        "Violations: ground, joint boxes, EE speed. Filter: - without --safety-filter. "
+        "Cells: mean [95 % CI].",
+        "",
+    ]
+    return lines
+
+
 # -- report ----------------------------------------------------------------------------
 def report_markdown(doc: dict) -> str:
     m = doc["meta"]
@@ -365,6 +445,8 @@ def report_markdown(doc: dict) -> str:
             f"| {kind} | {k['episodes']} | {k['success']:.2f} | {k['no_knock_over']:.2f} | "
             f"{k['median_time_to_success_s']:.2f} |"
         )
+    if doc.get("safety"):
+        lines += ["", *_safety_section(doc["safety"])]
     lines += ["", "## Joystick users: success / time to success (s) / user effort (s)", ""]
     summary = doc["summary"]
     users = m["users"]
@@ -457,6 +539,7 @@ def main(argv: list[str] | None = None) -> dict:
     per_kind, auto_checks = auto_targets(auto_rows)
     best, user_checks = user_targets(summary, args.users, args.policies)
     auto_all = {k: mean_ci([r[k] for r in auto_rows]) for k in ("success", "any_knocked_over")}
+    pooled = pooled_safety(auto_rows, rows, args.policies)
     if not rows:
         raise SystemExit("no joystick episodes to run (--episodes, --users, --policies)")
     doc = {
@@ -479,7 +562,8 @@ def main(argv: list[str] | None = None) -> dict:
         "autonomous_all": auto_all,
         "best": best,
         "summary": summary,
-        "targets": auto_checks + user_checks,
+        "safety": pooled,
+        "targets": auto_checks + user_checks + knock_targets(pooled),
     }
     (out / "summary.json").write_text(json.dumps(doc, indent=1, default=float))
     (out / "report.md").write_text(report_markdown(doc))

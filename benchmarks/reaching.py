@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> dict:
         "results": summary,
     }
     (out / "summary.json").write_text(json.dumps(doc, indent=1, allow_nan=True), encoding="utf-8")
-    report = report_markdown(summary, checks, meta, descriptions, method)
+    report = report_markdown(summary, checks, meta, descriptions, method, rows)
     (out / "report.md").write_text(report, encoding="utf-8")
     if args.plots:
         from benchmarks import plots

@@ -20,6 +20,7 @@ from benchmarks.reaching_policies import PolicySpec, nmpc_experts
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT
 from policies.blending import SharedAutonomyPolicy
+from policies.safety import SafetyFilter
 
 #: Robot state rows of a trace, one per observation including the final one.
 STATE_ROWS = ("ee_pos", "ee_quat", "ee_twist", "qvel")
@@ -112,7 +113,9 @@ def run_episode(policy, env: gym.Env, seed: int) -> EpisodeTrace:
     obs, info = env.reset(seed=seed)
     robot: dict[str, list] = {k: [] for k in (*STATE_ROWS, "qpos")}
     rows: dict[str, list] = {k: [] for k in ("twist", "axes", "mode", "switch", "action")}
-    rows.update({k: [] for k in ("goal", "t_solve", "t_fb", "t_policy", "viol")})
+    rows.update({k: [] for k in ("goal", "t_solve", "t_fb", "t_policy", "viol", "touch")})
+    filtered = isinstance(policy, SafetyFilter)
+    rows["filtered"] = []
     start, switch_prev = True, info["user_switch_time_s"]
     while True:
         state, cmd = obs["observation"], obs["user_command"]
@@ -134,6 +137,10 @@ def run_episode(policy, env: gym.Env, seed: int) -> EpisodeTrace:
         rows["switch"].append(info["user_switch_time_s"] > switch_prev + 1e-12)
         switch_prev = info["user_switch_time_s"]
         rows["viol"].append(tuple(info[k] for k in VIOLATIONS))
+        goal = base.objects[info["true_goal_index"]]
+        rows["touch"].append(any(name != goal for name in info["objects_touched"]))
+        if filtered:
+            rows["filtered"].append(any(r.intervened for r in policy.records))
         if terminated or truncated:
             break
     for k in STATE_ROWS:
@@ -165,4 +172,6 @@ def run_episode(policy, env: gym.Env, seed: int) -> EpisodeTrace:
         solve_time_s=_times(rows["t_solve"]),
         feedback_time_s=_times(rows["t_fb"]),
         policy_time_s=np.array(rows["t_policy"], dtype=float),
+        other_object_touched=np.array(rows["touch"], dtype=bool),
+        filter_intervened=np.array(rows["filtered"], dtype=bool) if filtered else None,
     )

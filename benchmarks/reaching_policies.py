@@ -129,7 +129,11 @@ POLICIES: dict[str, PolicySpec] = {
 
 
 def nmpc_experts(policy) -> list[NMPCExpert]:
-    """The NMPCs a policy drives (the robot's and, for policy blending, the user's side)."""
+    """The NMPCs a policy drives (the robot's and, for policy blending, the user's side;
+    behind the safety filter, the filter's and the wrapped policy's)."""
+    if isinstance(policy, SafetyFilter):
+        inner = [] if policy.policy is None else nmpc_experts(policy.policy)
+        return [policy.expert, *inner]
     user_side = getattr(policy, "user", None)
     found = [getattr(policy, "expert", None), getattr(user_side, "expert", None)]
     return [e for e in found if isinstance(e, NMPCExpert)]

@@ -358,12 +358,56 @@ def _user_tables(summary: dict) -> list[str]:
     return lines
 
 
+#: Columns of the safety table, pooled over users: metric -> header.
+SAFETY_COLUMNS = {
+    "any_violation": "episodes with a violation (%)",
+    "violation_ground_steps": "ground steps",
+    "violation_joint_steps": "joint-box steps",
+    "violation_speed_steps": "speed steps",
+    "touched_other_object": "touched another object (%)",
+    "filter_intervention_share": "filter changed the action (% of steps)",
+}
+
+
+def safety_table(rows: list[dict]) -> list[str]:
+    """One row per policy, pooled over its users and seeds: the share of episodes with
+    a safety violation, the mean violation steps per episode by kind, the share of
+    episodes in which the arm touched an object other than the goal (the mocap scene's
+    stand-in for knocking it over) and the share of steps the safety filter changed
+    (``-`` without the filter). Cells: mean [95 % CI]."""
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    header = "| policy | episodes | " + " | ".join(SAFETY_COLUMNS.values()) + " |"
+    lines = [
+        "## Safety per policy (all users pooled)",
+        "",
+        header,
+        "|---" * (len(SAFETY_COLUMNS) + 2) + "|",
+    ]
+    for pol in policies:
+        sel = [r for r in rows if r["policy"] == pol]
+        cells = []
+        for key, head in SAFETY_COLUMNS.items():
+            if key == "any_violation":
+                values = [float(r["violation_steps"] > 0) for r in sel]
+            else:
+                values = [float(r.get(key, math.nan)) for r in sel]
+            cells.append(format_stat(mean_ci(values), 100.0 if "%" in head else 1.0))
+        lines.append(f"| {pol} | {len(sel)} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def report_markdown(
-    summary: dict, checks: list[dict], meta: dict, descriptions: dict[str, str], method: str
+    summary: dict,
+    checks: list[dict],
+    meta: dict,
+    descriptions: dict[str, str],
+    method: str,
+    rows: list[dict] | None = None,
 ) -> str:
     """The Markdown report: method, machine, command, targets, one table per user.
     ``meta`` holds ``command``, ``machine``, ``episodes``, ``seeds``, ``workers`` and
-    ``wall_s``; ``descriptions`` maps policy names to one line each."""
+    ``wall_s``; ``descriptions`` maps policy names to one line each; ``rows`` (the
+    episode rows) add the pooled safety table (:func:`safety_table`)."""
     lines = [
         "# Reaching benchmark: autonomous vs teleoperated vs assisted",
         "",
@@ -384,6 +428,8 @@ def report_markdown(
     for name in summary:
         lines.append(f"| {name} | {descriptions.get(name, 'learned policy (' + name + ')')} |")
     lines += ["", *_targets_section(checks), *headline_table(summary, checks)]
+    if rows:
+        lines += safety_table(rows)
     lines += _user_tables(summary)
     lines += [
         "Cells: mean [95 % CI]. Figures: `fig5_*.png` (thesis chapter 5 layout, goal-"

@@ -22,6 +22,16 @@ normalisation statistics.
         --export policies/checkpoints/sac_her_reach_position.zip   # the shipped one
     taskset -c 0 python -m benchmarks.train_sac_her --algo TQC --env-id JacoReach-v0 \
         --total-timesteps 100000 --eval-freq 10000                 # the full pose
+    taskset -c 1 python -m benchmarks.train_sac_her --safety-filter \
+        --baseline runs/<the unfiltered run>                       # behind the filter
+
+Behind the filter (``--safety-filter``) every action the agent proposes passes
+:class:`policies.safety.SafetyFilterWrapper` before the env applies it, in training and
+in the evaluations; the replay buffer keeps the proposals, so the agent learns what its
+proposals lead to through the filter. ``eval.csv`` counts the violation steps (ground,
+joint boxes, EE speed) of every evaluation and of the training so far, and the share of
+evaluation steps the filter changed; ``--baseline DIR`` plots this run beside another
+(``learning_curve_vs_baseline.png``).
 
 Every ``--eval-freq`` environment steps the deterministic policy is evaluated on
 held-out reset seeds (``--eval-seed`` ...; training resets only from ``--seeds``).
@@ -58,6 +68,7 @@ from benchmarks._goal_eval import (
     export_small,
     first_at,
     goal_sidecar,
+    plot_compare,
     plot_curves,
     read_curve,
     run_seeds,
@@ -119,14 +130,40 @@ class Args:
     (inference only, < 2 MB), and its sidecar to this .zip path."""
     torch_threads: int = 1
     """Torch CPU threads (the machine is shared)."""
+    safety_filter: bool = False
+    """Train and evaluate behind the predictive safety filter
+    (``policies.safety.SafetyFilterWrapper``, inside the action rescaling): the agent
+    proposes, the filter's action is what the env applies. The saved model is the
+    agent alone: load it behind ``SafetyFilter`` to act as it trained."""
+    intervention_penalty: float = 0.0
+    """With --safety-filter: reward subtracted per rad/s of the filter's change."""
+    baseline: str | None = None
+    """A run directory (or its eval.csv) to plot beside this run's curve:
+    ``learning_curve_vs_baseline.png`` (success, evaluation and training violations)."""
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
-    """The training env: actions rescaled to [-1, 1], episode returns and
-    ``is_success`` logged by ``Monitor``; the observation stays the raw Dict."""
+def make_env(
+    env_id: str, env_kwargs: dict[str, Any], safety_filter: bool = False, penalty: float = 0.0
+) -> gym.Env:
+    """The training env: actions rescaled to [-1, 1] (behind the safety filter with
+    ``safety_filter``), episode returns and ``is_success`` logged by ``Monitor``; the
+    observation stays the raw Dict."""
     return Monitor(
-        RescaleAction(gym.make(env_id, **env_kwargs), -1.0, 1.0), info_keywords=("is_success",)
+        RescaleAction(base_env(env_id, env_kwargs, safety_filter, penalty), -1.0, 1.0),
+        info_keywords=("is_success",),
     )
+
+
+def base_env(
+    env_id: str, env_kwargs: dict[str, Any], safety_filter: bool = False, penalty: float = 0.0
+) -> gym.Env:
+    """``gym.make(env_id)``, behind ``SafetyFilterWrapper`` with ``safety_filter``."""
+    env = gym.make(env_id, **env_kwargs)
+    if safety_filter:
+        from policies.safety import SafetyFilterWrapper
+
+        env = SafetyFilterWrapper(env, intervention_penalty=penalty)
+    return env
 
 
 def sidecar(env: gym.Env, args: Args, env_kwargs: dict[str, Any], seed: int) -> dict[str, Any]:
@@ -134,7 +171,8 @@ def sidecar(env: gym.Env, args: Args, env_kwargs: dict[str, Any], seed: int) -> 
     hyper = {
         k: v
         for k, v in asdict(args).items()
-        if k not in ("seeds", "export", "env_id", "env_kwargs", "total_timesteps", "algo")
+        if k
+        not in ("seeds", "export", "env_id", "env_kwargs", "total_timesteps", "algo", "baseline")
     }
     return goal_sidecar(
         env,
@@ -152,9 +190,12 @@ def train_one(args: Args, seed: int) -> dict[str, Any]:
     """One run: train, evaluate along the way and at the end, save; returns results."""
     env_kwargs = json.loads(args.env_kwargs)
     run_dir = make_run_dir(run_name(args.env_id, Path(__file__).stem, seed), args)
-    envs = DummyVecEnv([lambda: make_env(args.env_id, env_kwargs)])
+    filt, pen = args.safety_filter, args.intervention_penalty
+    if pen and not filt:
+        raise ValueError("--intervention-penalty needs --safety-filter")
+    envs = DummyVecEnv([lambda: make_env(args.env_id, env_kwargs, filt, pen)])
     envs.seed(seed)
-    eval_env = RescaleAction(gym.make(args.env_id, **env_kwargs), -1.0, 1.0)
+    eval_env = RescaleAction(base_env(args.env_id, env_kwargs, filt), -1.0, 1.0)
     ent = args.ent_coef if args.ent_coef.startswith("auto") else float(args.ent_coef)
     algo, extra = SAC, {}
     if args.algo == "TQC":
@@ -197,18 +238,35 @@ def train_one(args: Args, seed: int) -> dict[str, Any]:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     train_wall = wall - callback.eval_s
     envs.close()
+    behind = " behind the safety filter" if filt else ""
     plot_curves(
-        [run_dir / "eval.csv"], run_dir / "learning_curve.png", f"{args.algo} + HER, {run_dir.name}"
+        [run_dir / "eval.csv"],
+        run_dir / "learning_curve.png",
+        f"{args.algo} + HER{behind}, {run_dir.name}",
     )
+    if args.baseline:
+        base_csv = Path(args.baseline)
+        base_csv = base_csv / "eval.csv" if base_csv.is_dir() else base_csv
+        plot_compare(
+            {f"{args.algo} + HER{behind}": run_dir / "eval.csv", base_csv.parent.name: base_csv},
+            run_dir / "learning_curve_vs_baseline.png",
+            f"{args.algo} + HER on {args.env_id}, seed {seed}",
+        )
 
     spec = sidecar(eval_env, args, env_kwargs, seed)
     spec.update(train_wall_s=wall, train_cpu_s=cpu, total_timesteps=int(model.num_timesteps))
     path = run_dir / "model.zip"
     model.save(str(path))
     write_sidecar(path, spec)
-    # The saved file, through the loader, on raw env observations, beside random actions.
+    # The saved file, through the loader, on raw env observations (behind the filter
+    # when it trained behind it), beside random actions.
     raw = gym.make(args.env_id, **env_kwargs)
-    agent = evaluate(raw, load_policy(path), args.eval_episodes, seed=args.eval_seed)
+    loaded = load_policy(path)
+    if filt:
+        from policies.safety import SafetyFilter
+
+        loaded = SafetyFilter(loaded, control_dt_s=raw.unwrapped.dt)
+    agent = evaluate(raw, loaded, args.eval_episodes, seed=args.eval_seed)
     random = evaluate(raw, RandomPolicy(raw.action_space), args.eval_episodes, seed=args.eval_seed)
     final = read_curve(run_dir / "eval.csv")
     evaluation = {
@@ -216,6 +274,9 @@ def train_one(args: Args, seed: int) -> dict[str, Any]:
         "success_rate": agent["success_rate"],
         "final_position_error_m": agent["final_position_error_m"],
         "mean_return": float(final["mean_return"][-1]),
+        "safety_filter": filt,
+        "violation_steps": int(final["violation_steps"][-1]),
+        "train_violation_steps": int(final["train_violation_steps"][-1]),
         "random_success_rate": random["success_rate"],
         "random_final_position_error_m": random["final_position_error_m"],
     }

@@ -306,6 +306,7 @@ class CostBlending(Arbitration):
             weights=weights,
             occlusion_target_m=obj,
             obstacles=obs.obstacles,
+            fingers=obs.finger_qpos,
         )
         return _nmpc_step(expert, u, alpha, obs.twist)
 
@@ -368,5 +369,6 @@ class HindsightAssist(Arbitration):
             weights=self.track_weights,
             occlusion_target_m=obj,
             obstacles=obs.obstacles,
+            fingers=obs.finger_qpos,
         )
         return _nmpc_step(expert, u, self.user_share(obs.twist, assist), ref)

@@ -30,7 +30,7 @@ from policies.arbitration import (
     PredictThenAct,
     interpolate_weights,
 )
-from policies.grasping import PickUpAssist
+from policies.grasping import PickUpAssist, ready_hand
 from policies.intent import GoalPredictor, PredictorConfig
 from policies.nmpc_expert import NMPCExpert
 from policies.observation import ParsedObservation, is_episode_start, parse_observation
@@ -183,6 +183,8 @@ class SharedAutonomyPolicy:
         else:
             context = ArbitrationContext(obs, belief, goal_index, self.robot, self.user, self._hold)
             step = self.arbitration.step(context)
+            if finger == 0.0 and self.pickup is not None:  # a closed empty hand near the goal
+                finger = ready_hand(obs, obs.goals[goal_index])
         self.history.append(StepRecord.of(step, belief.copy(), goal_index))
         return np.append(step.joint_velocities, finger).astype(np.float32), state
 

@@ -32,6 +32,7 @@ import numpy as np
 from jaco_env.kinematics import quat_angle
 from jaco_env.robot import STATE_LAYOUT
 from policies.nmpc import NMPCConfig, NMPCExpert, NMPCRecord
+from policies.nmpc.expert import GRASP_FINGERS_OPEN_RAD
 from policies.observation import is_episode_start, obstacle_rows, require_keys
 from policies.references import approach_target
 
@@ -48,6 +49,19 @@ def at_grasp(ee_pos, ee_quat, goal, position_m: float, orientation_deg: float) -
     return pos < position_m and float(quat_angle(ee_quat, goal[3:7])) < math.radians(
         orientation_deg
     )
+
+
+def ready_hand(obs, goal, within_m: float = 0.25, speed_radps: float = 1.0) -> float:
+    """The finger command (rad/s) that readies an empty hand for the grasp of ``goal``
+    (7,): opening (``-speed_radps``) while a finger is closed beyond the NMPC's
+    ``GRASP_FINGERS_OPEN_RAD`` (a hand that could not take the object, and that the
+    NMPC keeps out of it) and the EE is within ``within_m`` of the grasp position; 0
+    otherwise. ``obs`` is a :class:`policies.observation.ParsedObservation`; the caller
+    checks that the user gives no finger command and the hand holds nothing."""
+    if obs.finger_qpos is None or float(np.max(obs.finger_qpos)) <= GRASP_FINGERS_OPEN_RAD:
+        return 0.0
+    near = float(np.linalg.norm(obs.ee_pos - np.asarray(goal, dtype=float)[:3])) < within_m
+    return -float(speed_radps) if near else 0.0
 
 
 @dataclass(frozen=True)
@@ -214,7 +228,12 @@ class PickUpExpert:
             target[2] += cfg.lift_height_m
             mode, finger = self._approach_mode, cfg.finger_velocity_radps
         u = self.expert.solve(
-            qpos, target, mode=mode, occlusion_target_m=obj, obstacles=obstacle_rows(observation)
+            qpos,
+            target,
+            mode=mode,
+            occlusion_target_m=obj,
+            obstacles=obstacle_rows(observation),
+            fingers=robot[STATE_LAYOUT["finger_qpos"]],
         )
         self._phase_steps += 1
         self.phase_log.append(self.phase)
@@ -272,6 +291,11 @@ class PickUpAssistConfig:
     release, not a slip of the stick (a noisy user's random press would drop it)."""
     release_height_m: float = 0.02
     """Lift (m) above which an opening command needs ``release_confirm_s``."""
+    open_within_m: float = 0.25
+    """With nothing in the hand and no finger command of the user, the assistance opens
+    a hand that is not open (a finger above the NMPC's ``GRASP_FINGERS_OPEN_RAD``: it
+    could not take the object, and the NMPC keeps a fist out of it) while the EE is
+    within this of the predicted goal's grasp position (m) but not yet at it."""
 
 
 @dataclass(frozen=True)
@@ -289,7 +313,8 @@ class PickUpAssistStep:
     finger_velocity: float
     """Finger command (rad/s): the user's whenever the user gives one (an opening one
     with the object off the table once it lasted ``release_confirm_s``); else closing
-    when the assistance grasps, else 0 (the hand keeps its state)."""
+    when the assistance grasps, opening when it readies a closed empty hand near the
+    goal (``open_within_m``), else 0 (the hand keeps its state)."""
 
 
 class PickUpAssist:
@@ -346,13 +371,15 @@ class PickUpAssist:
                 finger = 0.0  # not yet a deliberate release: the hand keeps its grip
         else:
             self._opening = 0
-        if finger == 0.0 and not in_hand and belief[goal_index] >= cfg.grasp_belief:
-            goal = obs.goals[goal_index]
-            if at_grasp(
-                obs.ee_pos, obs.ee_quat, goal, cfg.grasp_position_m, cfg.grasp_orientation_deg
-            ):
-                finger = cfg.finger_velocity_radps
+        goal = obs.goals[goal_index]
+        at = at_grasp(
+            obs.ee_pos, obs.ee_quat, goal, cfg.grasp_position_m, cfg.grasp_orientation_deg
+        )
+        if finger == 0.0 and not in_hand and belief[goal_index] >= cfg.grasp_belief and at:
+            finger = cfg.finger_velocity_radps
+        elif finger == 0.0 and not in_hand and not at:
+            finger = ready_hand(obs, goal, cfg.open_within_m, cfg.finger_velocity_radps)
         return PickUpAssistStep(goals, goal_index, in_hand, finger)
 
 
-__all__ += ["PickUpAssist", "PickUpAssistConfig", "PickUpAssistStep"]
+__all__ += ["PickUpAssist", "PickUpAssistConfig", "PickUpAssistStep", "ready_hand"]

@@ -47,6 +47,8 @@ class ParsedObservation:
     """Measured joint velocities (6,), rad/s (the homing's rate limit starts from them)."""
     obstacles: np.ndarray | None = None
     """The objects as obstacle capsules (k, 5) (``jaco_env.obstacles``), if observed."""
+    finger_qpos: np.ndarray | None = None
+    """Finger joint angles (3,), rad (the NMPC's grasp admission)."""
 
 
 def require_keys(observation, keys: tuple[str, ...], who: str) -> None:
@@ -101,6 +103,7 @@ def parse_observation(observation) -> ParsedObservation:
         desired_goal=None if desired is None else np.asarray(desired, dtype=float),
         qvel=robot[STATE_LAYOUT["qvel"]],
         obstacles=obstacle_rows(observation),
+        finger_qpos=robot[STATE_LAYOUT["finger_qpos"]],
     )
 
 

@@ -45,6 +45,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
+import casadi as ca
 import gymnasium as gym
 import numpy as np
 
@@ -53,7 +54,7 @@ from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from policies.nmpc import ModeWeights, NMPCConfig, NMPCExpert
 from policies.nmpc.numerics import finite
-from policies.nmpc.ocp import ARM_POINTS, NU, P_LAYOUT, arm_point
+from policies.nmpc.ocp import ARM_POINTS, NU, P_LAYOUT
 from policies.observation import require_keys
 
 __all__ = [
@@ -150,6 +151,40 @@ class FilterRecord:
         d["command"] = self.command.tolist()
         d["active"] = list(self.active)
         return d
+
+
+_CHAIN_FUNCTIONS: dict[int, ca.Function] = {}
+
+
+def _chain(thetas: np.ndarray, qdot: np.ndarray):
+    """Origins of DH frames 0..6 (``kinematics.frame_chain``) for a batch of joint
+    vectors (K, 6), the EE twist ``J(theta) qdot`` (``kinematics.jacobian``) and the EE
+    rotation at each: (K, 7, 3), (K, 6) and (K, 3, 3), from one call of a CasADi
+    function of those mapped over the batch (about 5 times faster than the numpy forms
+    on 6 rows)."""
+    th = np.asarray(thetas, dtype=float)
+    k = th.shape[0]
+    fn = _CHAIN_FUNCTIONS.get(k)
+    if fn is None:
+        theta, u = ca.SX.sym("theta", 6), ca.SX.sym("qdot", 6)
+        frames = kin.frame_chain(theta)
+        origins = ca.horzcat(*[f[0:3, 3] for f in frames])
+        twist = ca.mtimes(kin.jacobian(theta), u)
+        rot = ca.vec(frames[-1][0:3, 0:3].T)  # row-major
+        out = ca.vertcat(ca.vec(origins), twist, rot)
+        fn = _CHAIN_FUNCTIONS[k] = ca.Function("dh_chain", [theta, u], [out]).map(k)
+    out = np.asarray(fn(th.T, np.asarray(qdot, dtype=float))).T  # (K, 36)
+    return out[:, :21].reshape(k, 7, 3), out[:, 21:27], out[:, 27:].reshape(k, 3, 3)
+
+
+def _arm_points(frames: np.ndarray, ee: np.ndarray, name: str, rot: np.ndarray) -> np.ndarray:
+    """:func:`policies.nmpc.ocp.arm_point` over a batch: ``frames`` (K, 6, 3) are
+    frames 1..6, ``ee`` (K, 3), ``rot`` the EE rotations (K, 3, 3)."""
+    pt = ARM_POINTS[name]
+    pa = ee if pt.a == 6 else frames[:, pt.a - 1]
+    pb = ee if pt.b == 6 else frames[:, pt.b - 1]
+    p = pa if pt.t == 0.0 else (1.0 - pt.t) * pa + pt.t * pb
+    return p if pt.offset is None else p + rot @ np.asarray(pt.offset, dtype=float)
 
 
 def _goal_point(observation: Mapping[str, Any]) -> np.ndarray | None:
@@ -249,7 +284,13 @@ class SafetyFilter:
         last = expert.last_command
         t0 = time.perf_counter()
         u = expert.solve(
-            qpos, ee_pose, None, occlusion_target_m=obj, u_ref=proposed, obstacles=rows
+            qpos,
+            ee_pose,
+            None,
+            occlusion_target_m=obj,
+            u_ref=proposed,
+            obstacles=rows,
+            fingers=robot[STATE_LAYOUT["finger_qpos"]],
         )
         rec = expert.last_record
         diff = u - proposed
@@ -276,58 +317,57 @@ class SafetyFilter:
         return np.append(u, a[6]).astype(np.float32)
 
     def _active(self, expert, raw, proposed, last, qpos) -> tuple[str, ...]:
-        """The constraints the proposal breaks or touches (held over the horizon)."""
+        """The constraints the proposal breaks or touches (held over the horizon):
+        one batched forward-kinematics pass over the horizon (:func:`_chain`)."""
         cfg, tol = expert.config, self.config.margin_tolerance
+        spec = expert.spec
         out = []
         if np.any(np.abs(raw - proposed) > 1e-6):  # not float32 rounding at a bound
             out.append("joint_speed")
         acc = cfg.joint_accel_limit_radps2
         if acc is not None and np.max(np.abs(proposed - last)) > acc * cfg.control_dt_s + 1e-9:
             out.append("joint_acceleration")
-        jac = kin.jacobian(qpos)
-        tw = jac @ proposed
+        steps = np.arange(cfg.horizon + 1, dtype=float)[:, None]
+        origins, twists, rots = _chain(qpos + steps * cfg.ts_s * proposed, proposed)
+        v, w = twists[0, :3], twists[0, 3:]  # the proposal's EE twist now
         f = cfg.speed_filter_margin
-        if cfg.ee_speed_bound and np.linalg.norm(tw[:3]) > f * cfg.ee_speed_max_mps:
+        if cfg.ee_speed_bound and np.linalg.norm(v) > f * cfg.ee_speed_max_mps:
             out.append("ee_speed")
-        if (
-            cfg.ee_angular_speed_bound
-            and np.linalg.norm(tw[3:]) > f * cfg.ee_angular_speed_max_radps
-        ):
+        if cfg.ee_angular_speed_bound and np.linalg.norm(w) > f * cfg.ee_angular_speed_max_radps:
             out.append("ee_angular_speed")
-        spec = expert.spec
+        frames, ee = origins[1:, 1:], origins[1:, 6]  # frames 1..6 over k = 1..H
+        q = qpos + steps[1:] * cfg.ts_s * proposed
+        hit = set()
+        if spec.ee_height_min_m is not None and np.any(ee[:, 2] < spec.ee_height_min_m + tol):
+            hit.add("ground")
+        if spec.joint_low is not None and (
+            np.any(q < np.array(spec.joint_low) + tol)
+            or np.any(q > np.array(spec.joint_high) - tol)
+        ):
+            hit.add("joint_box")
         params = expert.parameters
         cam, target = params[P_LAYOUT["camera"]], params[P_LAYOUT["p_obj"]]
-        obstacles = expert.obstacles
-        hit = set()
-        for k in range(1, cfg.horizon + 1):
-            q = qpos + k * cfg.ts_s * proposed
-            frames = kin.joint_positions(q)
-            ee = frames[5]
-            if spec.ee_height_min_m is not None and ee[2] < spec.ee_height_min_m + tol:
-                hit.add("ground")
-            if spec.joint_low is not None and (
-                np.any(q < np.array(spec.joint_low) + tol)
-                or np.any(q > np.array(spec.joint_high) - tol)
-            ):
-                hit.add("joint_box")
-            if spec.occlusion_radius_m is not None:
-                alpha = target - cam
-                for i in spec.occlusion_frames:
-                    beta = frames[i - 1] - cam
-                    d2 = alpha @ alpha - (alpha @ beta) ** 2 / (beta @ beta)
-                    if d2 < (spec.occlusion_radius_m + tol) ** 2:
-                        hit.add("occlusion")
-            for x, y, z_lo, z_hi, radius, hand in obstacles[: spec.obstacles]:
-                if radius <= 0.0:
-                    continue
-                for name in spec.arm_points:
-                    _, _, _, r_point, is_hand = ARM_POINTS[name]
-                    if is_hand and hand == 0.0:
-                        continue
-                    p = arm_point(frames, ee, name)
-                    dz = max(z_lo - p[2], p[2] - z_hi, 0.0)
-                    if math.hypot(p[0] - x, p[1] - y, dz) < radius + r_point + tol:
-                        hit.add("obstacle")
+        if spec.occlusion_radius_m is not None and spec.occlusion_frames:
+            alpha = target - cam
+            beta = frames[:, [i - 1 for i in spec.occlusion_frames]] - cam  # (H, F, 3)
+            d2 = alpha @ alpha - (beta @ alpha) ** 2 / np.einsum("hfk,hfk->hf", beta, beta)
+            if np.any(d2 < (spec.occlusion_radius_m + tol) ** 2):
+                hit.add("occlusion")
+        rows = expert.obstacles[: spec.obstacles]
+        rows = rows[rows[:, 4] > 0.0]
+        if rows.size and spec.arm_points:
+            names = spec.arm_points
+            pts = np.stack([_arm_points(frames, ee, n, rots[1:]) for n in names], axis=1)
+            r_pt = np.array([ARM_POINTS[n][3] for n in names])
+            is_hand = np.array([ARM_POINTS[n][4] for n in names])
+            x, y, z_lo, z_hi, radius, hand = (rows[:, i] for i in range(6))
+            z = pts[..., 2:3]
+            dz = np.maximum(np.maximum(z_lo - z, z - z_hi), 0.0)  # (H, P, M)
+            d2 = (pts[..., 0:1] - x) ** 2 + (pts[..., 1:2] - y) ** 2 + dz**2
+            inside = d2 < (radius + r_pt[:, None] + tol) ** 2
+            counts = ~(is_hand[:, None] & (hand == 0.0)[None, :])  # hand points: flagged rows
+            if np.any(inside & counts):
+                hit.add("obstacle")
         out += [c for c in CONSTRAINTS if c in hit]
         return tuple(out)
 

@@ -68,7 +68,13 @@ class _NMPCSide:
         reference, in weight mode ``mode``, keeping the line of sight to ``obj`` (3,), m
         (None: to ``target``); records its times."""
         u = self.expert.solve(
-            obs.qpos, target, obs.twist, mode=mode, occlusion_target_m=obj, obstacles=obs.obstacles
+            obs.qpos,
+            target,
+            obs.twist,
+            mode=mode,
+            occlusion_target_m=obj,
+            obstacles=obs.obstacles,
+            fingers=obs.finger_qpos,
         )
         self.last_solve_time_s, self.last_feedback_time_s = solve_times(self.expert)
         return u

@@ -11,7 +11,9 @@ The session opens the MuJoCo viewer on ``JacoTeleop-v0`` (``JacoSharedAutonomy-v
 with an assistant) with a person behind the thesis joystick interface, through the
 keyboard or a gamepad (``jaco_env.users.adapters``), and this policy or one of the
 benchmark's assistants (``--assist hindsight``) turning the command into joint
-velocities. The viewer, its overlay and the recorder are in :mod:`policies.person`;
+velocities, behind the predictive safety filter (:class:`policies.safety.SafetyFilterWrapper`;
+``--no-safety-filter`` drives without it), so the constraints hold whatever the person
+commands. The viewer, its overlay and the recorder are in :mod:`policies.person`;
 ``python -m policies.teleop --help`` lists the options, ``SESSION_KEYS`` the keys.
 """
 
@@ -206,7 +208,7 @@ def run_session(
         record = _last_record(policy)
         obs, _, terminated, truncated, info = env.step(action)
         if recorder is not None:
-            recorder.step(action, obs, info, record, policy_time_s)
+            recorder.step(applied_action(action, info), obs, info, record, policy_time_s)
         outcome = outcome_of(info, terminated, truncated)
         if overlay is not None:
             overlay.show(env, obs, info, record, len(results) + 1, outcome)
@@ -229,6 +231,17 @@ def run_session(
     if recorder is not None and recorder.steps:
         recorder.discard()  # the window closed mid-episode: not a finished episode
     return results
+
+
+def applied_action(action, info: dict) -> np.ndarray:
+    """The action the env applied: the safety filter's command (``info["safety_filter"]``,
+    :class:`policies.safety.SafetyFilterWrapper`) with the proposal's finger velocity, or
+    the proposal itself without the filter."""
+    a = np.asarray(action, dtype=float).reshape(-1)
+    safety = info.get("safety_filter")
+    if safety is None:
+        return a
+    return np.append(np.asarray(safety["command"], dtype=float), a[6:])
 
 
 def _hold(viewer, seconds: float) -> None:
@@ -260,6 +273,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "JacoSharedAutonomy-v0 with one)",
     )
     p.add_argument("--n-goals", type=int, default=None, help="candidate objects")
+    p.add_argument(
+        "--no-safety-filter",
+        dest="safety_filter",
+        action="store_false",
+        help="drive without the predictive safety filter (policies.safety), which by "
+        "default corrects every command that would break a joint, speed, ground, "
+        "line-of-sight or obstacle constraint",
+    )
     p.add_argument("--seed", type=int, default=0, help="episode i resets with seed + i")
     p.add_argument("--dead-zone", type=float, default=0.05, help="joystick dead zone (fraction)")
     p.add_argument("--record", metavar="DIR", default=None, help="record each finished episode")
@@ -287,11 +308,20 @@ def main(argv: list[str] | None = None) -> None:
         steps = max(1, round(args.episode_s / env.unwrapped.control_dt))
         env = gym.wrappers.TimeLimit(env, max_episode_steps=steps)
         kwargs["max_episode_steps"] = steps
+    if args.safety_filter:
+        from policies.safety import SafetyFilterWrapper
+
+        env = SafetyFilterWrapper(env)
     policy = build_assist(args.assist, env.unwrapped.control_dt)
     user = f"person:{args.device}"
     recorder = None
     if args.record is not None:
-        meta = {"env_id": env_id, "env_kwargs": {**kwargs, "user": user}, "assist": args.assist}
+        meta = {
+            "env_id": env_id,
+            "env_kwargs": {**kwargs, "user": user},
+            "assist": args.assist,
+            "safety_filter": args.safety_filter,
+        }
         name = DLS_NAME if args.assist == "none" else args.assist
         recorder = EpisodeRecorder(args.record, env, policy=name, user=user, meta=meta)
     keys = SessionKeys(adapter if args.device == "keyboard" else None)
@@ -299,7 +329,11 @@ def main(argv: list[str] | None = None) -> None:
     env.reset(seed=args.seed)  # the first scene, for the viewer's first frame
     viewer = open_viewer(env, keys, args.azimuth, args.elevation)
     overlay = ViewerOverlay(viewer, keys, args.assist, args.device, args.record)
-    print(f"viewer open: {env_id}, assistant {args.assist}, seed {args.seed}", flush=True)
+    safety = "on" if args.safety_filter else "off"
+    print(
+        f"viewer open: {env_id}, assistant {args.assist}, safety filter {safety}, seed {args.seed}",
+        flush=True,
+    )
     try:
         run_session(
             env,
@@ -321,6 +355,7 @@ __all__ = [
     "ASSISTS",
     "SESSION_KEYS",
     "TeleopPolicy",
+    "applied_action",
     "build_assist",
     "main",
     "parse_args",

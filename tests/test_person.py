@@ -84,7 +84,7 @@ def test_overlay_texts_show_mode_stick_buttons_goal_time_and_status():
     assert len(texts) == 2  # status block and hint line; no help until asked
     _, pos, labels, values = texts[0]
     assert pos == int(GRID.mjGRID_TOPLEFT)
-    assert labels.split("\n") == ["Mode", "Stick", "Buttons", "Goal", "Time", "Status"]
+    assert labels.split("\n") == ["Mode", "Stick", "Buttons", "Goal", "Time", "Status", "Safety"]
     lines = values.split("\n")
     assert lines[0].startswith("1 linear")
     assert lines[1] == "forward +1.00  left +0.00  twist +0.00"
@@ -97,6 +97,56 @@ def test_overlay_texts_show_mode_stick_buttons_goal_time_and_status():
     assert angular.startswith("2 angular")
     homing = overlay_texts(_view(command=_command(home=True)))[0][3]
     assert homing.split("\n")[5] == "going home (wait)"
+    assert lines[6].startswith("OFF")  # no filter record: the session runs without it
+
+
+def test_overlay_says_what_the_safety_filter_corrected():
+    passed = {"intervened": False, "change_radps": 0.0, "active": [], "soft_fallback": False}
+    assert overlay_texts(_view(safety=passed))[0][3].split("\n")[6] == "on, your command passes"
+    hit = {**passed, "intervened": True, "change_radps": 0.5, "active": ["ground", "obstacle"]}
+    line = overlay_texts(_view(safety=hit))[0][3].split("\n")[6]
+    assert line == "CORRECTED 0.50 rad/s: ground, obstacle"
+    soft = overlay_texts(_view(safety={**hit, "soft_fallback": True}))[0][3].split("\n")[6]
+    assert soft.endswith("(soft fallback)")
+
+
+def test_the_session_drives_behind_the_safety_filter_by_default_and_records_its_command(
+    tmp_path,
+):
+    from policies.safety import SafetyFilterWrapper
+    from policies.teleop import applied_action, parse_args
+
+    assert parse_args([]).safety_filter and not parse_args(["--no-safety-filter"]).safety_filter
+
+    class Down(TeleopPolicy):
+        """The person pushes the hand down into the table at full speed."""
+
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            qdot = np.linalg.solve(jacobian(observation["observation"][:6]), [0, 0, -0.3, 0, 0, 0])
+            return np.append(qdot, 0.0).astype(np.float32), None
+
+    env = SafetyFilterWrapper(_person_env(steps=100, env_id="JacoTeleop-v0"))
+    recorder = EpisodeRecorder(tmp_path, env, policy="teleop_dls", user="person:script")
+    shown = []
+
+    class Overlay:
+        def show(self, env, obs, info, record, episode, outcome):
+            shown.append(overlay_view(env, obs, info, record).safety)
+
+    run_session(
+        env, Down(), _Viewer(), 1, realtime=False, seed=3, recorder=recorder, overlay=Overlay()
+    )
+    assert shown[0] is None and all(s is not None for s in shown[1:])
+    assert any(s["intervened"] and "ground" in s["active"] for s in shown[1:])
+    data = ExpertDataset.load(tmp_path / "episode_0000.npz")
+    ee_z = data.obs["observation"][:, STATE_LAYOUT["ee_pos"]][:, 2]
+    assert ee_z.min() >= env.unwrapped.ground_height_m  # the ground held
+    # The recorded actions are the applied (filtered) ones, not the person's.
+    commands = np.array([s["command"] for s in shown[1:]])
+    np.testing.assert_allclose(data.actions[:, :6], commands, atol=1e-6)
+    info = {"safety_filter": {"command": [0.1] * 6}}
+    np.testing.assert_allclose(applied_action(np.arange(7.0), info), [0.1] * 6 + [6.0])
+    np.testing.assert_allclose(applied_action(np.arange(7.0), {}), np.arange(7.0))
 
 
 @pytest.mark.parametrize(

@@ -5,6 +5,7 @@ hand only when confident and around the predicted object, and the benchmark runs
 from __future__ import annotations
 
 import json
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -144,6 +145,35 @@ def test_the_assistance_closes_only_when_confident_and_around_the_goal():
     assert step.lifting and step.goals[1, 2] == pytest.approx(goals[1, 2] + 0.15)
 
 
+def test_the_assistance_opens_a_closed_empty_hand_near_the_goal():
+    """A fist cannot take the object and the NMPC keeps it out, so with no finger
+    command of the user the assistance opens a closed, empty hand near the goal."""
+    import dataclasses
+
+    from policies.grasping import ready_hand
+    from policies.nmpc.expert import GRASP_FINGERS_OPEN_RAD
+    from policies.observation import parse_observation
+
+    assist = PickUpAssist()
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
+    obs, _ = env.reset(seed=0)
+    parsed = parse_observation(obs)
+    goal = parsed.goals[1]
+    near = dataclasses.replace(parsed, ee_pos=goal[:3] + np.array([0.0, 0.0, 0.1]))
+    fist = dataclasses.replace(near, finger_qpos=np.full(3, 1.2))
+    sure = np.array([0.05, 0.9, 0.05])
+    assert assist.step(obs, fist, sure, 1).finger_velocity < 0  # opens
+    assert assist.step(obs, near, sure, 1).finger_velocity == 0.0  # already open
+    far = dataclasses.replace(fist, ee_pos=goal[:3] + np.array([0.0, 0.0, 0.4]))
+    assert assist.step(obs, far, sure, 1).finger_velocity == 0.0  # not near the goal
+    user_closes = dataclasses.replace(fist, finger_vel=0.5)
+    assert assist.step(obs, user_closes, sure, 1).finger_velocity == 0.5  # the user wins
+    held = {**obs, "candidate_contacts": np.array([0, 0, 0, 1, 1, 0, 0, 0, 0], float)}
+    assert assist.step(held, fist, sure, 1).finger_velocity == 0.0  # it holds the object
+    edge = dataclasses.replace(near, finger_qpos=np.full(3, GRASP_FINGERS_OPEN_RAD))
+    assert ready_hand(edge, goal) == 0.0 and ready_hand(fist, goal, speed_radps=0.7) == -0.7
+
+
 def test_every_user_model_is_accepted_by_the_pickup_task():
     for name in USER_MODELS:
         env = gym.make("JacoSharedAutonomy-v0", task="pickup", user=name)
@@ -165,6 +195,48 @@ def test_the_pickup_benchmark_runs_and_checks_its_targets(tmp_path):
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["meta"]["policies"] == ["teleop", "hindsight"]
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 3  # header + 2 rows
+    # Knocked over per policy, all users pooled, with a target for the autonomous
+    # expert and each arbitration (not the teleoperation baselines).
+    assert "hindsight: knocked over <= 2 % (all users)" in names
+    assert "autonomous (JacoPickUp-v0): knocked over <= 2 % (all users)" in names
+    assert not any(n.startswith("teleop: knocked") for n in names)
+    assert set(doc["safety"]) == {"autonomous (JacoPickUp-v0)", "teleop", "hindsight"}
+    assert doc["safety"]["autonomous (JacoPickUp-v0)"]["episodes"] == 5
+    assert math.isnan(doc["safety"]["teleop"]["filter_intervention_share"]["mean"])
+    report = (tmp_path / "report.md").read_text()
+    assert "## Knocked over, violations and the safety filter per policy" in report
+
+
+def test_the_pickup_benchmark_runs_every_policy_behind_the_safety_filter(tmp_path):
+    args = [
+        "--episodes", "1", "--users", "goal_directed", "--policies", "hindsight",
+        "--auto-per-kind", "1", "--workers", "1", "--no-plots", "--safety-filter",
+        "--out", str(tmp_path),
+    ]  # fmt: skip
+    doc = pickup_benchmark.main(args)
+    for stats in doc["safety"].values():
+        share = stats["filter_intervention_share"]["mean"]
+        assert 0.0 <= share <= 1.0  # measured, not NaN
+        assert stats["any_violation"]["mean"] == 0.0
+
+
+def test_pooled_safety_counts_knock_overs_and_violations_per_policy():
+    row = {"any_knocked_over": 0.0, "knocked_over": 0.0, "filter_intervention_share": 0.5}
+    row.update(
+        {k.replace("violation_", "violation_steps_"): 0.0 for k in pickup_benchmark.VIOLATIONS}
+    )
+    knocked = {**row, "policy": "fixed", "any_knocked_over": 1.0, "knocked_over": 2.0}
+    rows = [{**row, "policy": "fixed"}] * 3 + [knocked]
+    hit = {**row, "violation_steps_ground": 4.0}
+    pooled = pickup_benchmark.pooled_safety([row, hit], rows, ["fixed"])
+    assert pooled["fixed"]["any_knocked_over"]["mean"] == 0.25
+    assert pooled["fixed"]["knocked_over"]["mean"] == 0.5
+    assert pooled["autonomous (JacoPickUp-v0)"]["any_violation"]["mean"] == 0.5
+    checks = pickup_benchmark.knock_targets(pooled)
+    assert [(c["target"].split(":")[0], c["met"]) for c in checks] == [
+        ("autonomous (JacoPickUp-v0)", True),
+        ("fixed", False),
+    ]
 
 
 def test_a_user_holding_what_it_no_longer_wants_opens_the_hand():

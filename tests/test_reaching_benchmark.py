@@ -8,7 +8,9 @@ import json
 import math
 from dataclasses import replace
 
+import gymnasium as gym
 import imageio.v3 as iio
+import mujoco
 import numpy as np
 import pytest
 
@@ -179,6 +181,33 @@ def test_check_targets_and_the_report():
     assert "| fixed | 100 [100, 100] | 0 [0, 0] | 5.00 [5.00, 5.00] |" in text
 
 
+def test_the_safety_table_pools_every_user_of_a_policy():
+    base = {"violation_steps": 0.0, "violation_ground_steps": 0.0}
+    base.update(violation_joint_steps=0.0, violation_speed_steps=0.0)
+    rows = [
+        {"policy": "fixed", "user": "u", **base, "touched_other_object": 0.0},
+        {"policy": "fixed", "user": "v", **base, "touched_other_object": 1.0},
+        {"policy": "sac+filter", "user": "u", **base, "filter_intervention_share": 0.25},
+        {
+            "policy": "sac+filter",
+            "user": "v",
+            **base,
+            "violation_steps": 2.0,
+            "violation_speed_steps": 2.0,
+            "filter_intervention_share": 0.75,
+        },
+    ]
+    lines = R.safety_table(rows)
+    assert lines[0] == "## Safety per policy (all users pooled)"
+    fixed = next(x for x in lines if x.startswith("| fixed |"))
+    cells = [c.strip() for c in fixed.split("|")[1:-1]]
+    assert cells[1] == "2" and cells[2].startswith("0 ") and cells[6].startswith("50 ")
+    assert cells[7] == "-"  # no filter
+    filt = next(x for x in lines if x.startswith("| sac+filter |"))
+    cells = [c.strip() for c in filt.split("|")[1:-1]]
+    assert cells[2].startswith("50 ") and cells[5].startswith("1.00") and cells[7].startswith("50 ")
+
+
 def test_format_stat():
     assert R.format_stat({"mean": 0.5, "lo": 0.25, "hi": 0.75}, 100.0) == "50 [25, 75]"
     assert R.format_stat({"mean": 12.34, "lo": 11.0, "hi": 13.0}, 1.0) == "12.3 [11.0, 13.0]"
@@ -246,8 +275,45 @@ def test_tiny_benchmark_run(tmp_path, episode):
     report = (out / "report.md").read_text(encoding="utf-8")
     assert f"{sum(c['met'] for c in doc['targets'])} of {len(doc['targets'])} targets" in report
     assert "control at 20 Hz" in doc["method"] and "## User `noisy`" in report
+    assert "## Safety per policy (all users pooled)" in report
+    assert all(r["touched_other_object"] in ("0.0", "1.0") for r in rows)
+    assert all(r["filter_intervention_share"] == "nan" for r in rows)
     img = iio.imread(out / "belief_alpha_hindsight_goal_directed.png")
     assert img[..., :3].std() > 10
+
+
+def test_an_object_the_arm_touches_is_in_info_and_counts_unless_it_is_the_goal():
+    env = gym.make(reaching.ENV_ID, **_KWARGS)
+    _, info = env.reset(seed=2)
+    base = env.unwrapped
+    assert info["objects_touched"] == ()
+    goal = info["true_goal_index"]
+    other = next(i for i in range(base.n_goals) if i != goal)
+    name = base.objects[other]
+    body = base.model.body(name)
+    base.data.mocap_pos[body.mocapid[0]] = base.robot.ee_pos  # the object in the hand
+    mujoco.mj_forward(base.model, base.data)
+    _, _, _, _, info = env.step(np.zeros(7, dtype=np.float32))
+    assert info["objects_touched"] == (name,)
+    T = 3
+    trace = replace(
+        run_job(
+            Job(
+                "turn",
+                _TURN,
+                0,
+                reaching.ENV_ID,
+                {**_KWARGS, "max_episode_steps": T},
+                keep_trace=True,
+            )
+        ).trace,
+        other_object_touched=np.array([False, True, False]),
+        filter_intervened=np.array([True, False, False]),
+    )
+    m = episode_metrics(trace)
+    assert m["touched_other_object"] == 1.0 and m["filter_intervention_share"] == pytest.approx(
+        1 / 3
+    )
 
 
 def test_goal_source_flag_reaches_the_env_and_the_report():

@@ -235,6 +235,34 @@ def test_training_script_runs_and_writes_its_outputs(tmp_path, monkeypatch):
     assert png.stat().st_size > 0
 
 
+def test_sac_her_trains_behind_the_safety_filter_and_plots_beside_a_baseline(tmp_path, monkeypatch):
+    from benchmarks import train_sac_her
+
+    monkeypatch.chdir(tmp_path)
+    args = ["--total-timesteps", "300", "--learning-starts", "100", "--eval-freq", "150"]
+    args += ["--eval-episodes", "1", "--net-arch", "16", "16"]
+    (plain,) = train_sac_her.main(args)
+    (filtered,) = train_sac_her.main([*args, "--safety-filter", "--baseline", plain["run_dir"]])
+    run = tmp_path / filtered["run_dir"]
+    with (run / "eval.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["env_steps"]) for r in rows] == [0, 150, 300]
+    # Random early actions behind the filter: the filter acts, and nothing is violated.
+    assert all(int(r["violation_steps"]) == 0 for r in rows)
+    assert int(rows[-1]["train_violation_steps"]) == 0
+    assert all(0.0 <= float(r["filter_share"]) <= 1.0 for r in rows)
+    assert (run / "learning_curve_vs_baseline.png").stat().st_size > 0
+    side = json.loads((run / "model.json").read_text())
+    assert side["hyperparameters"]["safety_filter"] is True
+    assert filtered["evaluation"]["safety_filter"] is True
+    with (tmp_path / plain["run_dir"] / "eval.csv").open() as fh:
+        plain_rows = list(csv.DictReader(fh))
+    assert all(r["filter_share"] == "nan" for r in plain_rows)
+    assert int(plain_rows[-1]["train_violation_steps"]) > 0  # uniform random actions
+    with pytest.raises(ValueError, match="needs --safety-filter"):
+        train_sac_her.main([*args, "--intervention-penalty", "0.1"])
+
+
 def test_tqc_on_the_full_pose_runs_and_loads(tmp_path, monkeypatch):
     pytest.importorskip("sb3_contrib")
     from benchmarks import train_sac_her

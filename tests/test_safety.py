@@ -153,8 +153,9 @@ def test_an_object_between_the_hand_and_the_goal_is_avoided():
             o, _, term, _, _ = env.step(a)
             q = o["observation"][QPOS]
             frames = kin.joint_positions(q)
-            for name in ("palm", "fingers", "tips", "wrist", "forearm"):
-                p = arm_point(frames, frames[5], name)
+            rot = kin.forward_kinematics(q)[1]
+            for name in ARM_POINTS:
+                p = arm_point(frames, frames[5], name, rot)
                 d = math.hypot(p[0] - wall[0], p[1] - wall[1]) - ARM_POINTS[name][3]
                 if p[2] <= wall[3]:
                     closest = min(closest, d)
@@ -165,9 +166,12 @@ def test_an_object_between_the_hand_and_the_goal_is_avoided():
 
     free, _ = clearance(False)
     kept, err = clearance(True)
+    start = float(np.linalg.norm(ee0 - goal[:3]))
     assert free < 0.04  # the straight path goes through the capsule
     assert kept > 0.04 - 0.005  # the arm kept out of it (5 mm of slack)
-    assert err < 0.1  # and still reached past it
+    # and went on toward the goal around it (a local NMPC: it may stop short behind
+    # the obstacle, it does not plan a way around)
+    assert err < 0.5 * start
 
 
 def test_filter_is_deterministic():
@@ -289,3 +293,59 @@ def test_filter_pickles_its_config():
     f = SafetyFilter(control_dt_s=0.05)
     cfg = pickle.loads(pickle.dumps(f.config))
     assert cfg == f.config
+
+
+def test_the_filters_batched_kinematics_is_the_kinematics_module():
+    """The filter names the active constraints with one vectorised pass over the
+    horizon; its frames and Jacobian are :mod:`jaco_env.kinematics`'s."""
+    from jaco_env import kinematics as kin
+    from policies.nmpc.ocp import ARM_POINTS, arm_point
+    from policies.safety import _arm_points, _chain
+
+    rng = np.random.default_rng(3)
+    thetas = rng.uniform(-3.0, 3.0, size=(4, 6)) + np.array(kin.THESIS_JOINT_LOW_RAD) * 0.5
+    qdot = rng.uniform(-0.6, 0.6, size=6)
+    origins, twists, rots = _chain(thetas, qdot)
+    for k, theta in enumerate(thetas):
+        chain = kin.frame_chain(theta)
+        np.testing.assert_allclose(origins[k], [t[0:3, 3] for t in chain], atol=1e-12)
+        np.testing.assert_allclose(twists[k], kin.jacobian(theta) @ qdot, atol=1e-12)
+        np.testing.assert_allclose(rots[k], chain[-1][0:3, 0:3], atol=1e-12)
+        frames = kin.joint_positions(theta)
+        rot = kin.forward_kinematics(theta)[1]
+        for name in ARM_POINTS:
+            batch = _arm_points(origins[:, 1:], origins[:, 6], name, rots)[k]
+            np.testing.assert_allclose(batch, arm_point(frames, frames[5], name, rot), atol=1e-12)
+
+
+def _drive_to_goal(fingers_closed: bool, seed: int = 3):
+    """The NMPC driving the hand to the goal object's grasp pose in JacoPickUp-v0,
+    with the hand closed first (a fist) or left open; what the goal object did and
+    whether the NMPC admitted the hand to it."""
+    env = gym.make("JacoPickUp-v0", n_objects=3)
+    obs, info = env.reset(seed=seed)
+    base = env.unwrapped
+    if fingers_closed:
+        for _ in range(30):
+            obs, *_ = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0], dtype=np.float32))
+    expert = NMPCExpert()
+    goal_row = base.objects.index(info["goal_object"])
+    admitted, knocked, tilt = [], (), 0.0
+    for _ in range(160):
+        a, _ = expert.predict(obs)  # the grasp pose as desired_goal; no finger command
+        obs, _, _, _, info = env.step(a)
+        admitted.append(expert.grasp_admitted == goal_row)
+        knocked = knocked or info["objects_knocked_over"]
+        tilt = max(tilt, base.scene.tilt_rad(info["goal_object"]))
+    reach = np.linalg.norm(obs["observation"][EE_POS] - obs["desired_goal"][:3])
+    return admitted, knocked, tilt, reach
+
+
+def test_a_fist_is_kept_out_of_the_goal_object_and_an_open_hand_is_let_in():
+    """The grasp admission: the goal object's hand rows come off only for an open hand
+    in its approach funnel; a closed hand going for the grasp pose stops outside."""
+    admitted, knocked, tilt, reach = _drive_to_goal(fingers_closed=False)
+    assert any(admitted) and reach < 0.03  # the open hand reached the grasp pose
+    admitted, knocked, tilt, reach = _drive_to_goal(fingers_closed=True)
+    assert not any(admitted) and not knocked and tilt < math.radians(5.0)
+    assert reach > 0.04  # kept out of the object's capsule

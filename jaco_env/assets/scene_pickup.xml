@@ -21,35 +21,72 @@
   full 330 ml can), jar 0.30 (a glass jar with some content); all well under the KG-3
   hand's ~1-2 kg payload.
 
-  Contacts of the objects: priority="1", so a pair of an object and an arm geom (finger
-  pads included) takes the object's parameters whole (MuJoCo's geom priority; the arm
-  file's geoms keep priority 0 and their defaults):
+  Contacts of the objects: priority="1", so a pair of an object and an arm geom takes
+  the object's parameters whole (MuJoCo's geom priority; the arm file's geoms keep
+  priority 0 and their defaults), except the finger pads (below):
     condim 4      sliding plus torsional friction: a two- or three-point grasp does not
                   spin the object about the contact normals, and an object on the table
-                  does not spin when a finger brushes it (condim 6, rolling, adds rows
-                  for no visible effect here)
+                  does not spin when a finger brushes it
     friction      1.0 sliding (rubber finger pads on plastic, glass, card: 0.6-1.2),
                   0.005 m torsional, 0.0001 m rolling (unused at condim 4)
     solref        0.01 1: time constant 10 ms (two physics steps, MuJoCo's stable
                   minimum), critically damped: stiffer than the default 0.02, so a
                   squeezed object sinks ~1 mm into the fingers instead of ~4 mm
-    solimp        0.99 0.999 0.001: impedance close to 1 from first contact. MuJoCo's
-                  friction is soft too: a held object creeps down at a rate that falls
-                  with 1 - impedance; with the default 0.9 0.95 a held cup slipped out in
-                  under 5 s, with 0.95 0.99 a bottle slipped 2.3 cm in 5 s, with these
-                  0.8 cm (a cup 1.3 cm)
-  The elliptic friction cones are the common option (scene_common.xml).
+    solimp        0.99 0.999 0.001: impedance close to 1 from first contact (with the
+                  default 0.9 0.95 a held cup slipped out in under 5 s)
+  The finger pads (the six finger capsules; jaco_env/envs/pickup.py, configure_hand,
+  on the compiled model) take these same values with priority 2 and condim 6 with a
+  rolling friction of 0.005 m (a rubber pad's ~5 mm contact patch, as the torsional
+  one): the rolling rows resist an object pivoting on a fingertip, which a box
+  gripped by two opposite vertical edges (its diagonal across the hand, when the
+  approach is 30-60 degrees off its faces) does. With condim 4 one box of 20 fell out
+  of the hand in each of a 0.5 s, 60 s and 180 s hold followed by the carry (tuning
+  seeds 0-19), with 6 none. Only pad-object pairs get the extra rows; the objects'
+  resting contacts on the table keep condim 4. The elliptic friction cones are the
+  common option (scene_common.xml).
+
+  Static friction (impratio="300", the option below): MuJoCo solves every constraint,
+  friction included, as a soft one. A friction row has no position to return to: under
+  a steady tangential load it settles at a slip speed of about
+      v = (1 - d) / (d * impratio) * a * dmax * timeconst / 2
+  (d the impedance, a the acceleration the load would give the object alone), so
+  below the friction limit a held object does not stick, it creeps. The load is mostly
+  the squeeze itself: the fingertips close a little behind a round object's equator,
+  the contact normals lean ~17 degrees out of the hand, and ~30 % of each squeeze
+  force pushes the object out along the approach axis (a real pad with friction 1 >
+  tan 17 degrees holds it); the light cup, squeezed as hard as the rest, creeps
+  fastest. With impratio 1 (MuJoCo's default, and the arm scene's) the lifted objects
+  crept out along the approach axis at 1-3 mm/s and fell within 60 s of the lift
+  while the arm held still: cup 20 of 20 (median after 12.4 s, 2.9 mm/s), jar 20
+  (27.4 s), can 20 (28.5 s), bottle 20 (34.0 s), box 8 (37.6 s; tuning seeds 0-19,
+  benchmarks/grip_hold.py). impratio makes the friction rows' impedance that many
+  times harder than the normal ones' (elliptic cones only) without changing the
+  friction coefficient or the sliding at the friction limit: the creep falls in
+  proportion (cup 2.9 mm/s -> 0.030 at 100, 0.012 at 300, 0.004 at 1000) and, with the
+  pads and the hand below, every object stays in the hand 60 s and through a 0.2 m/s
+  carry (20 of 20 per kind, also at 100). 300 keeps a 180 s hold of the cup to ~2
+  mm; 1000 let some objects jump up to 7 mm in the hand. MuJoCo's noslip solver
+  (noslip_iterations) removes the creep altogether but cost 25-30 % of
+  JacoPickUp-v0's steps/s (2 or 5 iterations); impratio costs nothing measurable.
 
   The hand: jaco_env/envs/pickup.py (configure_hand) gives the compiled model's finger
-  joints a frictionloss of 0.6 N m (the KG-3's worm gears do not backdrive) and their
-  velocity servos a torque limit of +-1.0 N m instead of the arm file's +-2: a closing
-  finger squeezes with 0.4 N m (~6 N), and the two fingers facing the thumb cannot
-  push it open (that needs > 1.6 N m). MJCF cannot override what the included arm file
-  declares, and that file must stay as scene.xml uses it. Load this scene through
+  joints a frictionloss of 0.6 N m (the KG-3's worm gears do not backdrive), made
+  nearly rigid (solreffriction 0.01 1, solimpfriction 0.999: MuJoCo's default 0.9 let
+  the thumb's 2 N m slowly push the two other fingers open, a held box moving up to 2
+  cm across the hand in 30 s), and their velocity servos a torque limit of +-1.0 N m
+  instead of the arm file's +-2 (the thumb +-2): a closing finger squeezes with 0.4 N
+  m (~6 N), and the two fingers facing the thumb cannot push it open (that needs > 1.6
+  N m). MJCF cannot override what the included arm file declares, and that file must
+  stay as scene.xml uses it. While the finger command is idle the hand keeps closing
+  at the closing command (WormGearHand, FINGER_GRIP_RADPS), so a grip left alone
+  squeezes as hard as a closing one. Load this scene through
   jaco_env.envs.pickup.load_pickup_model() to get the simulated model.
 -->
 <mujoco model="jaco_scene_pickup">
   <include file="scene_common.xml"/>
+  <!-- On top of scene_common.xml's option (timestep 5 ms, implicitfast, elliptic
+       cones), which scene.xml keeps as it is: see "Static friction" above. -->
+  <option impratio="300"/>
 
   <default>
     <default class="pickup_object">

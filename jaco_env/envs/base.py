@@ -17,7 +17,10 @@ hooks (as Gymnasium's ``MujocoEnv.reset`` calls ``reset_model`` and panda-gym's
     (e.g. a user's reaction to the new state) -> observation and ``info``.
 
 The observation is ``{"observation": state, **_task_obs(state)}``; ``info`` is
-``{**outcome, **_task_info(state), "time_s", safety flags, "reward_<name>": term}``.
+``{**outcome, **_task_info(state), "time_s", safety flags, "objects_touched",
+"reward_<name>": term}``; ``objects_touched`` names the placed objects an arm geom
+(links, hand, fingers) is in contact with after the step (MuJoCo's contact list), in
+placement order: in the mocap scenes a touch is where a real object would be pushed.
 
 The goals a task shows come from its goal source (``goal_source=``,
 :mod:`jaco_env.envs.goals`): the true grasp poses, or those the simulated D435 and the
@@ -193,6 +196,12 @@ class JacoBaseEnv(gym.Env):
         self.capsules = ObjectCapsules(self.model, OBJECT_NAMES)
         """The objects' obstacle capsules (``jaco_env.obstacles``)."""
         self._obstacles_at_reset = np.zeros((0, 5))
+        m = self.model
+        arm_root = m.body("base").id
+        self._arm_geom = m.body_rootid[m.geom_bodyid] == arm_root
+        self._geom_object = np.full(m.ngeom, -1, dtype=np.int64)
+        for k, name in enumerate(OBJECT_NAMES):
+            self._geom_object[m.geom_bodyid == m.body(name).id] = k
 
     @property
     def dt(self) -> float:
@@ -277,11 +286,24 @@ class JacoBaseEnv(gym.Env):
             return np.zeros(MAX_OBSTACLES * OBSTACLE_DIM)
         return rows.flatten()  # a copy: the policy may keep or change it
 
+    def touched_objects(self) -> tuple[str, ...]:
+        """The placed objects an arm geom touches now (MuJoCo's contact list), in
+        placement order."""
+        n = self.data.ncon
+        if n == 0:
+            return ()
+        g = self.data.contact.geom[:n]
+        arm, obj = self._arm_geom[g], self._geom_object[g]
+        hit = np.concatenate((obj[arm[:, 0], 1], obj[arm[:, 1], 0]))
+        hit = {OBJECT_NAMES[k] for k in hit[hit >= 0]}
+        return tuple(name for name in getattr(self, "objects", ()) if name in hit)
+
     def _get_info(
         self, state: np.ndarray, outcome: dict[str, Any], terms: dict[str, float]
     ) -> dict[str, Any]:
         info = {**outcome, **self._task_info(state), "time_s": self._time_s}
         info.update(self.safety_info(state))
+        info["objects_touched"] = self.touched_objects()
         for name, value in terms.items():
             info[f"reward_{name}"] = float(value)
         return info

@@ -8,14 +8,33 @@ other and with the arm. The physics choices are documented in that file's header
 - masses: bottle 0.25 kg, cup 0.10, box 0.15, can 0.20, jar 0.30 (uniform density);
 - object contacts: ``condim=4`` (sliding and torsional friction), friction ``1.0`` sliding
   (rubber pads on plastic, glass or card), ``0.005`` m torsional, ``solref="0.01 1"`` (10
-  ms, critically damped), ``solimp="0.99 0.999 0.001"`` (MuJoCo's soft friction lets a
-  held object creep; this impedance keeps a held bottle's slip under 1 cm in 5 s), and
-  ``priority="1"``, so the finger-object pairs take the objects' parameters whole;
+  ms, critically damped), ``solimp="0.99 0.999 0.001"``, and ``priority="1"``, so the
+  arm-object pairs take the objects' parameters whole, except the finger pads
+  (:data:`FINGER_PAD_GEOMS`, set by :func:`configure_hand`): the same values with
+  priority 2, ``condim=6`` and a rolling friction of 0.005 m (a pad's ~5 mm contact
+  patch): the rolling rows keep a box gripped by two opposite edges from pivoting out
+  of the hand (with condim 4, 1 box of 20 fell in each of a 0.5, 60 and 180 s hold and
+  carry);
+- static friction: ``impratio="300"`` (elliptic cones). MuJoCo's friction is a soft
+  constraint: under a steady tangential load a contact below its friction limit does not
+  stick but creeps, at a speed proportional to the load and to ``1 / impratio``. The
+  squeeze itself loads a held object out of the hand (the fingertips close behind a round
+  object's equator, the contact normals lean ~17 deg outwards), so with MuJoCo's default
+  ``impratio=1`` every lifted cup, jar, can and bottle crept out along the approach axis
+  at 1-3 mm/s and fell within 60 s while the arm held still (the cup after ~12 s, box 8 of
+  20; ``benchmarks/grip_hold.py``, tuning seeds 0-19). At 300 the creep is ~250 times
+  slower (cup 2.9 -> 0.012 mm/s) and all five kinds stay in the hand 60 s and through a
+  0.2 m/s carry; the friction coefficient and sliding at the limit are unchanged. The
+  noslip solver would stop the creep outright but costs 25-30 % of the env's steps/s;
 - the hand (:func:`configure_hand`, applied to the compiled model because MJCF cannot
   change what the included ``jaco_j2n6s300.xml`` declares; the file itself and the other
   scenes are unchanged): the KG-3's fingers are driven through worm gears, which do not
   backdrive: each finger joint gets a dry friction (``frictionloss``) of
-  :data:`FINGER_FRICTIONLOSS_NM` = 0.6 N m and its velocity servo (kv 10, unchanged) a
+  :data:`FINGER_FRICTIONLOSS_NM` = 0.6 N m, made nearly rigid
+  (:data:`FINGER_FRICTION_SOLREF` = 10 ms, :data:`FINGER_FRICTION_SOLIMP` = impedance
+  0.999: with MuJoCo's default 0.9 this friction crept like the contacts' and the thumb
+  slowly pushed the two other fingers open, a held box moving up to 2 cm across the hand
+  in 30 s), and its velocity servo (kv 10, unchanged) a
   torque limit of :data:`FINGER_TORQUE_NM` = +-1.0 N m instead of +-2. A closing finger
   then squeezes with 1.0 - 0.6 = 0.4 N m (about 6 N at the fingertip, 3 fingers x 6 N x
   friction 1 ~ 18 N: the real hand's 1-2 kg), and another finger must push it with
@@ -24,12 +43,14 @@ other and with the arm. The physics choices are documented in that file's header
   limit (:data:`THUMB_TORQUE_NM` = +-2.0 N m): with one limit the pair slowly pushed it
   open and dropped a held cup within 10 s. With the file's +-2 N m and no friction the two
   fingers pushed the thumb open and squeezed cups and jars (70 N contacts) out of the
-  hand: 3 of 8 scripted grasps lifted; with these values 16 of 16 did. MuJoCo's joint
-  friction is a soft constraint, so it does not lock a finger for good, and a finger
-  that stops pushing stops squeezing: a zero servo command would let the grip creep
+  hand: 3 of 8 scripted grasps lifted; with these values 16 of 16 did. A finger that
+  stops pushing stops squeezing: a zero servo command would let the grip creep
   open and the object fall within a few seconds. The hand therefore keeps what it did
   last while the finger command is idle (:class:`WormGearHand`): after closing, the
-  grip stays closed, as the real hand's does when the joystick leaves mode 3;
+  grip stays closed, as the real hand's does when the joystick leaves mode 3, the
+  servos commanded :data:`FINGER_GRIP_RADPS` = 1.0 rad/s, the closing command, so an idle
+  grip squeezes as hard as a closing one (the former 0.1 gave a stalled thumb 1 N m of
+  its 2: objects fell in 38 of 100 carries after a 60 s idle hold);
 - the objects stand on a collision plane at the table top (``table_top``, touched by
   the objects only): stable multi-point contacts at the cost of an analytic collider;
 - objects not in play wait on a side table behind the camera, out of its view;
@@ -48,10 +69,12 @@ Observation (Dict, float64):
   hand), finger 2 or finger 3 touches the goal object, else 0.0.
 
 Action: as ``JacoReach-v0``: six joint velocities and one finger velocity (rad/s,
-positive closes). The finger servos are velocity servos (any closing command above
-0.1 rad/s saturates their 1 N m limit); an idle finger command (|f| < 1e-3 rad/s)
-keeps the grip after a closing command and the fingers still after an opening one
-(:class:`WormGearHand`), so a user can close the hand in mode 3 and lift in mode 1.
+positive closes). The finger servos are velocity servos (kv 10: a stalled finger's
+closing command above 0.1 rad/s saturates its 1 N m limit, the thumb's 2 N m above 0.2);
+an idle finger command (|f| < 1e-3 rad/s) keeps the grip after a closing command (the
+servos go on closing at :data:`FINGER_GRIP_RADPS`) and the fingers still after an
+opening one (:class:`WormGearHand`), so a user can close the hand in mode 3 and lift in
+mode 1.
 
 Grasp and success: the goal object is *grasped* (``is_grasped``) when the thumb and at
 least one of the two other fingers touch it (MuJoCo's contact list). ``is_success`` once
@@ -84,7 +107,9 @@ Reset: Kinova home plus seeded noise; ``n_objects`` objects placed upright at
 seeded-random spots of the table (``TableScene.sample``: the goal object's grasp is
 IK-checked reachable), then ``settle_steps`` physics steps with the arm held so they
 rest in their contacts; the arm state and the clock are then restored. Everything is
-deterministic under the seed.
+deterministic under the seed. ``reset(options={"goal_object": name})`` makes object
+``name`` the goal: the draw's first object swaps spots with it, or gives its spot up
+to it (:attr:`PickUpScene.goal_object`); without the option the draw decides.
 
 ``goal_source="camera"`` works as in the other environments: the camera captures the
 settled objects once at reset.
@@ -134,15 +159,46 @@ FINGER_TORQUE_NM = 1.0
 #: Torque limit of the thumb's servo (N m): it opposes the two other fingers, so it
 #: gets their two limits; with one limit the pair pushed it open within seconds.
 THUMB_TORQUE_NM = 2.0
+#: The finger pads: the collision geoms of the fingers (proximal and distal links).
+FINGER_PAD_GEOMS = tuple(f"{j}{part}_collision" for j in FINGER_JOINTS for part in ("", "_tip"))
+#: Contact priority of the finger pads: above the objects' 1, so a pad-object pair
+#: takes the pad's parameters.
+PAD_PRIORITY = 2
+#: Contact dimension of the finger pads: sliding, torsional and rolling friction.
+PAD_CONDIM = 6
+#: Friction of the finger pads: sliding, torsional (m), rolling (m): a rubber pad's ~5 mm
+#: contact patch resists pivoting as it resists spinning.
+PAD_FRICTION = (1.0, 0.005, 0.005)
+#: ``solref`` and ``solimp`` of the finger pads: the objects' (``scene_pickup.xml``).
+PAD_SOLREF = (0.01, 1.0)
+PAD_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+#: ``solreffriction`` of the finger joints' dry friction in the pick-up scene: time
+#: constant 10 ms (two physics steps, the stable minimum), critically damped.
+FINGER_FRICTION_SOLREF = (0.01, 1.0)
+#: ``solimpfriction`` of the finger joints' dry friction: impedance 0.999 (MuJoCo's
+#: default 0.9 let a finger loaded below its friction creep as if backdriven).
+FINGER_FRICTION_SOLIMP = (0.999, 0.9999, 0.001, 0.5, 2.0)
 
 
 def configure_hand(model: mujoco.MjModel) -> None:
     """Give the fingers of a compiled pick-up model their non-backdrivable drive:
-    ``FINGER_FRICTIONLOSS_NM`` of joint friction and a ``FINGER_TORQUE_NM`` servo torque
-    limit (module docstring). Idempotent."""
+    ``FINGER_FRICTIONLOSS_NM`` of joint friction, made nearly rigid
+    (``FINGER_FRICTION_SOLREF``, ``FINGER_FRICTION_SOLIMP``), a ``FINGER_TORQUE_NM``
+    servo torque limit, ``THUMB_TORQUE_NM`` for the thumb, and their pads' contact
+    parameters (``PAD_*``; module docstring). Idempotent."""
+    for name in FINGER_PAD_GEOMS:
+        g = model.geom(name).id
+        model.geom_priority[g] = PAD_PRIORITY
+        model.geom_condim[g] = PAD_CONDIM
+        model.geom_friction[g] = PAD_FRICTION
+        model.geom_solref[g] = PAD_SOLREF
+        model.geom_solimp[g] = PAD_SOLIMP
     for i, joint in enumerate(FINGER_JOINTS):
         torque = THUMB_TORQUE_NM if i == THUMB else FINGER_TORQUE_NM
-        model.dof_frictionloss[model.joint(joint).dofadr[0]] = FINGER_FRICTIONLOSS_NM
+        dof = model.joint(joint).dofadr[0]
+        model.dof_frictionloss[dof] = FINGER_FRICTIONLOSS_NM
+        model.dof_solref[dof] = FINGER_FRICTION_SOLREF
+        model.dof_solimp[dof] = FINGER_FRICTION_SOLIMP
         model.actuator_forcerange[model.actuator(joint).id] = (-torque, torque)
 
 
@@ -167,6 +223,26 @@ class PickUpScene(TableScene):
         self.body_id = {n: int(m.body(n).id) for n in OBJECT_NAMES}
         self._qadr = {n: int(m.jnt_qposadr[m.body(n).jntadr[0]]) for n in OBJECT_NAMES}
         self._vadr = {n: int(m.jnt_dofadr[m.body(n).jntadr[0]]) for n in OBJECT_NAMES}
+        self.goal_object: str | None = None
+        """Object that :meth:`place_objects` puts first (the goal), None: the draw's."""
+
+    def place_objects(self, rng: np.random.Generator, n: int, max_tries: int = 200) -> list[str]:
+        """:meth:`TableScene.place_objects`, then, with :attr:`goal_object` set, that
+        object in the first spot: swapped with the first drawn one if it was drawn, else
+        in its place (the spots and the draws from ``rng`` stay those of the plain draw;
+        the spots' separation holds for any pair of objects)."""
+        names = super().place_objects(rng, n, max_tries)
+        goal = self.goal_object
+        if goal is None or names[0] == goal:
+            return names
+        xy = [self.object_position(name)[:2] for name in names]
+        if goal in names:
+            i = names.index(goal)
+            names[0], names[i] = names[i], names[0]
+        else:
+            names[0] = goal
+        self._put_objects(names, xy)
+        return names
 
     def _put_objects(self, names: list[str], xy: list[np.ndarray]) -> None:
         d = self.data
@@ -195,9 +271,13 @@ class PickUpScene(TableScene):
 
 #: Finger commands (rad/s) smaller than this in magnitude keep the hand as it is.
 FINGER_IDLE_BELOW_RADPS = 1e-3
-#: Closing command (rad/s) that keeps a grip while the finger command is idle: it
-#: saturates the 1 N m servo limit, so the grip force is the closing one.
-FINGER_GRIP_RADPS = 0.1
+#: Closing command (rad/s) that keeps a grip while the finger command is idle: the full
+#: closing command (the finger servos' ctrlrange, the expert's finger_velocity_radps), so
+#: an idle grip squeezes as hard as a closing one and keeps its servos saturated while
+#: a finger gives way. 0.1 gave a stalled thumb (kv 10) 1 N m of its 2: held objects
+#: fell in 38 of 100 carries after a 60 s idle hold; 0.2 saturated a stalled thumb but
+#: lost force as soon as a finger moved (2 boxes of 20 fell in a carry at impratio 100).
+FINGER_GRIP_RADPS = 1.0
 
 
 class WormGearHand:
@@ -455,6 +535,18 @@ class JacoPickUpEnv(SingleTargetTask, JacoBaseEnv):
         return self.tracker.rest_pose
 
     # -- task ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Gymnasium's reset; ``options={"goal_object": name}`` makes object ``name``
+        (one of ``OBJECT_NAMES``) the goal (module docstring, Reset)."""
+        goal = None if options is None else options.get("goal_object")
+        if goal is not None and goal not in OBJECT_NAMES:
+            raise ValueError(f"goal_object must be one of {OBJECT_NAMES}, got {goal!r}")
+        self.scene.goal_object = goal
+        try:
+            return super().reset(seed=seed, options=options)
+        finally:
+            self.scene.goal_object = None
+
     def _reset_task(self) -> None:
         self.objects, _ = self.sample_scene(self.n_objects, n_checked=1)
         self.target_object = self.objects[0]

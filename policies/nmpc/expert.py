@@ -49,6 +49,34 @@ _OBS_KEYS = ("desired_goal", "user_command", "twist_ref", "finger_vel_ref", "obs
 #: axis for that obstacle to count as the object the hand goes for: the pre-grasp
 #: funnel's approach point is up to 0.12 m back from the grasp.
 GOAL_CAPTURE_M = 0.15
+#: The grasp admission, the approach funnel of the object the hand goes for: its hand
+#: rows come off only while the hand can take it. Entry: every finger joint at most
+#: ``GRASP_FINGERS_OPEN_RAD`` (the hand open; the fingers close to 0.7-0.9 rad on an
+#: object, to 1.35 with nothing between them) and the object's axis within
+#: ``GRASP_ADMIT_LATERAL_M`` of the approach line (the tool point along the EE z axis;
+#: at a grasp it is 0.1-1.1 cm) and at most ``GRASP_ADMIT_BEHIND_M`` behind the tool
+#: point. Once admitted the object stays so, fingers closing included, while its axis
+#: is within ``GRASP_KEEP_LATERAL_M`` and ``GRASP_KEEP_BEHIND_M``: a hand that leaves
+#: the funnel, or comes at the object sideways or as a fist, is kept out of it like
+#: out of any other. Without it, a closed hand or a sideways sweep pushed the goal
+#: object over in 8-12 % of the assisted pick-ups (``benchmarks.pickup``, seeds
+#: 96000-96049).
+GRASP_FINGERS_OPEN_RAD = 0.5
+GRASP_ADMIT_LATERAL_M = 0.035
+GRASP_ADMIT_BEHIND_M = 0.03
+GRASP_KEEP_LATERAL_M = 0.07
+GRASP_KEEP_BEHIND_M = 0.06
+
+
+def _funnel_offsets(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray):
+    """Lateral distance (m) of obstacle ``row``'s axis (at the EE's height, clamped to
+    its z range) from the approach line (the EE z axis through the tool point), and how
+    far (m) it lies behind the tool point along that axis."""
+    c = np.array([row[0], row[1], min(max(ee_pos[2], row[2]), row[3])])
+    d = c - ee_pos
+    h = kin.quat_z_axis(ee_quat)
+    ahead = float(d @ h)
+    return float(np.linalg.norm(d - ahead * h)), -ahead
 
 
 def homing_velocity_change(cfg: NMPCConfig) -> float | None:
@@ -112,6 +140,8 @@ class NMPCExpert:
         self._U_tmp = np.zeros_like(self._buf.U)
         self._shift = shift_matrices(cfg.horizon, cfg.control_dt_s, cfg.ts_s)
         self.set_camera_position(limits.camera_pos_m)
+        self._admitted: int | None = None
+        self._hand_open = True
         self.clear_obstacles()
         self._weight_cache: dict[ModeWeights, np.ndarray] = {}
         self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
@@ -242,22 +272,43 @@ class NMPCExpert:
         self._observed_obstacles = r.copy()
 
     def _flag_goal_obstacle(self, target_xyz: np.ndarray) -> None:
-        """Write the observed obstacles, the one nearest ``target_xyz`` (if within its
-        radius + ``GOAL_CAPTURE_M``) with its hand rows off."""
+        """Write the observed obstacles: the one nearest ``target_xyz`` (if within its
+        radius + ``GOAL_CAPTURE_M``) with its hand rows off while the grasp admission
+        holds (``GRASP_*``; the EE pose from ``buffers.qpos``), every other one whole."""
         rows = self._observed_obstacles
         if rows.shape[0] == 0:
+            self._admitted = None
             return
         d = np.hypot(rows[:, 0] - target_xyz[0], rows[:, 1] - target_xyz[1])
         i = int(np.argmin(d))
         hand = np.ones(rows.shape[0], dtype=bool)
+        admitted = None
         if d[i] < rows[i, 4] + GOAL_CAPTURE_M:
-            hand[i] = False
+            self._backend.measure()
+            lateral, behind = _funnel_offsets(rows[i], self._buf.ee_pos, self._buf.ee_quat)
+            if self._admitted == i:
+                ok = lateral <= GRASP_KEEP_LATERAL_M and behind <= GRASP_KEEP_BEHIND_M
+            else:
+                ok = (
+                    self._hand_open
+                    and lateral <= GRASP_ADMIT_LATERAL_M
+                    and behind <= GRASP_ADMIT_BEHIND_M
+                )
+            if ok:
+                admitted, hand[i] = i, False
+        self._admitted = admitted
         block = self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)
         k = rows.shape[0]
         block[:] = INACTIVE_OBSTACLE
         block[:k, :4] = rows[:, :4]
         block[:k, 4] = rows[:, 4] + self.config.obstacle_margin_m
         block[:k, 5] = hand
+
+    @property
+    def grasp_admitted(self) -> int | None:
+        """Index (in the observed ``obstacles`` rows) of the object the hand may take
+        now (its hand rows off), or None (``GRASP_*``)."""
+        return self._admitted
 
     @property
     def obstacles(self) -> np.ndarray:
@@ -303,6 +354,7 @@ class NMPCExpert:
         self._last_command[:] = 0.0
         self._hold.reset()
         self._backend.reset()
+        self._admitted = None
 
     def forget_warm_start(self, joint_velocities=None) -> None:
         """Soft reset: the next call starts cold from the measured state, with no memory
@@ -387,6 +439,7 @@ class NMPCExpert:
         occlusion_target_m=None,
         u_ref=None,
         obstacles=None,
+        fingers=None,
     ) -> np.ndarray:
         """One RTI step: joint velocities (6,) in rad/s for the measured joints.
 
@@ -405,6 +458,9 @@ class NMPCExpert:
                 (the safety filter's proposed action); zero if None.
             obstacles: an observation's ``obstacles`` rows (:meth:`observe_obstacles`)
                 for this and the next calls; None keeps the latest.
+            fingers: the finger joint angles (3,), rad, of the observation, for the
+                grasp admission's open-hand test (``GRASP_FINGERS_OPEN_RAD``); None
+                keeps the latest (open until told otherwise).
 
         Returns:
             Joint velocity command (6,), always within ``joint_vel_low/high``.
@@ -425,8 +481,10 @@ class NMPCExpert:
             mode_name = "custom"
         if obstacles is not None:
             self.observe_obstacles(obstacles)
+        if fingers is not None:
+            f = finite("fingers", fingers, (3,))
+            self._hand_open = bool(np.max(f) <= GRASP_FINGERS_OPEN_RAD)
         self._set_parameters(target_pose, twist_ref, weights, occlusion_target_m)
-        self._flag_goal_obstacle(self._buf.P[P_LAYOUT["p_obj"]])
         u_slot = self._buf.P[P_LAYOUT["u_ref"]]
         if u_ref is None:
             u_slot[:] = 0.0
@@ -434,6 +492,7 @@ class NMPCExpert:
             u_slot[:] = finite("u_ref", u_ref, (NU,))
         buf, backend = self._buf, self._backend
         buf.qpos[:] = qpos
+        self._flag_goal_obstacle(buf.P[P_LAYOUT["p_obj"]])
         t_prep = t_fb = 0.0
         if self._cold:
             backend.measure()
@@ -610,7 +669,8 @@ class NMPCExpert:
             obj = self.occlusion_target(goal)
         else:
             target = self._hold(ee_pos, ee_quat, joystick_mode)
-        u = self.solve(qpos, target, twist, mode=mode, occlusion_target_m=obj)
+        fingers = robot[STATE_LAYOUT["finger_qpos"]]
+        u = self.solve(qpos, target, twist, mode=mode, occlusion_target_m=obj, fingers=fingers)
         return self._action(u, finger)
 
     def _home(self, qpos, qvel=None) -> np.ndarray:

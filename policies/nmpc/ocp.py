@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -56,17 +57,40 @@ NP = 80
 MAX_OBSTACLES = 5
 OBSTACLE_WIDTH = 6
 INACTIVE_OBSTACLE = (1e3, 1e3, -1e3, -1e3, 0.0, 0.0)
-#: Arm points kept out of the obstacles: name -> (DH frame a, DH frame b, t, radius m,
-#: hand point). The point is ``(1 - t) o_a + t o_b`` of the frame origins (frame 6 is
-#: the tool point between the finger tips); the radius covers the link or the hand
-#: around it (the Jaco's forearm tube is 0.04 m wide at the wrist, the three-finger
-#: hand 0.1 m across the finger bases).
+
+
+class ArmPoint(NamedTuple):
+    """A sphere on the arm kept out of the obstacles."""
+
+    a: int
+    """DH frame of the segment's start (1..6; 6 is the tool point)."""
+    b: int
+    """DH frame of the segment's end."""
+    t: float
+    """Position along the segment: ``(1 - t) o_a + t o_b`` of the frame origins."""
+    radius: float
+    """Radius (m): it covers the link or the part of the hand around the point."""
+    hand: bool
+    """A hand point: off for the object the hand may take (``hand`` flag 0)."""
+    offset: tuple[float, float, float] | None = None
+    """Offset (m) in the EE frame added to the point (the fingers off the tool axis)."""
+
+
+#: Arm points kept out of the obstacles (frame 6 is the tool point between the finger
+#: tips; the Jaco's forearm tube is 0.04 m wide at the wrist). The three finger points
+#: cover each finger's two capsules with the hand open (MuJoCo's geoms in the EE frame:
+#: the thumb's at x = 0.050 and 0.077 m, the two others' at x = -0.045 and -0.072, y =
+#: +-0.026 and +-0.031, 1.3-4.2 cm behind the tool point): with the palm points alone
+#: the open finger tips, 7.5 cm off the axis, brushed objects the NMPC kept clear of.
 ARM_POINTS = {
-    "forearm": (3, 4, 0.5, 0.045, False),
-    "wrist": (5, 5, 0.0, 0.045, False),
-    "palm": (5, 6, 0.45, 0.05, True),
-    "fingers": (5, 6, 0.75, 0.05, True),
-    "tips": (6, 6, 0.0, 0.03, True),
+    "forearm": ArmPoint(3, 4, 0.5, 0.045, False),
+    "wrist": ArmPoint(5, 5, 0.0, 0.045, False),
+    "palm": ArmPoint(5, 6, 0.45, 0.05, True),
+    "fingers": ArmPoint(5, 6, 0.75, 0.05, True),
+    "tips": ArmPoint(6, 6, 0.0, 0.03, True),
+    "thumb": ArmPoint(6, 6, 0.0, 0.04, True, (0.064, 0.0, -0.028)),
+    "finger2": ArmPoint(6, 6, 0.0, 0.04, True, (-0.059, -0.029, -0.028)),
+    "finger3": ArmPoint(6, 6, 0.0, 0.04, True, (-0.059, 0.029, -0.028)),
 }
 #: State layout of the ``"jacobian"`` model (the ``"kinematic"`` one has ``theta`` only).
 X_LAYOUT = {"theta": slice(0, 6), "p_ee": slice(6, 9), "q_ee": slice(9, 13)}
@@ -241,6 +265,7 @@ class _Model:
             self.q_ee = fk_quaternion(th)
         self.twist = ca.mtimes(self.jac, self.u)
         self.joints = kin.joint_positions(th)
+        self.rot_ee = kin.forward_kinematics(th)[1]
         f = ca.Function("f", [self.x, self.u], [self._ode(self.x, self.u)])
         ts = spec.ts_s
         if spec.model == "kinematic":
@@ -302,13 +327,22 @@ def _constraints(m: _Model, spec: OcpSpec, stage: str):
     return vals, lo, hi, slk
 
 
-def arm_point(frames, ee, name: str):
+def arm_point(frames, ee, name: str, rot=None):
     """The arm point ``name`` of ``ARM_POINTS`` from the DH frame origins ``frames``
-    (frames 1..6, ``kinematics.joint_positions``) and the EE position ``ee``."""
-    a, b, t, _, _ = ARM_POINTS[name]
-    pa = ee if a == 6 else frames[a - 1]
-    pb = ee if b == 6 else frames[b - 1]
-    return pa if t == 0.0 else (1.0 - t) * pa + t * pb
+    (frames 1..6, ``kinematics.joint_positions``), the EE position ``ee`` and, for a
+    point with an offset, the EE rotation ``rot`` (3, 3) (numpy or CasADi)."""
+    pt = ARM_POINTS[name]
+    pa = ee if pt.a == 6 else frames[pt.a - 1]
+    pb = ee if pt.b == 6 else frames[pt.b - 1]
+    p = pa if pt.t == 0.0 else (1.0 - pt.t) * pa + pt.t * pb
+    if pt.offset is None:
+        return p
+    if rot is None:
+        raise ValueError(f"arm point {name!r} needs the EE rotation")
+    off = np.asarray(pt.offset, dtype=float)
+    if isinstance(rot, (ca.SX, ca.MX, ca.DM)):
+        return p + ca.mtimes(rot, ca.DM(off))
+    return p + np.asarray(rot) @ off
 
 
 def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
@@ -320,8 +354,8 @@ def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
     for i in range(spec.obstacles):
         x, y, z_lo, z_hi, radius, hand = (obs[OBSTACLE_WIDTH * i + k] for k in range(6))
         for name in spec.arm_points:
-            p = arm_point(m.joints, m.p_ee, name)
-            _, _, _, r_point, is_hand = ARM_POINTS[name]
+            p = arm_point(m.joints, m.p_ee, name, m.rot_ee)
+            r_point, is_hand = ARM_POINTS[name].radius, ARM_POINTS[name].hand
             dz = ca.fmax(ca.fmax(z_lo - p[2], p[2] - z_hi), 0.0)
             d2 = (p[0] - x) ** 2 + (p[1] - y) ** 2 + dz * dz
             row = (radius + r_point) ** 2 - d2

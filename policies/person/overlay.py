@@ -30,6 +30,7 @@ __all__ = [
     "outcome_of",
     "overlay_texts",
     "overlay_view",
+    "safety_line",
     "scene_markers",
     "status_lines",
 ]
@@ -96,6 +97,9 @@ class OverlayView:
     """The assistant's most likely candidate, or None."""
     recording: str | None = None
     """Directory the episodes are recorded to, or None."""
+    safety: dict | None = None
+    """The safety filter's record of the step (``info["safety_filter"]``), or None when
+    the session runs without the filter."""
 
 
 def outcome_of(info: dict, terminated: bool, truncated: bool) -> str | None:
@@ -139,7 +143,19 @@ def overlay_view(
         belief=None if record is None else np.asarray(record.belief, dtype=float),
         predicted_goal=None if record is None else int(record.predicted_goal),
         recording=recording,
+        safety=info.get("safety_filter"),
     )
+
+
+def safety_line(safety: dict | None) -> str:
+    """The safety filter's row: off, passed, or what it corrected and why."""
+    if safety is None:
+        return "OFF (--no-safety-filter)"
+    if not safety["intervened"]:
+        return "on, your command passes"
+    active = ", ".join(safety["active"]) or "a constraint"
+    note = "   (soft fallback)" if safety.get("soft_fallback") else ""
+    return f"CORRECTED {safety['change_radps']:.2f} rad/s: {active}{note}"
 
 
 def _status(view: OverlayView) -> str:
@@ -175,6 +191,7 @@ def status_lines(view: OverlayView) -> list[tuple[str, str]]:
         ("Goal", f"{view.objects[view.goal_index]} (green marker)"),
         ("Time", f"{time}   episode {view.episode}"),
         ("Status", _status(view)),
+        ("Safety", safety_line(view.safety)),
     ]
     if view.assist != "none":
         rows.append(("Assistant", view.assist))

@@ -90,7 +90,7 @@ class EpisodeRecorder:
         """Start an episode at the observation and ``info`` of ``env.reset(seed=seed)``."""
         self._obs, self._info, self._seed = _copy_obs(obs), dict(info), seed
         keys = (*STATE_ROWS, "qpos", "twist", "axes", "mode", "switch", "action", "goal")
-        self._rows = {k: [] for k in (*keys, "viol", "t_policy", "obs")}
+        self._rows = {k: [] for k in (*keys, "viol", "t_policy", "obs", "touch", "filtered")}
         self._records = []
 
     def step(
@@ -122,6 +122,10 @@ class EpisodeRecorder:
         switch_prev = float(self._info["user_switch_time_s"])
         rows["switch"].append(float(info["user_switch_time_s"]) > switch_prev + 1e-12)
         rows["viol"].append(tuple(bool(info[k]) for k in VIOLATIONS))
+        goal = self.env.unwrapped.objects[int(info["true_goal_index"])]
+        rows["touch"].append(any(n != goal for n in info.get("objects_touched", ())))
+        safety = info.get("safety_filter")
+        rows["filtered"].append(None if safety is None else bool(safety["intervened"]))
         rows["t_policy"].append(policy_time_s)
         rows["obs"].append(prev)
         self._records.append(record)
@@ -163,6 +167,12 @@ class EpisodeRecorder:
             solve_time_s=np.array([r.solve_time_s for r in records]) if assisted else None,
             feedback_time_s=np.array([r.feedback_time_s for r in records]) if assisted else None,
             policy_time_s=_times(rows["t_policy"]),
+            other_object_touched=np.array(rows["touch"], dtype=bool),
+            filter_intervened=(
+                None
+                if not rows["filtered"] or None in rows["filtered"]
+                else np.array(rows["filtered"], dtype=bool)
+            ),
         )
 
     def end_episode(self) -> RecordedEpisode:
