@@ -67,9 +67,13 @@ class EvalCallback(PeriodicEvalCallback):
     ``mean_return``, ``final_distance_m``, ``violation_steps`` (evaluation steps with a
     ground, joint-box or EE-speed flag, over all its episodes), ``filter_share`` (share
     of evaluation steps the safety filter changed; NaN without one),
-    ``train_violation_steps`` (training steps with a flag so far, every vectorised env)
-    and ``wall_s``. ``eval_s`` sums the time spent evaluating, so a script can report
-    its training speed without it."""
+    ``train_violation_steps`` (training steps with a flag so far, every vectorised env),
+    ``wall_s``, then the evaluation's steps per flag (``ground_steps``, ``joint_steps``,
+    ``speed_steps``) and the steps the filter could not keep a soft constraint or fell
+    back (``filter_fallback_steps``). A run behind the filter whose evaluation saw a
+    violation keeps that model (``model_<steps>_violations.zip``) for inspection.
+    ``eval_s`` sums the time spent evaluating, so a script can report its training
+    speed without it."""
 
     FIELDS = (
         "env_steps",
@@ -80,6 +84,10 @@ class EvalCallback(PeriodicEvalCallback):
         "filter_share",
         "train_violation_steps",
         "wall_s",
+        "ground_steps",
+        "joint_steps",
+        "speed_steps",
+        "filter_fallback_steps",
     )
 
     def __init__(self, env: gym.Env, path: Path, freq: int, episodes: int, seed: int):
@@ -98,7 +106,8 @@ class EvalCallback(PeriodicEvalCallback):
         """Run the held-out episodes now; append and return the row."""
         t0 = time.perf_counter()
         successes, returns, dists = [], [], []
-        violations, changed, steps = 0, 0, 0
+        violations, changed, steps, fallback = 0, 0, 0, 0
+        per_flag = dict.fromkeys(VIOLATION_KEYS, 0)
         for i in range(self.episodes):
             obs, _ = self.env.reset(seed=self.seed + i)
             done, ret, info = False, 0.0, {}
@@ -109,7 +118,11 @@ class EvalCallback(PeriodicEvalCallback):
                 done = terminated or truncated
                 steps += 1
                 violations += _violated(info)
-                changed += bool(info.get("safety_filter", {}).get("intervened", False))
+                for k in VIOLATION_KEYS:
+                    per_flag[k] += bool(info.get(k, False))
+                record = info.get("safety_filter", {})
+                changed += bool(record.get("intervened", False))
+                fallback += record.get("status", "ok") != "ok"
             successes.append(bool(info["is_success"]))
             returns.append(ret)
             dists.append(float(info["position_error_m"]))
@@ -123,7 +136,13 @@ class EvalCallback(PeriodicEvalCallback):
             "filter_share": changed / max(steps, 1) if filtered else float("nan"),
             "train_violation_steps": int(self.train_violation_steps),
             "wall_s": time.perf_counter() - self.t0,
+            "ground_steps": per_flag["violation_ground"],
+            "joint_steps": per_flag["violation_joint_limits"],
+            "speed_steps": per_flag["violation_speed"],
+            "filter_fallback_steps": int(fallback),
         }
+        if filtered and violations:
+            self.model.save(self.path.parent / f"model_{row['env_steps']}_violations.zip")
         with self.path.open("a", newline="") as fh:
             csv.writer(fh).writerow([row[k] for k in self.FIELDS])
         self.logger.record("eval/success_rate", row["success_rate"])

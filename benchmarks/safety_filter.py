@@ -9,6 +9,10 @@ expert's own.
 
     python -m benchmarks.safety_filter                     # 50 episodes per policy
     python -m benchmarks.safety_filter --episodes 5 --policies sac_her_reach_position
+    python -m benchmarks.safety_filter --policies dagger_assist@laggy+noisy
+
+A name ``policy@user`` runs a shared-autonomy checkpoint with that simulated user
+(``jaco_env.users.USER_MODELS``) in place of the one it was trained with.
 
 Seeds: ``--seed`` (default 70000, a range no training, tuning or other benchmark
 uses) to ``--seed + episodes - 1``.
@@ -27,6 +31,7 @@ import numpy as np
 
 import jaco_env  # noqa: F401
 from benchmarks._machine import machine_line
+from jaco_env.users import USER_MODELS
 from policies.learned import OTHER_CHECKPOINTS, SHIPPED_CHECKPOINTS, load_policy
 from policies.nmpc_expert import NMPCExpert
 from policies.safety import SafetyFilter, SafetyFilterConfig, filter_nmpc_config
@@ -39,17 +44,41 @@ METHOD = (
     "expert's filter on the applied command; a result within 1e-6 rad/s of the "
     "proposal is the proposal"
 )
-#: Policies measured by default: the shipped checkpoints and the autonomous expert.
-DEFAULT_POLICIES = (*SHIPPED_CHECKPOINTS, *OTHER_CHECKPOINTS, "nmpc_expert")
+#: Policies measured by default: the shipped checkpoints (``dagger_assist`` also with
+#: the hardest user, where it broke the ground and speed limits unfiltered) and the
+#: autonomous expert.
+DEFAULT_POLICIES = (
+    *SHIPPED_CHECKPOINTS,
+    *OTHER_CHECKPOINTS,
+    "dagger_assist@laggy+noisy",
+    "nmpc_expert",
+)
 _FLAGS = ("violation_speed", "violation_ground", "violation_joint_limits")
+#: What must hold behind the filter (issue 21): no violation step, success within
+#: 2 points of the unfiltered policy, the expert's own commands unchanged in 95 % of
+#: its steps, the filter's median step at most 0.5 ms.
+TARGETS = {
+    "success_drop_max": 0.02,
+    "expert_unchanged_min": 0.95,
+    "filter_step_median_max_ms": 0.5,
+}
 
 
 def _env_for(name: str):
     if name == "nmpc_expert":
         return "JacoReach-v0", {}, NMPCExpert()
-    policy = load_policy(name)
+    base, _, user = name.partition("@")
+    policy = load_policy(base)
     meta = getattr(policy, "meta", {}) or {}
-    return meta.get("env_id", "JacoReach-v0"), dict(meta.get("env_kwargs", {})), policy
+    env_id = meta.get("env_id", "JacoReach-v0")
+    kwargs = dict(meta.get("env_kwargs", {}))
+    if user:
+        if env_id != "JacoSharedAutonomy-v0" and env_id != "JacoTeleop-v0":
+            raise ValueError(f"{name!r}: {base!r} runs on {env_id}, which has no user")
+        if user not in USER_MODELS:
+            raise ValueError(f"{name!r}: unknown user model {user!r}; known: {sorted(USER_MODELS)}")
+        kwargs["user"] = user
+    return env_id, kwargs, policy
 
 
 def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int) -> dict:
@@ -98,6 +127,7 @@ def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int
     out = {
         "policy": name,
         "env_id": env_id,
+        "env_kwargs": kwargs,
         "filtered": filtered,
         "episodes": episodes,
         "success": float(np.mean([r["success"] for r in rows])),
@@ -135,6 +165,52 @@ def expert_step_ms(steps: int = 400) -> float:
     return float(np.median(times) * 1e3)
 
 
+def targets(results: list[dict]) -> list[dict]:
+    """The figures that must hold, each with its value, goal and whether it is met."""
+    by = {(r["policy"], r["filtered"]): r for r in results}
+    out = []
+    for (name, filtered), r in by.items():
+        if not filtered or (name, False) not in by:
+            continue
+        plain = by[(name, False)]
+        out.append(
+            {
+                "target": f"{name}: 0 violation steps behind the filter",
+                "value": r["violation_steps"],
+                "goal": "== 0",
+                "met": r["violation_steps"] == 0,
+            }
+        )
+        drop = plain["success"] - r["success"]
+        out.append(
+            {
+                "target": f"{name}: success within 2 points of unfiltered "
+                f"({plain['success']:.2f} -> {r['success']:.2f})",
+                "value": round(drop, 4),
+                "goal": f"<= {TARGETS['success_drop_max']}",
+                "met": drop <= TARGETS["success_drop_max"] + 1e-9,
+            }
+        )
+        out.append(
+            {
+                "target": f"{name}: filter step median (ms)",
+                "value": round(r["filter_step_median_ms"], 4),
+                "goal": f"<= {TARGETS['filter_step_median_max_ms']}",
+                "met": r["filter_step_median_ms"] <= TARGETS["filter_step_median_max_ms"],
+            }
+        )
+        if name == "nmpc_expert":
+            out.append(
+                {
+                    "target": "nmpc_expert: own commands passed unchanged (share of steps)",
+                    "value": round(r["passed_unchanged"], 4),
+                    "goal": f">= {TARGETS['expert_unchanged_min']}",
+                    "met": r["passed_unchanged"] >= TARGETS["expert_unchanged_min"],
+                }
+            )
+    return out
+
+
 def report(results: list[dict], args, expert_ms: float) -> str:
     lines = [
         "# The safety filter behind every policy",
@@ -167,6 +243,18 @@ def report(results: list[dict], args, expert_ms: float) -> str:
             f"| {r['policy']} | {r['env_id']} | {'on' if r['filtered'] else 'off'} | "
             f"{r['success']:.2f} | {viol} | {r['episodes_with_violation']} | {extra} |"
         )
+    tg = targets(results)
+    lines += [
+        "",
+        f"## Targets: {sum(t['met'] for t in tg)} of {len(tg)} met",
+        "",
+        "| target | value | goal | met |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| {t['target']} | {t['value']} | {t['goal']} | {'yes' if t['met'] else 'NO'} |"
+        for t in tg
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -193,6 +281,8 @@ def main(argv=None) -> dict:
     expert_ms = expert_step_ms()
     doc = {"machine": machine_line(), "seed": args.seed, "results": results}
     doc["expert_step_median_ms"] = expert_ms
+    doc["targets"] = targets(results)
+    doc["targets_met"] = sum(t["met"] for t in doc["targets"])
     (out / "summary.json").write_text(json.dumps(doc, indent=2))
     text = report(results, args, expert_ms)
     (out / "report.md").write_text(text)

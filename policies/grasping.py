@@ -296,6 +296,14 @@ class PickUpAssistConfig:
     a hand that is not open (a finger above the NMPC's ``GRASP_FINGERS_OPEN_RAD``: it
     could not take the object, and the NMPC keeps a fist out of it) while the EE is
     within this of the predicted goal's grasp position (m) but not yet at it."""
+    closing_hold_m: float = 0.03
+    """While the fingers close (a finger past ``GRASP_FINGERS_OPEN_RAD``) with the EE
+    within this of a candidate's grasp position (m) and ``closing_hold_deg`` of its
+    orientation, the robot's side stays with that candidate, whatever the belief does:
+    a goal switch mid-grasp pulled the closing hand through the object and knocked it
+    over (``benchmarks.pickup``, seeds 96000-96049). The user ends it by opening."""
+    closing_hold_deg: float = 15.0
+    """See ``closing_hold_m`` (deg)."""
 
 
 @dataclass(frozen=True)
@@ -338,6 +346,17 @@ class PickUpAssist:
         """Start an episode."""
         self._opening = 0
 
+    def _closing_on(self, obs) -> int | None:
+        """The candidate whose grasp pose the EE is at within ``closing_hold_m`` and
+        ``closing_hold_deg`` (the nearest), or None."""
+        cfg = self.config
+        d = np.linalg.norm(obs.goals[:, :3] - np.asarray(obs.ee_pos, dtype=float), axis=1)
+        i = int(np.argmin(d))
+        near = at_grasp(
+            obs.ee_pos, obs.ee_quat, obs.goals[i], cfg.closing_hold_m, cfg.closing_hold_deg
+        )
+        return i if near else None
+
     @staticmethod
     def applies(observation) -> bool:
         """The observation is a pick-up one (it has ``candidate_contacts``)."""
@@ -359,6 +378,9 @@ class PickUpAssist:
         in_hand = held.size > 0
         if in_hand:  # stay with the object in the hand, whatever the belief does now
             goal_index = int(held[0])
+        elif obs.finger_qpos is not None and np.max(obs.finger_qpos) > GRASP_FINGERS_OPEN_RAD:
+            closing_on = self._closing_on(obs)  # ... and with the one the hand closes on
+            goal_index = goal_index if closing_on is None else closing_on
         goals = obs.goals
         if in_hand:
             goals = goals.copy()

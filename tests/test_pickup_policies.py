@@ -174,6 +174,29 @@ def test_the_assistance_opens_a_closed_empty_hand_near_the_goal():
     assert ready_hand(edge, goal) == 0.0 and ready_hand(fist, goal, speed_radps=0.7) == -0.7
 
 
+def test_the_robot_stays_with_the_object_the_hand_closes_on():
+    """A goal switch of the belief while the fingers close around a candidate (no
+    contact yet) would pull the hand through it: the robot's side keeps that one until
+    the hand opens again."""
+    import dataclasses
+
+    from policies.observation import parse_observation
+
+    assist = PickUpAssist()
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
+    obs, _ = env.reset(seed=0)
+    parsed = parse_observation(obs)
+    goal = parsed.goals[1]
+    at = dataclasses.replace(parsed, ee_pos=goal[:3] + 0.01, ee_quat=goal[3:7])
+    other = np.array([0.9, 0.05, 0.05])  # the belief has moved to candidate 0
+    closing = dataclasses.replace(at, finger_qpos=np.full(3, 0.8))
+    assert assist.step(obs, closing, other, 0).goal_index == 1
+    open_hand = dataclasses.replace(at, finger_qpos=np.full(3, 0.3))
+    assert assist.step(obs, open_hand, other, 0).goal_index == 0  # open: free to switch
+    away = dataclasses.replace(closing, ee_pos=goal[:3] + np.array([0.0, 0.0, 0.08]))
+    assert assist.step(obs, away, other, 0).goal_index == 0  # not at candidate 1
+
+
 def test_every_user_model_is_accepted_by_the_pickup_task():
     for name in USER_MODELS:
         env = gym.make("JacoSharedAutonomy-v0", task="pickup", user=name)

@@ -349,3 +349,77 @@ def test_a_fist_is_kept_out_of_the_goal_object_and_an_open_hand_is_let_in():
     admitted, knocked, tilt, reach = _drive_to_goal(fingers_closed=True)
     assert not any(admitted) and not knocked and tilt < math.radians(5.0)
     assert reach > 0.04  # kept out of the object's capsule
+
+
+def test_the_safety_filter_benchmark_judges_its_targets_and_names_users(tmp_path):
+    from benchmarks import safety_filter as sfb
+
+    env_id, kwargs, _ = sfb._env_for("dagger_assist@laggy+noisy")
+    assert env_id == "JacoSharedAutonomy-v0" and kwargs["user"] == "laggy+noisy"
+    with pytest.raises(ValueError, match="unknown user model 'sleepy'"):
+        sfb._env_for("dagger_assist@sleepy")
+    with pytest.raises(ValueError, match="has no user"):
+        sfb._env_for("dagger_reach@noisy")
+
+    def row(name, filtered, success, viol=0, unchanged=1.0, ms=0.1):
+        r = {"policy": name, "filtered": filtered, "success": success, "violation_steps": viol}
+        if filtered:
+            r |= {"passed_unchanged": unchanged, "filter_step_median_ms": ms}
+        return r
+
+    tg = sfb.targets(
+        [
+            row("a", False, 0.90, viol=30),
+            row("a", True, 0.88),  # 2 points down: kept
+            row("b", False, 1.00),
+            row("b", True, 0.96, viol=1, ms=0.7),  # down 4 points, one violation, slow
+            row("nmpc_expert", False, 1.0),
+            row("nmpc_expert", True, 1.0, unchanged=0.94),
+        ]
+    )
+    met = {t["target"].split(" (")[0]: t["met"] for t in tg}
+    assert met["a: 0 violation steps behind the filter"]
+    assert met["a: success within 2 points of unfiltered"]
+    assert not met["b: 0 violation steps behind the filter"]
+    assert not met["b: success within 2 points of unfiltered"]
+    assert not met["b: filter step median"]
+    assert not met["nmpc_expert: own commands passed unchanged"]
+
+    doc = sfb.main(["--episodes", "1", "--policies", "nmpc_expert", "--out", str(tmp_path)])
+    assert len(doc["targets"]) == 4  # violations, success, step time, passed unchanged
+    assert doc["targets"][0]["value"] == 0 and doc["targets"][0]["met"]
+    assert "## Targets:" in (tmp_path / "report.md").read_text()
+
+
+def test_the_grasp_admission_knows_an_object_in_the_hand_and_drops_a_sideways_sweep():
+    """An NMPC that never saw the grasp (the user's side of a blend taking over
+    mid-grasp) lets a closing hand keep the object between its fingers, not a fist;
+    an open hand that slides sideways off the object loses the admission, a closing
+    one keeps it."""
+    from jaco_env import HOME_QPOS
+
+    q = np.asarray(HOME_QPOS, float)
+    pos, rot = kin.forward_kinematics(q)
+    pos, rot = np.asarray(pos, float), np.asarray(rot, float)
+    pose = np.concatenate([pos, kin.mat_to_quat(rot)])
+    side = np.cross(rot[:, 2], [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+
+    def row(shift=0.0):
+        c = pos + shift * side
+        return np.array([[c[0], c[1], pos[2] - 0.05, pos[2] + 0.05, 0.035]])
+
+    def admitted(fingers, rows, expert=None):
+        expert = expert or NMPCExpert()
+        expert.solve(q, pose, obstacles=rows, fingers=np.full(3, fingers))
+        return expert, expert.grasp_admitted
+
+    assert admitted(0.8, row())[1] == 0  # closing around it: in the hand
+    assert admitted(1.3, row())[1] is None  # a fist at it: kept out
+    assert admitted(0.8, row(0.04))[1] is None  # beside the hand: not in it
+    expert, first = admitted(0.2, row())
+    assert first == 0
+    assert admitted(0.2, row(0.04), expert)[1] == 0  # within the open hand's keep
+    assert admitted(0.2, row(0.055), expert)[1] is None  # slid off sideways
+    expert, _ = admitted(0.2, row())
+    assert admitted(0.8, row(0.055), expert)[1] == 0  # the closing hand keeps it

@@ -52,20 +52,32 @@ GOAL_CAPTURE_M = 0.15
 #: The grasp admission, the approach funnel of the object the hand goes for: its hand
 #: rows come off only while the hand can take it. Entry: every finger joint at most
 #: ``GRASP_FINGERS_OPEN_RAD`` (the hand open; the fingers close to 0.7-0.9 rad on an
-#: object, to 1.35 with nothing between them) and the object's axis within
+#: object, to 1.35 with nothing between them), the object's axis within
 #: ``GRASP_ADMIT_LATERAL_M`` of the approach line (the tool point along the EE z axis;
-#: at a grasp it is 0.1-1.1 cm) and at most ``GRASP_ADMIT_BEHIND_M`` behind the tool
-#: point. Once admitted the object stays so, fingers closing included, while its axis
-#: is within ``GRASP_KEEP_LATERAL_M`` and ``GRASP_KEEP_BEHIND_M``: a hand that leaves
-#: the funnel, or comes at the object sideways or as a fist, is kept out of it like
-#: out of any other. Without it, a closed hand or a sideways sweep pushed the goal
-#: object over in 8-12 % of the assisted pick-ups (``benchmarks.pickup``, seeds
-#: 96000-96049).
+#: at a grasp it is 0.1-1.1 cm), widened by ``GRASP_FUNNEL_SLOPE`` per metre the
+#: object lies ahead of the tool point (up to ``GRASP_FUNNEL_DEPTH_M``: a cone, so a
+#: hand that points at the object from a little off its line is let in, one beside it
+#: is not), and at most ``GRASP_ADMIT_BEHIND_M`` behind the tool point. An object
+#: already in the hand (within ``GRASP_ADMIT_LATERAL_M`` of the line and
+#: ``GRASP_IN_HAND_M`` of the tool point along it, every finger below
+#: ``GRASP_FIST_RAD``) is admitted too, whatever this NMPC saw before: the user's side
+#: of a blend taking over mid-grasp would otherwise push it out of the closing hand.
+#: Once admitted the object stays so while its axis is within
+#: ``GRASP_OPEN_KEEP_LATERAL_M`` (plus the same cone; ``GRASP_KEEP_LATERAL_M`` once
+#: the fingers close) and ``GRASP_KEEP_BEHIND_M``: a hand that leaves the funnel, or
+#: comes at the object sideways or as a fist, is kept out of it like out of any other.
+#: Without it, a closed hand or a sideways sweep pushed the goal object over in 8-12 %
+#: of the assisted pick-ups (``benchmarks.pickup``, seeds 96000-96049).
 GRASP_FINGERS_OPEN_RAD = 0.5
 GRASP_ADMIT_LATERAL_M = 0.035
 GRASP_ADMIT_BEHIND_M = 0.03
 GRASP_KEEP_LATERAL_M = 0.07
 GRASP_KEEP_BEHIND_M = 0.06
+GRASP_IN_HAND_M = 0.03
+GRASP_OPEN_KEEP_LATERAL_M = 0.045
+GRASP_FUNNEL_SLOPE = 0.5
+GRASP_FUNNEL_DEPTH_M = 0.15
+GRASP_FIST_RAD = 1.2
 
 
 def _funnel_offsets(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray):
@@ -141,7 +153,7 @@ class NMPCExpert:
         self._shift = shift_matrices(cfg.horizon, cfg.control_dt_s, cfg.ts_s)
         self.set_camera_position(limits.camera_pos_m)
         self._admitted: int | None = None
-        self._hand_open = True
+        self._fingers_max = 0.0
         self.clear_obstacles()
         self._weight_cache: dict[ModeWeights, np.ndarray] = {}
         self._modes: dict[str, ModeWeights] = dict(MODE_PRESETS)
@@ -286,12 +298,21 @@ class NMPCExpert:
         if d[i] < rows[i, 4] + GOAL_CAPTURE_M:
             self._backend.measure()
             lateral, behind = _funnel_offsets(rows[i], self._buf.ee_pos, self._buf.ee_quat)
+            cone = GRASP_FUNNEL_SLOPE * min(max(-behind, 0.0), GRASP_FUNNEL_DEPTH_M)
             if self._admitted == i:
-                ok = lateral <= GRASP_KEEP_LATERAL_M and behind <= GRASP_KEEP_BEHIND_M
+                closing = self._fingers_max > GRASP_FINGERS_OPEN_RAD
+                reach = GRASP_KEEP_LATERAL_M if closing else GRASP_OPEN_KEEP_LATERAL_M + cone
+                ok = lateral <= reach and behind <= GRASP_KEEP_BEHIND_M
             else:
-                ok = (
-                    self._hand_open
-                    and lateral <= GRASP_ADMIT_LATERAL_M
+                in_hand = (
+                    lateral <= GRASP_ADMIT_LATERAL_M
+                    and abs(behind) <= GRASP_IN_HAND_M
+                    and self._fingers_max < GRASP_FIST_RAD
+                )
+                hand_open = self._fingers_max <= GRASP_FINGERS_OPEN_RAD
+                ok = in_hand or (
+                    hand_open
+                    and lateral <= GRASP_ADMIT_LATERAL_M + cone
                     and behind <= GRASP_ADMIT_BEHIND_M
                 )
             if ok:
@@ -355,6 +376,7 @@ class NMPCExpert:
         self._hold.reset()
         self._backend.reset()
         self._admitted = None
+        self._fingers_max = 0.0
 
     def forget_warm_start(self, joint_velocities=None) -> None:
         """Soft reset: the next call starts cold from the measured state, with no memory
@@ -483,7 +505,7 @@ class NMPCExpert:
             self.observe_obstacles(obstacles)
         if fingers is not None:
             f = finite("fingers", fingers, (3,))
-            self._hand_open = bool(np.max(f) <= GRASP_FINGERS_OPEN_RAD)
+            self._fingers_max = float(np.max(f))
         self._set_parameters(target_pose, twist_ref, weights, occlusion_target_m)
         u_slot = self._buf.P[P_LAYOUT["u_ref"]]
         if u_ref is None:
