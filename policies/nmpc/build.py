@@ -131,11 +131,5 @@ def make_backend(cfg: NMPCConfig, built: Ocp, buffers: RtiBuffers) -> tuple[QPBa
         want = "condensed"
     info["qp_solver"] = want
     if want == "riccati":
-        backend = RiccatiBackend(buffers, built, lib, meas)
-        # The structured solver's factorisation can fail on a QP that qpOASES still
-        # solves: the NMPC retries such a step with this one.
-        backend.fallback = lambda: CondensedBackend(
-            buffers, built, lib, meas, cfg.qp_max_iterations
-        )
-        return backend, info
+        return RiccatiBackend(buffers, built, lib, meas), info
     return CondensedBackend(buffers, built, lib, meas, cfg.qp_max_iterations), info

@@ -147,11 +147,6 @@ class NMPCExpert:
         self.nx, self.nz, self.nr, self.ns = built.nx, built.nz, built.nr, built.ns
         self._buf = RtiBuffers.zeros(cfg.horizon, built.nx, built.nz)
         self._backend, info = make_backend(cfg, built, self._buf)
-        self._fallback = None
-        self._qp_used = self._backend
-        #: Steps whose Riccati QP failed and qpOASES (the condensed back end) solved
-        #: instead, or tried to (``NMPCRecord.qp_status`` is then qpOASES's flag).
-        self.qp_fallbacks = 0
         self.qp_solver = self._backend.name
         self._X_tmp = np.zeros_like(self._buf.X)
         self._U_tmp = np.zeros_like(self._buf.U)
@@ -373,12 +368,6 @@ class NMPCExpert:
             raise KeyError(f"unknown mode {name!r}; known: {sorted(self._modes)}")
         self._mode = name
 
-    def _fallback_backend(self):
-        """The condensed back end on the same buffers, built at its first use."""
-        if self._fallback is None:
-            self._fallback = self._backend.fallback()
-        return self._fallback
-
     # -- warm start ----------------------------------------------------------------
     def reset(self) -> None:
         """Forget the warm start: the next call starts cold, with a fresh QP solver."""
@@ -391,8 +380,8 @@ class NMPCExpert:
 
     def forget_warm_start(self, joint_velocities=None) -> None:
         """Soft reset: the next call starts cold from the measured state, with no memory
-        of earlier calls (RTI guess, teleoperation hold pose), but keeps the QP solver,
-        which warm-starts from its previous active set (the QP is strictly convex, so
+        of earlier calls (RTI guess, teleoperation hold pose, grasp admission), but keeps
+        the QP solver, which warm-starts from its previous active set (the QP is strictly convex, so
         the solution is the same as after ``reset``, only cheaper).
 
         Args:
@@ -406,6 +395,8 @@ class NMPCExpert:
         else:
             self._last_command[:] = finite("joint_velocities", joint_velocities, (6,))
         self._hold.reset()
+        self._admitted = None  # the admission's hysteresis is memory of earlier calls
+        self._fingers_max = 0.0
 
     def warm_start_from(self, record: NMPCRecord) -> None:
         """Continue from ``record`` (e.g. another expert's, with the other QP back end):
@@ -543,24 +534,13 @@ class NMPCExpert:
             if self._du_max is not None:
                 self._limit_rate()
             t1 = time.perf_counter()
-            self._X_tmp[:], self._U_tmp[:] = buf.X, buf.U
             ok = backend.feedback()
-            used = backend
-            if not ok and getattr(backend, "fallback", None) is not None:
-                buf.X[:], buf.U[:] = self._X_tmp, self._U_tmp  # the guess it failed at
-                used = self._fallback_backend()
-                used.prepare()
-                if self._du_max is not None:
-                    self._limit_rate()
-                ok = used.feedback()
-                self.qp_fallbacks += 1
             t2 = time.perf_counter()
             t_prep += t1 - t0
             t_fb += t2 - t1
             if not ok:
                 break
-            used.apply()
-        self._qp_used = used
+            backend.apply()
         if ok:
             u = buf.U[0].copy()
             np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
@@ -597,7 +577,7 @@ class NMPCExpert:
             status=status,
             success=ok,
             rti_iterations=iterations,
-            qp_status=int(self._qp_used.status),
+            qp_status=int(self._backend.status),
             slack=dict(zip(SLACK_GROUPS, slack, strict=True)),
             preparation_s=t_prep,
             feedback_s=t_fb,

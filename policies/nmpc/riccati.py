@@ -119,15 +119,7 @@ class RiccatiBackend(QPBackend):
             self.fresh = False
             self.restarted = True
             self.status = self.qp_pass()
-        b = self.buffers
-        if not (self.status in (0, 1) and bool(np.isfinite(b.dz).all())):
-            return False
-        if self.status == 1:  # a pass-limit iterate is applied only if it keeps its bounds
-            tol = 1e-6 * (1.0 + np.abs(b.dz))
-            if np.any(b.dz < b.lbz - tol) or np.any(b.dz > b.ubz + tol):
-                self.status = 2
-                return False
-        return True
+        return self.status in (0, 1) and bool(np.isfinite(self.buffers.dz).all())
 
     def iterations(self) -> int | None:
         """Active-set passes of the last QP."""
