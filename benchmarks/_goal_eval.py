@@ -200,13 +200,7 @@ def plot_curves(csv_paths: list[Path], out: Path, title: str = "", goal: float =
         ax.set_xlabel("environment steps")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].set_ylim(-0.02, 1.02)
-    axes[0].axhline(goal, color="grey", ls="--", lw=0.8)
-    axes[0].legend(loc="lower right")
-    fig.suptitle(title or "learning curve")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    _finish(fig, axes[0], goal, title or "learning curve", out)
     return out
 
 
@@ -234,14 +228,21 @@ def plot_compare(labelled: dict[str, Path], out: Path, title: str = "", goal: fl
         ax.set_xlabel("environment steps")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    axes[0].set_ylim(-0.02, 1.02)
-    axes[0].axhline(goal, color="grey", ls="--", lw=0.8)
-    axes[0].legend(loc="lower right")
-    fig.suptitle(title or "learning curves")
+    _finish(fig, axes[0], goal, title or "learning curves", out)
+    return Path(out)
+
+
+def _finish(fig, success_ax, goal: float, title: str, out: Path) -> None:
+    """The success panel's range, goal line and legend; the title; save and close."""
+    import matplotlib.pyplot as plt
+
+    success_ax.set_ylim(-0.02, 1.02)
+    success_ax.axhline(goal, color="grey", ls="--", lw=0.8)
+    success_ax.legend(loc="lower right")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
-    return Path(out)
 
 
 def run_seeds(train_one, args, script: str, title: str) -> list[dict[str, Any]]:

@@ -51,6 +51,12 @@ def at_grasp(ee_pos, ee_quat, goal, position_m: float, orientation_deg: float) -
     )
 
 
+def _hand_closed(obs) -> bool:
+    """A finger of ``obs`` (a ``ParsedObservation`` with ``finger_qpos``) is closed
+    beyond the NMPC's ``GRASP_FINGERS_OPEN_RAD``."""
+    return obs.finger_qpos is not None and float(np.max(obs.finger_qpos)) > GRASP_FINGERS_OPEN_RAD
+
+
 def ready_hand(obs, goal, within_m: float = 0.25, speed_radps: float = 1.0) -> float:
     """The finger command (rad/s) that readies an empty hand for the grasp of ``goal``
     (7,): opening (``-speed_radps``) while a finger is closed beyond the NMPC's
@@ -58,7 +64,7 @@ def ready_hand(obs, goal, within_m: float = 0.25, speed_radps: float = 1.0) -> f
     NMPC keeps out of it) and the EE is within ``within_m`` of the grasp position; 0
     otherwise. ``obs`` is a :class:`policies.observation.ParsedObservation`; the caller
     checks that the user gives no finger command and the hand holds nothing."""
-    if obs.finger_qpos is None or float(np.max(obs.finger_qpos)) <= GRASP_FINGERS_OPEN_RAD:
+    if not _hand_closed(obs):
         return 0.0
     near = float(np.linalg.norm(obs.ee_pos - np.asarray(goal, dtype=float)[:3])) < within_m
     return -float(speed_radps) if near else 0.0
@@ -378,7 +384,7 @@ class PickUpAssist:
         in_hand = held.size > 0
         if in_hand:  # stay with the object in the hand, whatever the belief does now
             goal_index = int(held[0])
-        elif obs.finger_qpos is not None and np.max(obs.finger_qpos) > GRASP_FINGERS_OPEN_RAD:
+        elif _hand_closed(obs):
             closing_on = self._closing_on(obs)  # ... and with the one the hand closes on
             goal_index = goal_index if closing_on is None else closing_on
         goals = obs.goals

@@ -325,6 +325,11 @@ class NMPCExpert:
         block[:k, 4] = rows[:, 4] + self.config.obstacle_margin_m
         block[:k, 5] = hand
 
+    def _forget_admission(self) -> None:
+        """No object admitted, the hand taken as open (``GRASP_*``)."""
+        self._admitted = None
+        self._fingers_max = 0.0
+
     @property
     def grasp_admitted(self) -> int | None:
         """Index (in the observed ``obstacles`` rows) of the object the hand may take
@@ -375,8 +380,7 @@ class NMPCExpert:
         self._last_command[:] = 0.0
         self._hold.reset()
         self._backend.reset()
-        self._admitted = None
-        self._fingers_max = 0.0
+        self._forget_admission()
 
     def forget_warm_start(self, joint_velocities=None) -> None:
         """Soft reset: the next call starts cold from the measured state, with no memory
@@ -395,8 +399,7 @@ class NMPCExpert:
         else:
             self._last_command[:] = finite("joint_velocities", joint_velocities, (6,))
         self._hold.reset()
-        self._admitted = None  # the admission's hysteresis is memory of earlier calls
-        self._fingers_max = 0.0
+        self._forget_admission()  # its hysteresis is memory of earlier calls
 
     def warm_start_from(self, record: NMPCRecord) -> None:
         """Continue from ``record`` (e.g. another expert's, with the other QP back end):
