@@ -64,7 +64,10 @@ def parse_args(cls: type[T], argv: list[str] | None = None) -> T:
         tp = hints[f.name]
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        kwargs: dict[str, Any] = {"default": default, "help": docs.get(f.name, "")}
+        # argparse %-formats help strings (``%(default)s``): a literal ``%`` in a
+        # docstring ("95 % of the runs") must be doubled or ``--help`` crashes.
+        help_text = docs.get(f.name, "").replace("%", "%%")
+        kwargs: dict[str, Any] = {"default": default, "help": help_text}
         if tp is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         elif typing.get_origin(tp) is tuple:

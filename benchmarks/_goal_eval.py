@@ -15,7 +15,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from policies.residual import SB3_SPEC_FORMAT, write_sidecar
+from policies.learning.residual import SB3_SPEC_FORMAT, write_sidecar
 
 
 class PeriodicEvalCallback(BaseCallback):
@@ -288,7 +288,7 @@ def goal_sidecar(
     total_timesteps: int,
     **extra: Any,
 ) -> dict[str, Any]:
-    """The sidecar of a goal-conditioned agent: what ``policies.learned.load_policy``
+    """The sidecar of a goal-conditioned agent: what ``policies.learning.learned.load_policy``
     needs to act on raw observations (``observation: dict``: the Dict goes to a
     ``MultiInputPolicy`` unflattened; actions in [-1, 1] rescaled onto the env's box),
     and the run's provenance."""

@@ -18,9 +18,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._machine import machine_line
-from policies.evaluation import evaluate
-from policies.learned import load_policy
-from policies.residual import make_sb3_env, sb3_spec, write_sidecar
+from policies.learning.evaluation import evaluate
+from policies.learning.learned import load_policy
+from policies.learning.residual import make_sb3_env, sb3_spec, write_sidecar
 from policies.teleop import TeleopPolicy
 
 
@@ -34,7 +34,7 @@ def make_envs(
     seed: int,
     subprocess: bool = True,
 ):
-    """``num_envs`` seeded copies of :func:`policies.residual.make_sb3_env` in
+    """``num_envs`` seeded copies of :func:`policies.learning.residual.make_sb3_env` in
     subprocess workers (``SubprocVecEnv``) or in this process, each under a
     ``Monitor`` (episode returns, lengths and ``is_success``)."""
     factory = functools.partial(

@@ -41,9 +41,13 @@ def differences(a: dict, b: dict) -> list[tuple[tuple, list[str]]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Compare the two files of ``argv``; 0 when every episode matches."""
+    """Compare the two files of ``argv``; 0 when every episode matches (and for
+    ``--help``), 2 for a wrong command line."""
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 2 or args[0] in ("-h", "--help"):
+    if args[:1] in (["-h"], ["--help"]):
+        print(__doc__)
+        return 0
+    if len(args) != 2:
         print(__doc__)
         return 2
     a, b = episode_rows(args[0]), episode_rows(args[1])

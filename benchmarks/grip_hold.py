@@ -30,7 +30,8 @@ displacement in the EE frame over the carry and the settle.
     python -m benchmarks.grip_hold [--episodes 20] [--seed 5000] [--hold-s 60] [--out DIR]
 
 Outputs: ``summary.json`` (method, configuration, machine, per-kind figures and one row
-per episode) and ``report.md`` in ``--out``; the table is printed.
+per episode) and ``report.md`` in ``--out`` (``benchmarks.grip_report``); the table is
+printed.
 """
 
 from __future__ import annotations
@@ -51,9 +52,16 @@ import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks import _args
 from benchmarks._backends import cli_backend
 from benchmarks._machine import machine_info, machine_line
+from benchmarks.grip_report import (
+    all_kept,
+    method_line,
+    report_markdown,
+    summarise_kind,
+    table_rows,
+)
 from jaco_env.envs.scene import OBJECT_NAMES
-from jaco_env.kinematics import rotation_error
-from policies.grasping import PickUpExpert
+from jaco_env.kinematics import damped_least_squares, rotation_error
+from policies.assist.grasping import PickUpExpert
 
 ENV_ID = "JacoPickUp-v0"
 
@@ -167,7 +175,7 @@ def resolved_rate(robot, pos, quat, vel, kp: float = 4.0) -> np.ndarray:
     v = np.asarray(vel, dtype=float) + kp * (np.asarray(pos, dtype=float) - robot.ee_pos)
     w = kp * rotation_error(np.asarray(quat, dtype=float), robot.ee_quat)
     jac = robot.ee_jacobian()
-    return jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), np.concatenate([v, w]))
+    return damped_least_squares(jac, np.concatenate([v, w]), 0.01)
 
 
 # -- one episode -------------------------------------------------------------------------
@@ -347,112 +355,6 @@ def run_grip_job(job: Job) -> dict:
     row = grip_episode(env, expert, job.kind, job.seed, job.config)
     row["wall_s"] = time.perf_counter() - t0
     return row
-
-
-def _finite(values) -> list[float]:
-    return [float(v) for v in values if not math.isnan(float(v))]
-
-
-def _stat(values, fn) -> float:
-    v = _finite(values)
-    return float(fn(v)) if v else math.nan
-
-
-def summarise_kind(rows: list[dict]) -> dict[str, Any]:
-    """Counts and slip statistics of one kind's rows (slip over every lifted episode: to
-    the end of the hold, or to the fall)."""
-    lifted = [r for r in rows if r["lifted"]]
-    carried = [r for r in rows if r["carried"]]
-    return {
-        "episodes": len(rows),
-        "lifted": len(lifted),
-        "held": sum(r["held"] for r in rows),
-        "fell_at_s": sorted(_finite(r["fell_at_s"] for r in rows)),
-        "slip_mm_median": _stat((r["slip_mm"] for r in lifted), np.median),
-        "slip_mm_max": _stat((r["slip_mm"] for r in lifted), max),
-        "slip_rate_mm_s_median": _stat((r["slip_rate_mm_s"] for r in lifted), np.median),
-        "slip_rate_mm_s_max": _stat((r["slip_rate_mm_s"] for r in lifted), max),
-        "slip_approach_mm_median": _stat((r["slip_approach_mm"] for r in lifted), np.median),
-        "carried": len(carried),
-        "fell_during_carry": sum(r["fell_during_carry"] for r in carried),
-        "carry_hit": sum(r["carry_hit"] for r in carried),
-        "carry_slip_mm_max": _stat((r["carry_slip_mm"] for r in carried), max),
-        "carry_peak_speed_mps_median": _stat(
-            (r["carry_peak_speed_mps"] for r in carried), np.median
-        ),
-    }
-
-
-def all_kept(k: dict) -> bool:
-    """Every episode of a kind lifted, held through the hold, carried and kept."""
-    n = k["episodes"]
-    return k["held"] == n and k["carried"] == n and k["fell_during_carry"] == 0
-
-
-HEADER = (
-    "| kind | lifted | held | slip mm (median / max) | slip rate mm/s (median / max) "
-    "| approach slip mm (median) | carried | fell in carry | carry hits "
-    "| carry slip mm (max) | carry peak m/s |"
-)
-
-
-def table_rows(per_kind: dict[str, dict]) -> list[str]:
-    """The per-kind table (Markdown)."""
-    lines = [HEADER, "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for kind, k in per_kind.items():
-        n = k["episodes"]
-        lines.append(
-            f"| {kind} | {k['lifted']}/{n} | {k['held']}/{n} | "
-            f"{k['slip_mm_median']:.2f} / {k['slip_mm_max']:.2f} | "
-            f"{k['slip_rate_mm_s_median']:.4f} / {k['slip_rate_mm_s_max']:.4f} | "
-            f"{k['slip_approach_mm_median']:+.2f} | {k['carried']}/{n} | "
-            f"{k['fell_during_carry']} | {k['carry_hit']} | {k['carry_slip_mm_max']:.2f} | "
-            f"{k['carry_peak_speed_mps_median']:.3f} |"
-        )
-    return lines
-
-
-def method_line(doc: dict) -> str:
-    """One paragraph: what was run."""
-    m, c = doc["meta"], doc["config"]
-    return (
-        f"Method: {ENV_ID} ({c['n_objects']} object(s) on the table, the goal forced to each "
-        f"kind), PickUpExpert until the lift (is_success: 0.10 m held 1 s), then the arm "
-        f"still for {c['hold_s']:g} s of simulated time (grip: {c['grip']}), then a "
-        f"{c['carry_m']:g} m sideways carry and back at {c['carry_speed_mps']:g} m/s "
-        f"({c['carry_accel_mps2']:g} m/s^2) and {c['settle_s']:g} s still; "
-        f"{m['episodes']} episodes per kind, seeds {m['seeds']}; {m['workers']} worker(s), "
-        f"wall time {m['wall_s']:.0f} s."
-    )
-
-
-def report_markdown(doc: dict) -> str:
-    """``report.md``."""
-    m = doc["meta"]
-    lines = [
-        "# Grip hold: does the lifted object stay in the hand?",
-        "",
-        f"Command: `{m['command']}`  ",
-        f"Machine: {m['machine']}  ",
-        method_line(doc),
-        "",
-        f"**{m['all_held_kinds']} of {len(doc['per_kind'])} kinds kept in every episode, "
-        f"hold and carry.**",
-        "",
-        *table_rows(doc["per_kind"]),
-        "",
-        "Held: grasped (thumb and another finger on the object) at every step of the hold. "
-        "Slip: the object's displacement in the EE frame over the hold (to the fall for a "
-        "dropped one), over every lifted episode; rate = slip / time held; approach: + out "
-        "of the hand. Fell in carry: the grasp lost during the carry or the settle after "
-        "it; carry hits: the arm or the object touched another object; carry slip: the "
-        "displacement in the EE frame over the carry and the settle.",
-    ]
-    falls = {k: v["fell_at_s"] for k, v in doc["per_kind"].items() if v["fell_at_s"]}
-    if falls:
-        lines += ["", "Falls during the hold (s after the lift):", ""]
-        lines += [f"- {k}: {', '.join(f'{t:.1f}' for t in v)}" for k, v in falls.items()]
-    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> dict:

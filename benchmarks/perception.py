@@ -45,13 +45,9 @@ from tqdm import tqdm
 import jaco_env
 from benchmarks._args import parse_args
 from benchmarks._machine import machine_line
+from benchmarks.perception_figures import figure_calibration, figure_grasp
 from benchmarks.perception_loop import run_closed_loop, summarise_closed_loop
-from benchmarks.perception_report import (
-    figure_calibration,
-    figure_grasp,
-    report_markdown,
-    summarise,
-)
+from benchmarks.perception_report import report_markdown, summarise
 from jaco_env.perception import (
     METHODS,
     CameraCalibration,

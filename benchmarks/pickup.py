@@ -25,6 +25,7 @@ knocked over, the violation steps and, with ``--safety-filter`` (every policy be
 Outputs: ``episodes.csv`` (the joystick part, one row per episode), ``autonomous.csv``,
 ``summary.json`` (means with 95 % bootstrap CIs, targets, machine), ``report.md`` and
 ``pickup.png`` (success, time to success and user effort per policy and user).
+The targets, ``report.md`` and ``pickup.png`` are written by ``benchmarks.pickup_report``.
 """
 
 from __future__ import annotations
@@ -46,16 +47,29 @@ from benchmarks import _args
 from benchmarks._backends import cli_backend
 from benchmarks._machine import machine_info, machine_line
 from benchmarks.metrics import mean_ci
+from benchmarks.pickup_report import (
+    ARBITRATIONS,
+    AUTO_ENV_ID,
+    ENV_ID,
+    SAFETY_COLUMNS,
+    TARGETS,
+    TELEOP_BASELINES,
+    VIOLATIONS,
+    auto_targets,
+    baseline,
+    knock_targets,
+    plot,
+    report_markdown,
+    user_targets,
+)
 from benchmarks.reaching import write_csv
-from benchmarks.reaching_policies import POLICIES, nmpc_experts
 from benchmarks.reaching_report import summarise
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.users import USER_MODELS
-from policies.grasping import PickUpExpert
+from policies.assist.grasping import PickUpExpert
+from policies.registry import POLICIES, nmpc_experts
 from policies.safety import SafetyFilter
 
-ENV_ID = "JacoSharedAutonomy-v0"
-AUTO_ENV_ID = "JacoPickUp-v0"
 #: The policies of the joystick part: the oracle, two teleoperation baselines and the
 #: reaching benchmark's arbitrations (with the pick-up assistance).
 POLICY_NAMES = (
@@ -68,24 +82,6 @@ POLICY_NAMES = (
     "hindsight",
     "cost_blend",
 )
-TELEOP_BASELINES = ("teleop", "thesis_teleop")
-ARBITRATIONS = ("fixed", "ramp", "predict_then_act", "hindsight", "cost_blend")
-#: Targets (issue 12): the autonomous expert per object kind; teleoperation with
-#: ``goal_directed``; each user's best arbitration against the stronger teleoperation;
-#: (issue 21) objects knocked over in at most 2 % of the episodes of the autonomous
-#: expert and of every arbitration, all users pooled.
-TARGETS = {
-    "auto_success_min": 0.95,
-    "auto_no_knock_min": 0.95,
-    "auto_median_lift_s_max": 8.0,
-    "teleop_success_min": 0.80,
-    "assist_success_min": 0.90,
-    "assist_time_cut_min": 0.40,
-    "assist_effort_cut_min": 0.50,
-    "wrong_max": 0.05,
-    "knock_max": 0.02,
-}
-VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 
 
 @dataclass(frozen=True)
@@ -174,7 +170,7 @@ def _policy(job: Job, dt: float):
     key = ("policy", job.policy, dt, job.safety_filter)
     if key not in _CACHE:
         auto = job.policy == "autonomous"
-        policy = PickUpExpert(dt) if auto else POLICIES[job.policy].build(dt)
+        policy = PickUpExpert(dt) if auto else POLICIES[job.policy].make(dt, task="pickup")
         _CACHE[key] = SafetyFilter(policy, control_dt_s=dt) if job.safety_filter else policy
     return _CACHE[key]
 
@@ -257,108 +253,6 @@ def run(jobs, backend, total: int, desc: str) -> list[dict]:
     return [rows[i] for i in sorted(rows)]
 
 
-# -- targets ----------------------------------------------------------------------------
-def _check(target: str, value: float, threshold: float, met: bool) -> dict:
-    return {"target": target, "value": value, "threshold": threshold, "met": bool(met)}
-
-
-def auto_targets(rows: list[dict]) -> tuple[dict, list[dict]]:
-    """Per object kind: success, no knock-over share, median time to success."""
-    per_kind, checks = {}, []
-    for kind in OBJECT_NAMES:
-        sel = [r for r in rows if r["goal_object"] == kind]
-        if not sel:
-            continue
-        success = float(np.mean([r["success"] for r in sel]))
-        no_knock = 1.0 - float(np.mean([r["any_knocked_over"] for r in sel]))
-        times = [r["time_to_success_s"] for r in sel if r["success"]]
-        median = float(np.median(times)) if times else math.nan
-        drops = float(np.mean([r["dropped"] for r in sel]))
-        per_kind[kind] = {
-            "episodes": len(sel),
-            "success": success,
-            "no_knock_over": no_knock,
-            "median_time_to_success_s": median,
-            "dropped": drops,
-        }
-        t = TARGETS
-        checks += [
-            _check(f"{kind}: success >= 95 %", success, t["auto_success_min"], success >= 0.95),
-            _check(f"{kind}: nothing knocked over >= 95 %", no_knock, 0.95, no_knock >= 0.95),
-            _check(f"{kind}: median time to lift <= 8 s", median, 8.0, median <= 8.0),
-        ]
-    return per_kind, checks
-
-
-def _mean(summary, policy, user, key) -> float:
-    return summary.get(policy, {}).get(user, {}).get(key, {}).get("mean", math.nan)
-
-
-def baseline(summary: dict, user: str) -> str | None:
-    """The stronger teleoperation baseline of ``user``: higher success, then faster."""
-    have = [b for b in TELEOP_BASELINES if user in summary.get(b, {})]
-    if not have:
-        return None
-    return max(
-        have,
-        key=lambda b: (
-            _mean(summary, b, user, "success"),
-            -_nan_to(_mean(summary, b, user, "time_to_success_s"), math.inf),
-        ),
-    )
-
-
-def _nan_to(x: float, v: float) -> float:
-    return v if math.isnan(x) else x
-
-
-def user_targets(summary: dict, users, policies) -> tuple[dict, list[dict]]:
-    """Teleoperation with goal_directed, and each user's best arbitration."""
-    checks, best = [], {}
-    t = TARGETS
-    if "goal_directed" in summary.get("teleop", {}):
-        s = _mean(summary, "teleop", "goal_directed", "success")
-        checks.append(_check("goal_directed teleop: success >= 80 %", s, 0.8, s >= 0.8))
-    for user in users:
-        base = baseline(summary, user)
-        cands = [p for p in policies if p in ARBITRATIONS and user in summary.get(p, {})]
-        if base is None or not cands:
-            continue
-        b_time = _mean(summary, base, user, "time_to_success_s")
-        b_eff = _mean(summary, base, user, "user_effort_s")
-
-        def score(p, user=user, b_time=b_time, b_eff=b_eff):
-            s = _mean(summary, p, user, "success")
-            w = _mean(summary, p, user, "wrong_goal")
-            tc = 1 - _mean(summary, p, user, "time_to_success_s") / b_time
-            ec = 1 - _mean(summary, p, user, "user_effort_s") / b_eff
-            met = [s >= t["assist_success_min"], w <= t["wrong_max"]]
-            met += [tc >= t["assist_time_cut_min"], ec >= t["assist_effort_cut_min"]]
-            return sum(met), s, _nan_to(tc, -math.inf)
-
-        p = max(cands, key=score)
-        best[user] = {"best": p, "baseline": base}
-        s, w = _mean(summary, p, user, "success"), _mean(summary, p, user, "wrong_goal")
-        tc = 1 - _mean(summary, p, user, "time_to_success_s") / b_time
-        ec = 1 - _mean(summary, p, user, "user_effort_s") / b_eff
-        checks += [
-            _check(f"{user} {p}: success >= 90 %", s, 0.9, s >= 0.9),
-            _check(f"{user} {p}: time to success >= 40 % shorter than {base}", tc, 0.4, tc >= 0.4),
-            _check(f"{user} {p}: user effort >= 50 % lower than {base}", ec, 0.5, ec >= 0.5),
-            _check(f"{user} {p}: wrong object lifted <= 5 %", w, 0.05, w <= 0.05),
-        ]
-    return best, checks
-
-
-#: Columns of the pooled safety table: row key -> header.
-SAFETY_COLUMNS = {
-    "any_knocked_over": "knocked over (% of episodes)",
-    "knocked_over": "objects knocked over (mean)",
-    "any_violation": "episodes with a violation (%)",
-    "filter_intervention_share": "filter changed the action (% of steps)",
-}
-
-
 def pooled_safety(auto_rows: list[dict], rows: list[dict], policies) -> dict[str, dict]:
     """Per policy over every user and seed (and the autonomous part as
     ``autonomous (JacoPickUp-v0)``): :data:`SAFETY_COLUMNS` as mean and 95 % CI."""
@@ -380,136 +274,6 @@ def pooled_safety(auto_rows: list[dict], rows: list[dict], policies) -> dict[str
             stats[key] = mean_ci(values)
         out[name] = stats
     return out
-
-
-def knock_targets(pooled: dict[str, dict]) -> list[dict]:
-    """Objects knocked over in at most ``knock_max`` of the episodes of the autonomous
-    expert and of every assisted policy (all users pooled)."""
-    limit = TARGETS["knock_max"]
-    checks = []
-    for name, stats in pooled.items():
-        if name.startswith("autonomous (") or name in ARBITRATIONS:
-            v = stats["any_knocked_over"]["mean"]
-            checks.append(_check(f"{name}: knocked over <= 2 % (all users)", v, limit, v <= limit))
-    return checks
-
-
-def _safety_section(pooled: dict[str, dict]) -> list[str]:
-    from benchmarks.reaching_report import format_stat
-
-    lines = ["## Knocked over, violations and the safety filter per policy (all users)", ""]
-    lines += ["| policy | episodes | " + " | ".join(SAFETY_COLUMNS.values()) + " |"]
-    lines += ["|---" * (len(SAFETY_COLUMNS) + 2) + "|"]
-    for name, stats in pooled.items():
-        cells = [
-            format_stat(stats[k], 100.0 if "%" in h else 1.0) for k, h in SAFETY_COLUMNS.items()
-        ]
-        lines.append(f"| {name} | {stats['episodes']} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "Knocked over: a placed object other than the one grasped moved more than "
-        "KNOCK_MOVE_M or tilted more than KNOCK_TILT_RAD (jaco_env.envs.pickup). "
-        "Violations: ground, joint boxes, EE speed. Filter: - without --safety-filter. "
-        "Cells: mean [95 % CI].",
-        "",
-    ]
-    return lines
-
-
-# -- report ----------------------------------------------------------------------------
-def report_markdown(doc: dict) -> str:
-    m = doc["meta"]
-    lines = [
-        "# Pick-up benchmark: autonomous vs teleoperated vs assisted grasp and lift",
-        "",
-        f"Command: `{m['command']}`  ",
-        f"Machine: {m['machine']}  ",
-        f"Joystick part: {ENV_ID} task=pickup, 3 candidates, hidden goal, "
-        f"{m['episodes']} episodes per policy x user (seeds {m['seeds']}), {m['limit_s']:.0f} s "
-        f"limit; autonomous part: {AUTO_ENV_ID}, {m['auto_per_kind']} episodes per goal kind "
-        f"(seeds from {m['auto_seed']}); {m['workers']} workers, wall time {m['wall_s']:.0f} s.",
-        "",
-    ]
-    checks = doc["targets"]
-    n_met = sum(c["met"] for c in checks)
-    lines += [f"**{n_met} of {len(checks)} targets met.**", "", "## Targets", ""]
-    lines += ["| target | value | threshold | met |", "|---|---|---|---|"]
-    for c in checks:
-        met = "yes" if c["met"] else "**no**"
-        lines.append(f"| {c['target']} | {c['value']:.3f} | {c['threshold']} | {met} |")
-    lines += ["", "## Autonomous (NMPC pick-up expert)", ""]
-    lines += ["| goal | episodes | success | nothing knocked over | median time to lift (s) |"]
-    lines += ["|---|---|---|---|---|"]
-    for kind, k in doc["autonomous"].items():
-        lines.append(
-            f"| {kind} | {k['episodes']} | {k['success']:.2f} | {k['no_knock_over']:.2f} | "
-            f"{k['median_time_to_success_s']:.2f} |"
-        )
-    if doc.get("safety"):
-        lines += ["", *_safety_section(doc["safety"])]
-    lines += ["", "## Joystick users: success / time to success (s) / user effort (s)", ""]
-    summary = doc["summary"]
-    users = m["users"]
-    lines += ["| policy | " + " | ".join(users) + " |", "|---|" + "---|" * len(users)]
-    for p in m["policies"]:
-        cells = []
-        for u in users:
-            s = summary.get(p, {}).get(u)
-            if not s:
-                cells.append("")
-                continue
-            cells.append(
-                f"{s['success']['mean']:.2f} / {s['time_to_success_s']['mean']:.1f} / "
-                f"{s['user_effort_s']['mean']:.1f}"
-            )
-        lines.append(f"| {p} | " + " | ".join(cells) + " |")
-    lines += ["", "Time to success: mean over successful episodes only.", ""]
-    lines += ["## Wrong object, drops, knocked over, mode switches (means)", ""]
-    lines += [
-        "| policy | user | wrong | dropped | any knocked over | mode switches | grasp at (s) |"
-    ]
-    lines += ["|---|---|---|---|---|---|---|"]
-    for p in m["policies"]:
-        for u in users:
-            s = summary.get(p, {}).get(u)
-            if s:
-                lines.append(
-                    f"| {p} | {u} | {s['wrong_goal']['mean']:.2f} | {s['dropped']['mean']:.2f} | "
-                    f"{s['any_knocked_over']['mean']:.2f} | {s['mode_switches']['mean']:.1f} | "
-                    f"{s['grasp_time_s']['mean']:.1f} |"
-                )
-    return "\n".join(lines) + "\n"
-
-
-def plot(doc: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    summary, m = doc["summary"], doc["meta"]
-    users, pols = m["users"], m["policies"]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    width = 0.8 / max(len(pols), 1)
-    x = np.arange(len(users))
-    for k, (key, label) in enumerate(
-        (
-            ("success", "success"),
-            ("time_to_success_s", "time to success (s)"),
-            ("user_effort_s", "user effort (s)"),
-        )
-    ):
-        ax = axes[k]
-        for i, p in enumerate(pols):
-            vals = [summary.get(p, {}).get(u, {}).get(key, {}).get("mean", np.nan) for u in users]
-            ax.bar(x + i * width, vals, width, label=p)
-        ax.set_xticks(x + 0.4 - width / 2, users, rotation=30, ha="right", fontsize=8)
-        ax.set_ylabel(label)
-    axes[0].legend(fontsize=7)
-    fig.suptitle("Pick-up (JacoSharedAutonomy-v0, task='pickup'): per policy and user")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -575,6 +339,34 @@ def main(argv: list[str] | None = None) -> dict:
         f"({n_met}/{len(doc['targets'])} targets met) in {wall:.0f} s"
     )
     return doc
+
+
+#: The public names, those of ``benchmarks.pickup_report`` included (defined here
+#: before the report moved out).
+__all__ = [
+    "ARBITRATIONS",
+    "AUTO_ENV_ID",
+    "ENV_ID",
+    "POLICY_NAMES",
+    "SAFETY_COLUMNS",
+    "TARGETS",
+    "TELEOP_BASELINES",
+    "VIOLATIONS",
+    "Args",
+    "Job",
+    "auto_jobs",
+    "auto_targets",
+    "baseline",
+    "knock_targets",
+    "main",
+    "plot",
+    "pooled_safety",
+    "report_markdown",
+    "run",
+    "run_pickup_job",
+    "user_jobs",
+    "user_targets",
+]
 
 
 if __name__ == "__main__":

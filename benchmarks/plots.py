@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from benchmarks.metrics import INTENT_BINS, OCCLUSION_RADIUS_M, EpisodeTrace
+from policies.trace import INTENT_BINS, OCCLUSION_RADIUS_M, EpisodeTrace
 
 _AXES = ("x", "y", "z")
 #: Resolution of the PNG files (dots per inch).

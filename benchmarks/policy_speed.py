@@ -1,8 +1,8 @@
 """Per-step cost of a learned policy against the NMPC expert, on the same episodes.
 
-Method: ``policies.evaluation.evaluate`` (closed loop in ``JacoReach-v0``, episode ``i``
+Method: ``policies.learning.evaluation.evaluate`` (closed loop in ``JacoReach-v0``, episode ``i``
 reset with seed ``--seed + i``, the wall time of every ``predict`` call) for the learned
-policy (``policies.learned.load_policy``; the shipped ``dagger_reach`` by default) and
+policy (``policies.learning.learned.load_policy``; the shipped ``dagger_reach`` by default) and
 for the warm-started NMPC with each QP back end (``riccati``, the default, and
 ``condensed``), as ``benchmarks.train_dagger`` evaluates its result. Pin it to one core
 (``taskset -c 1``); compare figures of one run only.
@@ -20,8 +20,8 @@ import gymnasium as gym
 
 import jaco_env  # noqa: F401 - registers the environments
 from benchmarks._machine import machine_info, machine_line
-from policies.evaluation import evaluate
-from policies.learned import load_policy
+from policies.learning.evaluation import evaluate
+from policies.learning.learned import load_policy
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
 

@@ -34,7 +34,9 @@ from benchmarks import _args
 from benchmarks._backends import Backend, cli_backend
 from benchmarks._machine import machine_info, machine_line
 from benchmarks.reaching_episode import Job, Result, run_job
-from benchmarks.reaching_policies import (
+from benchmarks.reaching_report import check_targets, method_text, report_markdown, summarise
+from jaco_env.users import USER_MODELS
+from policies.registry import (
     POLICIES,
     PolicySpec,
     filtered_spec,
@@ -42,8 +44,6 @@ from benchmarks.reaching_policies import (
     learned_spec,
     shipped_learned,
 )
-from benchmarks.reaching_report import check_targets, method_text, report_markdown, summarise
-from jaco_env.users import USER_MODELS
 
 #: The environment of every episode.
 ENV_ID = "JacoSharedAutonomy-v0"
@@ -74,7 +74,7 @@ class Args:
     """Built-in policies to run (default: all; an unknown name lists them)."""
     policy: tuple[str, ...] = ()
     """Learned checkpoints (SB3 .zip, DAgger .pt or a shipped name) for
-    policies.learned.load_policy; repeatable (default: the shipped ones)."""
+    policies.learning.learned.load_policy; repeatable (default: the shipped ones)."""
     learned: bool = True
     """Add the shipped checkpoints when no --policy is given."""
     max_steps: int = 400

@@ -15,17 +15,12 @@ import gymnasium as gym
 import numpy as np
 
 import jaco_env  # noqa: F401  (registers the environments)
-from benchmarks.metrics import EpisodeTrace, episode_metrics
-from benchmarks.reaching_policies import PolicySpec, nmpc_experts
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT
 from policies.blending import SharedAutonomyPolicy
+from policies.registry import PolicySpec, nmpc_experts
 from policies.safety import SafetyFilter
-
-#: Robot state rows of a trace, one per observation including the final one.
-STATE_ROWS = ("ee_pos", "ee_quat", "ee_twist", "qvel")
-#: Safety flags of ``info``, in the order of ``EpisodeTrace.violations``.
-VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
+from policies.trace import STATE_ROWS, VIOLATIONS, EpisodeTrace, episode_metrics
 
 
 @dataclass(frozen=True)
@@ -77,10 +72,11 @@ def cached_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
 
 
 def cached_policy(name: str, spec: PolicySpec, control_dt_s: float):
-    """``spec.build(control_dt_s)``, built once per process and control period."""
+    """``spec.make(control_dt_s)`` (the reach task), built once per process and control
+    period."""
     key = (name, control_dt_s)
     if key not in _POLICIES:
-        _POLICIES[key] = spec.build(control_dt_s)
+        _POLICIES[key] = spec.make(control_dt_s)
     return _POLICIES[key]
 
 

@@ -32,7 +32,7 @@ import numpy as np
 import jaco_env  # noqa: F401
 from benchmarks._machine import machine_line
 from jaco_env.users import USER_MODELS
-from policies.learned import OTHER_CHECKPOINTS, SHIPPED_CHECKPOINTS, load_policy
+from policies.learning.learned import OTHER_CHECKPOINTS, SHIPPED_CHECKPOINTS, load_policy
 from policies.nmpc_expert import NMPCExpert
 from policies.safety import SafetyFilter, SafetyFilterConfig, filter_nmpc_config
 

@@ -21,7 +21,9 @@ envs in a loop. It reports every anomaly:
     taskset -c 1 python -m benchmarks.soak --out results/soak   # <= 40 minutes
     python -m benchmarks.soak --replay '{"env_id": ...}'       # one scenario of a report
 
-Writes ``soak.json`` into ``--out``; exits 1 when a goal is missed.
+Writes ``soak.json`` into ``--out``; exits 1 when a goal is missed. The adversarial
+users and the random actions are in ``benchmarks.soak_users``, the summary and the
+printed report in ``benchmarks.soak_report``.
 """
 
 from __future__ import annotations
@@ -44,12 +46,14 @@ import gymnasium as gym
 import numpy as np
 
 import jaco_env
-from benchmarks import _args, reaching_policies
-from benchmarks.reaching_policies import POLICIES, learned_spec
+from benchmarks import _args
 from benchmarks.soak_report import print_report, summarise
-from jaco_env.users import COMMAND_LAYOUT, JoystickInput, UserModel
-from policies.grasping import PickUpExpert
+from benchmarks.soak_users import ADVERSARIES, RandomActions
+from jaco_env.users import COMMAND_LAYOUT
+from policies import registry as reaching_policies
+from policies.assist.grasping import PickUpExpert
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
+from policies.registry import POLICIES, learned_spec
 from policies.teleop import TeleopPolicy
 
 #: Control periods drawn (s): multiples of the 5 ms physics step, 10 to 100 Hz.
@@ -97,113 +101,15 @@ class Args:
         return Args(**{**asdict(self), **quick, "repeat_every": 2, "env_creations": 50})
 
 
-# -- adversarial users -------------------------------------------------------------------
-def _buttons(rng: np.random.Generator, rate: float) -> tuple[bool, bool]:
-    """No button, or with probability ``rate`` left, right or both."""
-    if rng.random() >= rate:
-        return (False, False)
-    return ((True, False), (False, True), (True, True))[int(rng.integers(3))]
-
-
-class RandomStickUser(UserModel):
-    """New random stick deflections and button presses at rates drawn per episode."""
-
-    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
-        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
-        self.rng, self.axes = rng, np.zeros(3)
-        self.stick_rate, self.button_rate = rng.uniform(0.05, 1.0), rng.uniform(0.0, 0.5)
-
-    def act(self, view):
-        if self.rng.random() < self.stick_rate:
-            self.axes = self.rng.uniform(-1.0, 1.0, 3)
-        return JoystickInput(self.axes.copy(), _buttons(self.rng, self.button_rate))
-
-
-class ModeThrashUser(UserModel):
-    """Toggles the mode every 1-3 steps (right, then left) with the stick fully pushed."""
-
-    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
-        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
-        self.rng, self.t, self.period = rng, 0, int(rng.integers(1, 4))
-
-    def act(self, view):
-        self.t += 1
-        phase = self.t % (2 * self.period)
-        axes = np.sign(self.rng.uniform(-1.0, 1.0, 3))
-        return JoystickInput(axes, (phase == self.period, phase == 0))
-
-
-class BothButtonsUser(UserModel):
-    """Holds both buttons (the home request) for 1-40 steps, pushes for 0-10, again."""
-
-    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
-        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
-        self.rng, self.t = rng, 0
-        self.hold, self.push = int(rng.integers(1, 41)), int(rng.integers(0, 11))
-
-    def act(self, view):
-        self.t = (self.t + 1) % (self.hold + self.push)
-        if self.t < self.hold:
-            return JoystickInput(np.zeros(3), (True, True))
-        return JoystickInput(self.rng.uniform(-1.0, 1.0, 3), (False, False))
-
-
-#: Finite inputs at the edges: full deflection, the 1e-9 tolerance over it, subnormals,
-#: negative zero, the dead-zone boundary and its neighbours.
-EXTREME_AXES = (1.0, -1.0, 1.0 + 5e-10, -1.0 - 5e-10, 5e-324, -5e-324, -0.0, 0.05)
-EXTREME_AXES += (0.05 + 1e-12, -0.05 + 1e-12, 1.0 - 1e-16, 1e-300, 0.0)
-
-
-class ExtremeInputUser(UserModel):
-    """Stick values from :data:`EXTREME_AXES`, the sign flipped every step, buttons at a
-    random rate."""
-
-    def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
-        super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
-        self.rng, self.sign, self.button_rate = rng, 1.0, rng.uniform(0.0, 0.3)
-
-    def act(self, view):
-        self.sign = -self.sign
-        axes = self.sign * np.array([EXTREME_AXES[i] for i in self.rng.integers(0, 13, 3)])
-        return JoystickInput(axes, _buttons(self.rng, self.button_rate))
-
-
-ADVERSARIES: dict[str, type[UserModel]] = {
-    c.__name__: c for c in (RandomStickUser, ModeThrashUser, BothButtonsUser, ExtremeInputUser)
-}
-
-
 # -- policies ------------------------------------------------------------------------------
-class RandomActions:
-    """Random actions, seeded from the episode's first observation (a rerun repeats
-    them): uniform in the box, bang-bang at its bounds, or ten times beyond them
-    (the env clips), held for random durations."""
-
-    def __init__(self, space: gym.spaces.Box):
-        self.low, self.high = space.low.astype(np.float64), space.high.astype(np.float64)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
-            seed = hashlib.sha1(np.asarray(observation["observation"]).tobytes()).digest()
-            self.rng = np.random.default_rng(int.from_bytes(seed[:8], "little"))
-            self.kind, self.action, self.left = int(self.rng.integers(3)), None, 0
-        if self.left <= 0:
-            u = self.rng.uniform(self.low, self.high)
-            if self.kind == 1:
-                u = np.where(u > 0.5 * (self.low + self.high), self.high, self.low)
-            self.action = u * (10.0 if self.kind == 2 else 1.0)
-            self.left = int(self.rng.integers(1, 20))
-        self.left -= 1
-        return self.action.astype(np.float32), state
-
-
 @dataclass(frozen=True)
 class SoakPolicy:
     """A policy of the soak: how to build it and where it runs."""
 
     name: str
     build: Callable[[float, gym.spaces.Box], Any]
-    """(control period s, action space) -> a policy with SB3 ``predict``."""
+    """(control period s, action space, the env's task name) -> a policy with SB3
+    ``predict``."""
     envs: tuple[str, ...]
     """Environment ids it runs on."""
     nmpc: bool
@@ -227,23 +133,25 @@ def soak_policies() -> list[SoakPolicy]:
     joystick = tuple(e for e in jaco_env.ENV_IDS if e not in reach + position + pickup)
     learned = learned_spec("dagger_reach")
     out = [
-        SoakPolicy(n, lambda dt, _, s=s: s.build(dt), joystick, True, s.oracle)
+        SoakPolicy(n, lambda dt, _, task, s=s: s.make(dt, task), joystick, True, s.oracle)
         for n, s in POLICIES.items()
     ]
     out += [
-        SoakPolicy("learned:dagger_reach", lambda dt, _: learned.build(dt), joystick, False, True),
-        SoakPolicy("teleop_dls", lambda dt, _: TeleopPolicy(), joystick, False),
-        SoakPolicy("random", lambda dt, space: RandomActions(space), jaco_env.ENV_IDS, False),
+        SoakPolicy(
+            "learned:dagger_reach", lambda dt, _, task: learned.build(dt), joystick, False, True
+        ),
+        SoakPolicy("teleop_dls", lambda dt, _, task: TeleopPolicy(), joystick, False),
+        SoakPolicy("random", lambda dt, space, task: RandomActions(space), jaco_env.ENV_IDS, False),
         SoakPolicy(
             "nmpc_reach",
-            lambda dt, _: NMPCExpert(NMPCConfig(control_dt_s=dt)),
+            lambda dt, _, task: NMPCExpert(NMPCConfig(control_dt_s=dt)),
             reach + pickup,
             True,
         ),
-        SoakPolicy("learned_reach", lambda dt, _: _load("dagger_reach"), reach, False),
+        SoakPolicy("learned_reach", lambda dt, _, task: _load("dagger_reach"), reach, False),
         SoakPolicy(
             "pickup_expert",
-            lambda dt, _: PickUpExpert(dt),
+            lambda dt, _, task: PickUpExpert(dt),
             pickup + joystick,
             True,
             oracle=True,
@@ -251,7 +159,7 @@ def soak_policies() -> list[SoakPolicy]:
         ),
         SoakPolicy(
             "learned_reach_position",
-            lambda dt, _: _load("sac_her_reach_position"),
+            lambda dt, _, task: _load("sac_her_reach_position"),
             position,
             False,
         ),
@@ -260,7 +168,7 @@ def soak_policies() -> list[SoakPolicy]:
 
 
 def _load(name: str):
-    from policies.learned import load_policy
+    from policies.learning.learned import load_policy
 
     return load_policy(name)
 
@@ -420,10 +328,11 @@ def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
                 int(rng.integers(args.min_steps, args.max_steps + 1)),
             )
             scenario = {**base, "policy": spec.name, "seed": seed, "max_steps": steps}
-            key = (spec.name, base["env_kwargs"]["control_dt"])
+            task = env.unwrapped.task.name
+            key = (spec.name, base["env_kwargs"]["control_dt"], task)
             try:
                 if key not in cache:
-                    cache[key] = spec.build(key[1], env.action_space)
+                    cache[key] = spec.build(key[1], env.action_space, task)
                 digest = run_episode(env, cache[key], seed, steps, tally, scenario)
                 if j % args.repeat_every == 0:
                     repeats.append((scenario, digest))
@@ -432,7 +341,7 @@ def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
                 cache.pop(key, None)  # a policy that raised may hold a broken state
             runs += 1
         for scenario, digest in repeats:  # the same seed again, after the others ran
-            key = (scenario["policy"], base["env_kwargs"]["control_dt"])
+            key = (scenario["policy"], base["env_kwargs"]["control_dt"], env.unwrapped.task.name)
             try:
                 again = run_episode(
                     env, cache[key], scenario["seed"], scenario["max_steps"], Tally(), scenario
@@ -501,7 +410,8 @@ def replay(scenario: dict) -> None:
     """Run one scenario of a report and print its outcome (or raise its exception)."""
     spec = {p.name: p for p in soak_policies()}[scenario["policy"]]
     env = make_env(scenario)
-    policy = spec.build(scenario["env_kwargs"]["control_dt"], env.action_space)
+    dt, task = scenario["env_kwargs"]["control_dt"], env.unwrapped.task.name
+    policy = spec.build(dt, env.action_space, task)
     tally, name = Tally(), scenario["policy"]
     digest = run_episode(env, policy, scenario["seed"], scenario["max_steps"], tally, scenario)
     seen = {"violation_steps": tally.violation_steps[name], "nmpc_status": tally.nmpc_status[name]}

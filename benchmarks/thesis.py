@@ -5,7 +5,7 @@ Experiment 5.1: the arm at the Kinova home pose (no noise), one bottle in front 
 and in the camera's view, the NMPC reaches the bottle's grasp autonomously with the
 thesis ``autonomous`` weights; one-respect variants of it show what decides the time
 to 1 cm. Experiment 5.2: a scripted user drives the thesis teleoperation scheme
-(``policies.sides.ThesisTeleopPolicy``) in mode 1, pushing at the table first (the
+(``policies.assist.sides.ThesisTeleopPolicy``) in mode 1, pushing at the table first (the
 ground constraint's "notch"). Then the latency from a command step to 90 % of the new
 EE velocity at several control rates, and the feedback-step time on one core.
 

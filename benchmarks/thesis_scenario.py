@@ -4,7 +4,7 @@ The scene (section 5.1, figure 5-1): the arm at the Kinova home pose without noi
 bottle on the table in front of it and in the camera's view, its side grasp the goal.
 :func:`autonomous_reach` is experiment 5.1 (``NMPCExpert.predict`` on the goal);
 :func:`teleoperated_reach` is experiment 5.2 (:class:`ThesisUser`, a scripted joystick
-user in mode 1, drives :class:`policies.sides.ThesisTeleopPolicy`). :func:`reach_figures`
+user in mode 1, drives :class:`policies.assist.sides.ThesisTeleopPolicy`). :func:`reach_figures`
 turns a trace into the numbers the thesis reports about it.
 """
 
@@ -18,18 +18,17 @@ import mujoco
 import numpy as np
 
 import jaco_env  # noqa: F401  (registers the environments)
-from benchmarks.metrics import EpisodeTrace
 from jaco_env.kinematics import quat_angle, quat_z_axis, rotation_error
 from jaco_env.robot import STATE_LAYOUT
+from jaco_env.users.core import clip_norm
 from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+from policies.assist.sides import ThesisTeleopPolicy
 from policies.nmpc import NMPCConfig, NMPCExpert
-from policies.sides import ThesisTeleopPolicy
+from policies.trace import VIOLATIONS, EpisodeTrace
 
 #: Where the bottle stands (x, y), m: its place in ``scene.xml``, in front of the arm
 #: and in the camera's view (the thesis gives no coordinates).
 BOTTLE_XY_M = (0.30, -0.45)
-#: Safety flags of ``info``, in the order of ``EpisodeTrace.violations``.
-VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 #: Joint speed below which a joint counts as settled (rad/s).
 SETTLED_RADPS = 0.01
 _STATE_KEYS = ("ee_pos", "ee_quat", "ee_twist", "qvel")
@@ -131,7 +130,7 @@ class ThesisUser:
         zero = np.zeros(3)
         if t_s < self.push_s:
             aim = np.array([pre[0], pre[1], 0.0])
-            return np.concatenate([_clip(1e3 * (aim - ee_pos), self.speed_mps), zero]), 1
+            return np.concatenate([clip_norm(1e3 * (aim - ee_pos), self.speed_mps), zero]), 1
         angle = math.degrees(float(quat_angle(goal[3:7], ee_quat)))
         if self._phase == "push":
             self._phase = "turn" if angle > self.reorient_deg else "pre"
@@ -139,17 +138,14 @@ class ThesisUser:
         if self._phase == "turn":
             if angle > self.reoriented_deg and t_s < self._turn_end_s:
                 w = self.gain_per_s * rotation_error(goal[3:7], ee_quat)
-                return np.concatenate([zero, _clip(w, self.angular_speed_radps)]), 2
+                return np.concatenate([zero, clip_norm(w, self.angular_speed_radps)]), 2
             self._phase = "pre"
         if self._phase == "pre" and np.linalg.norm(pre - ee_pos) < self.pregrasp_tolerance_m:
             self._phase = "in"
         aim = pre if self._phase == "pre" else goal[:3]
-        return np.concatenate([_clip(self.gain_per_s * (aim - ee_pos), self.speed_mps), zero]), 1
-
-
-def _clip(v: np.ndarray, max_norm: float) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v if n <= max_norm else v * (max_norm / n)
+        return np.concatenate(
+            [clip_norm(self.gain_per_s * (aim - ee_pos), self.speed_mps), zero]
+        ), 1
 
 
 def user_command(twist: np.ndarray, mode: int = 1) -> np.ndarray:

@@ -13,11 +13,11 @@ expert the true goal (``info["true_goal_index"]``).
 
 The expert labelling of every iteration can run on several processes or a Ray cluster
 (``--backend``, ``--workers``, ``--address``); every backend gives the same dataset
-(``policies.dataset.collect``), so the same run.
+(``policies.learning.dataset.collect``), so the same run.
 
 Outputs under ``runs/<env>__train_dagger__<seed>__<time>/``: ``args.json``,
 ``progress.csv`` (one row per iteration), ``checkpoints/iter_<i>.pt``, ``policy.pt``
-(+ ``policy.json``), ``dataset.npz`` (aggregated, ``policies.dataset`` format) and
+(+ ``policy.json``), ``dataset.npz`` (aggregated, ``policies.learning.dataset`` format) and
 ``results.json`` (expert vs learner: success rate, predict time per step).
 """
 
@@ -39,8 +39,8 @@ import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._args import make_run_dir, parse_args, run_name
 from benchmarks._backends import cli_backend
 from benchmarks._machine import machine_line
-from policies.dataset import Recipe
-from policies.imitation import (
+from policies.learning.dataset import Recipe
+from policies.learning.imitation import (
     DAggerConfig,
     MLPPolicy,
     StatelessExpert,

@@ -3,10 +3,10 @@
 On ``JacoSharedAutonomy-v0`` (hidden goal) the NMPC expert labels every visited state
 with the true goal (``info["true_goal_index"]``), and the learner sees the robot
 state, the candidates, the user's command and, through
-``policies.intent_obs.IntentObservation``, the belief of the arbitration's goal
+``policies.learning.intent_obs.IntentObservation``, the belief of the arbitration's goal
 predictor with the errors to the most likely goal and the belief-weighted ones. The
-saved learner (``policies.intent_obs.IntentPolicy`` through
-``policies.learned.load_policy``) runs the predictor itself on raw env observations.
+saved learner (``policies.learning.intent_obs.IntentPolicy`` through
+``policies.learning.learned.load_policy``) runs the predictor itself on raw env observations.
 
     python -m benchmarks.train_dagger_intent                       # goal_directed user
     python -m benchmarks.train_dagger_intent --env-kwargs '{"user": "laggy+noisy"}'
@@ -19,7 +19,7 @@ raw observations) is evaluated for every training user on ``--curve-episodes``
 held-out seeds from ``--curve-seed``; at the end on
 ``--final-episodes`` held-out seeds from ``--eval-seed`` for every ``--eval-users``
 user, beside NMPC teleoperation on the same seeds. Training resets come from
-``policies.dataset.episode_seeds`` (SeedSequence draws), never these seeds.
+``policies.learning.dataset.episode_seeds`` (SeedSequence draws), never these seeds.
 
 Outputs under ``runs/<env>__train_dagger_intent__<seed>__<time>/``: ``args.json``,
 ``progress.csv`` (one row per iteration: labels, loss, held-out success and wrong-goal
@@ -44,12 +44,12 @@ import torch
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._args import make_run_dir, parse_args, run_name
 from benchmarks._machine import machine_line
-from benchmarks.reaching_policies import nmpc_expert
 from benchmarks.train_dagger import stateless_nmpc
 from policies.blending import NMPCTeleopPolicy
-from policies.dataset import Recipe, reveal_true_goal
-from policies.imitation import DAggerConfig, MLPPolicy, TrainConfig, dagger, evaluate
-from policies.intent_obs import BeliefFeatures, IntentObservation, IntentPolicy
+from policies.learning.dataset import Recipe, reveal_true_goal
+from policies.learning.imitation import DAggerConfig, MLPPolicy, TrainConfig, dagger, evaluate
+from policies.learning.intent_obs import BeliefFeatures, IntentObservation, IntentPolicy
+from policies.registry import nmpc_expert
 
 
 @dataclass(frozen=True)
@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{args.env_id} reveals the goal: DAgger with intent is for hidden goals")
     predictor = None
     if args.rationality_per_s is not None:
-        from policies.intent import PredictorConfig
+        from policies.assist.intent import PredictorConfig
 
         predictor = PredictorConfig(rationality_per_s=args.rationality_per_s)
     features = BeliefFeatures(predictor, dt_s=raw_env.unwrapped.control_dt, seed=0)

@@ -1,6 +1,6 @@
 """PPO (stable-baselines3) assistant on the shared-autonomy env, plain or residual.
 
-Same wrappers as ``train_sac.py`` (``policies.residual``): plain joint-velocity
+Same wrappers as ``train_sac.py`` (``policies.learning.residual``): plain joint-velocity
 actions rescaled to [-1, 1], or, with ``--residual`` (Schaff & Walter 2020), a
 bounded correction of the user's command; flattened Dict observations.
 

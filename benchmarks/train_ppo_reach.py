@@ -17,7 +17,7 @@ Every ``--eval-freq`` environment steps (over all envs) the deterministic policy
 evaluated on held-out reset seeds (``--eval-seed`` ...). Outputs under
 ``runs/<env>__train_ppo_reach__<seed>__<time>/``: ``args.json``, ``progress.csv`` (SB3
 logger), ``eval.csv``, ``learning_curve.png``, ``model.zip`` + ``model.json`` (sidecar;
-``policies.learned.load_policy``) and ``results.json`` (the final model through the
+``policies.learning.learned.load_policy``) and ``results.json`` (the final model through the
 loader beside random actions on the held-out seeds; the training loop's steps/s with
 and without the evaluations). Several seeds also give a mean-and-spread curve.
 """
@@ -51,9 +51,9 @@ from benchmarks._goal_eval import (
 )
 from benchmarks._machine import machine_line
 from benchmarks._sb3 import configure_logger
-from policies.evaluation import evaluate
-from policies.learned import load_policy
-from policies.residual import write_sidecar
+from policies.learning.evaluation import evaluate
+from policies.learning.learned import load_policy
+from policies.learning.residual import write_sidecar
 
 
 @dataclass(frozen=True)

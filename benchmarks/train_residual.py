@@ -7,15 +7,15 @@ the reference teleoperation (:class:`policies.teleop.TeleopPolicy`), ``r`` the a
 correction in [-1, 1]^7. The correction's mean layer starts at zero, so the agent
 starts as pure teleoperation (``benchmarks._sb3.zero_init_residual``).
 
-What the plain residual lacks, and this one has (:class:`policies.residual.IntentFeatures`):
-the env's observation does not say which candidate the user wants. The agent also
-sees the belief of a maximum-entropy goal predictor (updated with the user's twist
-every step), each candidate's goal errors (squashed), and ``assist``, the joint
-velocities of a P-controlled twist toward the most likely candidate, in correction
-units. With ``--assist-action`` (default) its action has an 8th entry, a gain on
-``assist`` added to the 7-D correction (zero-initialised as well). The loaded policy
-(``policies.learned.load_policy``) recomputes the features from raw observations and
-resets the belief on ``episode_start``.
+What the plain residual lacks, and this one has
+(:class:`policies.learning.residual.IntentFeatures`): the env's observation does not say
+which candidate the user wants. The agent also sees the belief of a maximum-entropy goal
+predictor (updated with the user's twist every step), each candidate's goal errors
+(squashed), and ``assist``, the joint velocities of a P-controlled twist toward the most
+likely candidate, in correction units. With ``--assist-action`` (default) its action has
+an 8th entry, a gain on ``assist`` added to the 7-D correction (zero-initialised as
+well). The loaded policy (``policies.learning.learned.load_policy``) recomputes the
+features from raw observations and resets the belief on ``episode_start``.
 
 Training reward (the evaluation keeps the env's own): the env's terms without the
 agreement bonus (``--train-env-kwargs``: success +1, wrong goal -1, time), plus
@@ -74,8 +74,8 @@ from benchmarks._args import make_run_dir, parse_args, run_name
 from benchmarks._goal_eval import PeriodicEvalCallback, export_small, read_curve
 from benchmarks._machine import machine_line
 from benchmarks._sb3 import configure_logger, zero_init_residual
-from policies.learned import SB3Policy, load_policy
-from policies.residual import INTENT_DEFAULTS, make_sb3_env, sb3_spec, write_sidecar
+from policies.learning.learned import SB3Policy, load_policy
+from policies.learning.residual import INTENT_DEFAULTS, make_sb3_env, sb3_spec, write_sidecar
 from policies.teleop import TeleopPolicy
 
 EXPERIMENT = "train_residual"
@@ -145,7 +145,7 @@ class Args:
 
 
 def env_settings(args: Args) -> dict[str, Any]:
-    """Keyword arguments of :func:`policies.residual.make_sb3_env` for ``args``."""
+    """Keyword arguments of :func:`policies.learning.residual.make_sb3_env` for ``args``."""
     return {
         "residual": True,
         "residual_scale": args.residual_scale,
@@ -214,7 +214,7 @@ def held_out(env: gym.Env, policy, episodes: int, seed: int) -> dict[str, Any]:
 
 class CurveCallback(PeriodicEvalCallback):
     """Logs every training episode to ``train_episodes.csv`` and evaluates the current
-    policy (through :class:`policies.learned.SB3Policy`, as it will be loaded) on the
+    policy (through :class:`policies.learning.learned.SB3Policy`, as it will be loaded) on the
     held-out seeds into ``eval.csv`` (the schedule of
     :class:`benchmarks._goal_eval.PeriodicEvalCallback`)."""
 

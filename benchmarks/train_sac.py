@@ -2,7 +2,7 @@
 
 Plain: the agent outputs the joint velocities (rescaled to [-1, 1]). Residual
 (``--residual``, Schaff & Walter 2020): it outputs a bounded correction added to the
-user's command mapped to joint velocities (``policies.residual``). Observations are
+user's command mapped to joint velocities (``policies.learning.residual``). Observations are
 the flattened Dict (robot state, candidate goals, user command [, base action]).
 
     python -m benchmarks.train_sac --total-timesteps 50000
@@ -11,7 +11,7 @@ the flattened Dict (robot state, candidate goals, user command [, base action]).
 Outputs under ``runs/<env>__train_sac[_residual]__<seed>__<time>/``: ``args.json``,
 ``progress.csv`` (SB3 logger), ``checkpoints/model_<steps>_steps.zip`` (+ sidecar
 ``.json``), ``model.zip`` + ``model.json`` (loadable with
-``policies.learned.load_policy`` and ``python -m benchmarks.reaching --policy``) and
+``policies.learning.learned.load_policy`` and ``python -m benchmarks.reaching --policy``) and
 ``results.json`` (evaluation beside pure teleoperation).
 """
 

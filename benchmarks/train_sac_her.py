@@ -39,7 +39,7 @@ Outputs under ``runs/<env>__train_sac_her__<seed>__<time>/`` per seed: ``args.js
 ``progress.csv`` (SB3 logger), ``eval.csv`` (env steps, success rate, mean return,
 final distance, wall time), ``learning_curve.png``, ``model.zip`` + ``model.json``
 (sidecar: env, keywords, seed, budget, hyperparameters, evaluation; loadable with
-``policies.learned.load_policy``) and ``results.json`` (the final model through
+``policies.learning.learned.load_policy``) and ``results.json`` (the final model through
 ``load_policy`` beside random actions, same held-out seeds). With several seeds,
 ``runs/<env>__train_sac_her__seeds_<a-b>__<time>/learning_curve.png`` shows their
 mean and spread.
@@ -75,9 +75,9 @@ from benchmarks._goal_eval import (
 )
 from benchmarks._machine import machine_line
 from benchmarks._sb3 import configure_logger
-from policies.evaluation import evaluate
-from policies.learned import load_policy
-from policies.residual import write_sidecar
+from policies.learning.evaluation import evaluate
+from policies.learning.learned import load_policy
+from policies.learning.residual import write_sidecar
 
 
 @dataclass(frozen=True)

@@ -265,6 +265,52 @@ def quat_angle(q_ref, q) -> np.ndarray:
     return 4.0 * np.arctan2(diff, total)
 
 
+def pose_error(achieved, desired) -> tuple[float, float]:
+    """Position (m) and orientation (rad, :func:`quat_angle`'s formula) error of one
+    pose (7,) against one goal in plain float arithmetic (squares by ``** 2``,
+    ``math.atan2``): the single-target envs' per-step path (``JacoBaseEnv.pose_errors``).
+
+    This and :func:`pose_errors_to_goals` are the same formula in two float paths
+    that the environments' figures were made with; they differ in the last bit for
+    about 1 input in 1000 (``x ** 2`` is not always ``x * x``), so merging them would
+    move every recorded episode by an ulp and is left to a change allowed to."""
+    ax, ay, az, aw, a1, a2, a3 = (float(v) for v in achieved)
+    dx, dy, dz, dw, d1, d2, d3 = (float(v) for v in desired)
+    pos = math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
+    if aw * dw + a1 * d1 + a2 * d2 + a3 * d3 < 0.0:
+        aw, a1, a2, a3 = -aw, -a1, -a2, -a3
+    diff = math.sqrt((dw - aw) ** 2 + (d1 - a1) ** 2 + (d2 - a2) ** 2 + (d3 - a3) ** 2)
+    total = math.sqrt((dw + aw) ** 2 + (d1 + a1) ** 2 + (d2 + a2) ** 2 + (d3 + a3) ** 2)
+    return pos, 4.0 * math.atan2(diff, total)
+
+
+def pose_errors_to_goals(
+    pose: list[float], goals: list[list[float]]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position (m) and orientation (rad, :func:`quat_angle`'s formula) errors of one
+    pose (7 floats) against ``n`` goals, the per-goal work in plain floats (products,
+    sums left to right), the angles by numpy's arctan2: the joystick envs' per-step
+    path (``JacoBaseEnv.goal_errors``)."""
+    x, y, z, w, a, b, c = pose
+    pos, diff, total = [], [], []
+    for gx, gy, gz, gw, ga, gb, gc in goals:
+        dx, dy, dz = x - gx, y - gy, z - gz
+        pos.append(math.sqrt(dx * dx + dy * dy + dz * dz))
+        if w * gw + a * ga + b * gb + c * gc < 0.0:
+            gw, ga, gb, gc = -gw, -ga, -gb, -gc
+        dw, da, db, dc = w - gw, a - ga, b - gb, c - gc
+        diff.append(math.sqrt(dw * dw + da * da + db * db + dc * dc))
+        sw, sa, sb, sc = w + gw, a + ga, b + gb, c + gc
+        total.append(math.sqrt(sw * sw + sa * sa + sb * sb + sc * sc))
+    return np.array(pos), 4.0 * np.arctan2(np.array(diff), np.array(total))
+
+
+def damped_least_squares(jac: np.ndarray, twist: np.ndarray, damping: float) -> np.ndarray:
+    """Joint velocities ``J^T (J J^T + damping^2 I)^-1 twist`` (6,) for a 6 x 6 Jacobian
+    (the reference teleoperation, the residual's assist, the scene's IK)."""
+    return jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), twist)
+
+
 def rotation_error(q_goal, q) -> np.ndarray:
     """Rotation vector (3,), rad, base frame, that turns ``q`` into ``q_goal`` (numpy
     only; MuJoCo's quaternion functions, shortest way round)."""
@@ -361,7 +407,7 @@ def speed_filter(
     EE twist ``u @ jac_t`` respects the linear and angular speed limits exactly (None:
     no limit). The NMPC filters its applied command with it (the QP's RTI
     linearisation of the norms alone can overshoot the limits by a few cm/s), and the
-    joint-space homing (``policies.homing``) its whole motion."""
+    joint-space homing (``policies.core.homing``) its whole motion."""
     if v_max_mps is None and w_max_radps is None:
         return
     tw = u @ jac_t

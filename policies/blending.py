@@ -1,10 +1,10 @@
 """Shared autonomy: intent inference and arbitration between the user and the NMPC.
 
 One call of :meth:`SharedAutonomyPolicy.predict` is one pass through the control step:
-parse the observation (:mod:`policies.observation`), update the goal belief with the
-user's twist (:mod:`policies.intent`), let the arbitration rule decide the command
-(:mod:`policies.arbitration`), which drives the NMPC of the robot's and, for policy
-blending, the user's side (:mod:`policies.sides`), and return the action.
+parse the observation (:mod:`policies.core.observation`), update the goal belief with the
+user's twist (:mod:`policies.assist.intent`), let the arbitration rule decide the command
+(:mod:`policies.assist.arbitration`), which drives the NMPC of the robot's and, for policy
+blending, the user's side (:mod:`policies.assist.sides`), and return the action.
 
 This module is the public entry point: it re-exports the parts' public names.
 """
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from policies.arbitration import (
+from policies.assist.arbitration import (
     TRACK_WEIGHTS,
     TWIST_SCALE,
     Arbitration,
@@ -30,12 +30,19 @@ from policies.arbitration import (
     PredictThenAct,
     interpolate_weights,
 )
-from policies.grasping import PickUpAssist, ready_hand
-from policies.intent import GoalPredictor, PredictorConfig
+from policies.assist.intent import BeliefDriver, GoalPredictor, PredictorConfig
+from policies.assist.sides import AutonomousPolicy, NMPCTeleopPolicy
+from policies.assist.tasks import TaskAssist, TaskAssistStep
+from policies.assist.tasks import task_assist as task_assist_of
+from policies.core.observation import ParsedObservation, parse_observation
+from policies.core.policy import Policy
+from policies.core.references import (
+    ApproachConfig,
+    HoldReference,
+    approach_target,
+    approach_targets,
+)
 from policies.nmpc_expert import NMPCExpert
-from policies.observation import ParsedObservation, is_episode_start, parse_observation
-from policies.references import ApproachConfig, HoldReference, approach_target, approach_targets
-from policies.sides import AutonomousPolicy, NMPCTeleopPolicy
 
 #: The goal-free hold pose, under its former name.
 HoldPose = HoldReference
@@ -103,7 +110,7 @@ class StepRecord:
         )
 
 
-class SharedAutonomyPolicy:
+class SharedAutonomyPolicy(Policy):
     """Goal prediction + arbitration + NMPC, with the SB3 ``predict`` protocol.
 
     Args:
@@ -118,9 +125,13 @@ class SharedAutonomyPolicy:
         dt_s: control period (s) for the belief update (the env's ``control_dt``).
         seed: the predictor is reseeded with it at every episode start, so an episode
             does not depend on the ones before it.
-        pickup: the assistance over a whole pick-up (``task="pickup"`` observations:
-            closing the hand and lifting, :class:`policies.grasping.PickUpAssist`);
-            True: the default one, False: none (the user closes and lifts alone).
+        task: the env's task (``env.unwrapped.task.name``): it chooses the
+            task-specific assistance (:data:`policies.assist.tasks.TASK_ASSISTS`: for
+            ``"pickup"`` closing the hand and lifting,
+            :class:`policies.assist.grasping.PickUpAssist`; for ``"reach"`` the plain
+            rule, a closed empty hand opened near the goal).
+        task_assist: True: the task's assistance; False: none (the user closes and
+            lifts alone); or a :class:`policies.assist.tasks.TaskAssist` instance.
 
     Attributes:
         history: one :class:`StepRecord` per call since the last reset.
@@ -135,13 +146,19 @@ class SharedAutonomyPolicy:
         robot_mode: str = "autonomous_fast",
         dt_s: float = 0.05,
         seed: int = 0,
-        pickup: PickUpAssist | bool = True,
+        task: str = "reach",
+        task_assist: TaskAssist | bool = True,
     ):
         self.expert = expert
-        self.pickup = PickUpAssist(dt_s=dt_s) if pickup is True else (pickup or None)
+        if task_assist is True:
+            task_assist = task_assist_of(task, dt_s)
+        self.task = task
+        self.task_assist: TaskAssist = task_assist or TaskAssist()
         self.arbitration = arbitration
         self.predictor = predictor or GoalPredictor()
         self.robot = AutonomousPolicy(expert, approach, robot_mode)
+        # The robot's side reaching straight (no funnel), on the same NMPC and homing.
+        self._straight_robot = self.robot.with_approach(ApproachConfig(distance_m=0.0))
         self.user = (
             NMPCTeleopPolicy(NMPCExpert(expert.config)) if arbitration.needs_user_nmpc else None
         )
@@ -149,7 +166,8 @@ class SharedAutonomyPolicy:
         self.dt_s = float(dt_s)
         self.seed = int(seed)
         self.history: list[StepRecord] = []
-        self._started = False
+        self.belief_driver = BeliefDriver(self.predictor, self.dt_s, self.seed)
+        """The goal predictor over the episode (restarted at every episode start)."""
 
     def reset(self) -> None:
         """Start an episode: cold NMPCs, the belief reset on the next observation."""
@@ -158,48 +176,37 @@ class SharedAutonomyPolicy:
             self.user.reset()
         self._hold.reset()
         self.arbitration.reset()
-        if self.pickup is not None:
-            self.pickup.reset()
+        self.task_assist.reset()
         self.history = []
-        self._started = False
+        self.belief_driver.start()
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3 protocol: ``(action (7,) float32, state)``; appends to ``history``."""
-        if is_episode_start(episode_start):
-            self.reset()
+    def _predict(self, observation, deterministic):
+        """One step (SB3 ``predict`` of :class:`policies.core.policy.Policy`); appends
+        to ``history``."""
         obs = parse_observation(observation)
-        if not self._started:
-            self.predictor.reset(len(obs.goals), seed=self.seed)
-            self._started = True
-        belief = self.predictor.update(obs.ee_pos, obs.ee_quat, obs.twist, obs.goals, self.dt_s)
-        goal_index = self.predictor.predicted_goal
+        belief = self.belief_driver.update(obs.ee_pos, obs.ee_quat, obs.twist, obs.goals)
+        goal_index = self.belief_driver.predicted_goal
         finger = obs.finger_vel
+        assist = None if obs.home else self.task_assist.step(observation, obs, belief, goal_index)
         if obs.home:
             step = self._home(obs)
-        elif self.pickup is not None and self.pickup.applies(observation):
-            assist = self.pickup.step(observation, obs, belief, goal_index)
-            step = self._pickup_step(obs, belief, assist.goal_index, assist)
+        elif assist is not None:
+            step = self._assisted_step(obs, belief, assist)
             finger = assist.finger_velocity
         else:
             context = ArbitrationContext(obs, belief, goal_index, self.robot, self.user, self._hold)
             step = self.arbitration.step(context)
-            if finger == 0.0 and self.pickup is not None:  # a closed empty hand near the goal
-                finger = ready_hand(obs, obs.goals[goal_index])
+            finger = self.task_assist.finger(obs, goal_index)
         self.history.append(StepRecord.of(step, belief.copy(), goal_index))
-        return np.append(step.joint_velocities, finger).astype(np.float32), state
+        return np.append(step.joint_velocities, finger)
 
-    def _pickup_step(self, obs, belief, goal_index, assist) -> ArbitrationStep:
-        """The rule's step over the pick-up's targets: the raised pose of a grasped goal,
-        reached straight (no pre-grasp funnel)."""
+    def _assisted_step(self, obs, belief, assist: TaskAssistStep) -> ArbitrationStep:
+        """The rule's step over the task assistance's targets (e.g. the raised pose of
+        a grasped goal), reached straight (no pre-grasp funnel) while ``lifting``."""
         obs = dataclasses.replace(obs, goals=assist.goals)
-        context = ArbitrationContext(obs, belief, goal_index, self.robot, self.user, self._hold)
-        if not assist.lifting:
-            return self.arbitration.step(context)
-        approach, self.robot.approach = self.robot.approach, ApproachConfig(distance_m=0.0)
-        try:
-            return self.arbitration.step(context)
-        finally:
-            self.robot.approach = approach
+        robot = self._straight_robot if assist.lifting else self.robot
+        context = ArbitrationContext(obs, belief, assist.goal_index, robot, self.user, self._hold)
+        return self.arbitration.step(context)
 
     def _home(self, obs: ParsedObservation) -> ArbitrationStep:
         """The user's home request: both sides go home in joint space, their NMPCs start

@@ -52,10 +52,11 @@ import numpy as np
 from jaco_env import kinematics as kin
 from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
+from policies.core.observation import is_episode_start, require_keys
+from policies.core.policy import batch_row, episode_starts
 from policies.nmpc import ModeWeights, NMPCConfig, NMPCExpert
 from policies.nmpc.numerics import finite
 from policies.nmpc.ocp import ARM_POINTS, NU, P_LAYOUT
-from policies.observation import require_keys
 
 __all__ = [
     "FILTER_WEIGHTS",
@@ -388,24 +389,19 @@ class SafetyFilter:
         robot = np.asarray(observation["observation"])
         act = np.asarray(action, dtype=float)
         if robot.ndim == 1:
-            if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+            if is_episode_start(episode_start):
                 self._expert(0).reset()
             out = self.filter(observation, act)
             self.records = [self.last_record]
             return out, state
         batch = robot.shape[0]
-        starts = (
-            np.zeros(batch, bool)
-            if episode_start is None
-            else np.asarray(episode_start, bool).reshape(batch)
-        )
+        starts = episode_starts(episode_start, batch)
         out = np.zeros((batch, 7), dtype=np.float32)
         self.records = []
         for i in range(batch):
             if starts[i]:
                 self._expert(i).reset()
-            row = {k: np.asarray(v)[i] for k, v in observation.items()}
-            out[i] = self.filter(row, act[i], row=i)
+            out[i] = self.filter(batch_row(observation, i), act[i], row=i)
             self.records.append(self.last_record)
         return out, state
 

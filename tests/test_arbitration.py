@@ -9,12 +9,17 @@ import pytest
 
 import jaco_env  # noqa: F401  (registers the environments)
 from jaco_env.kinematics import rotation_error, rotation_errors
-from policies import arbitration as arb
-from policies.arbitration import TWIST_SCALE, ArbitrationContext, FixedAlpha, HindsightAssist
+from policies.assist import arbitration as arb
+from policies.assist.arbitration import TWIST_SCALE, ArbitrationContext, FixedAlpha, HindsightAssist
+from policies.assist.sides import AutonomousPolicy, NMPCTeleopPolicy
+from policies.core.observation import parse_observation
+from policies.core.references import (
+    ApproachConfig,
+    HoldReference,
+    approach_target,
+    approach_targets,
+)
 from policies.nmpc_expert import MODE_PRESETS, NMPCExpert
-from policies.observation import parse_observation
-from policies.references import ApproachConfig, HoldReference, approach_target, approach_targets
-from policies.sides import AutonomousPolicy, NMPCTeleopPolicy
 
 BELIEF = np.array([0.7, 0.2, 0.1])
 RULES = {

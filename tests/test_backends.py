@@ -18,8 +18,8 @@ from benchmarks import _backends, reaching
 from benchmarks._backends import LocalBackend, RayBackend
 from benchmarks.compare_runs import differences, episode_rows
 from benchmarks.train_dagger import stateless_nmpc
-from policies.dagger import DAggerConfig, TrainConfig, dagger
-from policies.dataset import Recipe, collect, reveal_true_goal
+from policies.learning.dagger import DAggerConfig, TrainConfig, dagger
+from policies.learning.dataset import Recipe, collect, reveal_true_goal
 
 ray = pytest.importorskip("ray")
 

@@ -23,9 +23,9 @@ from policies.blending import (
     SharedAutonomyPolicy,
     parse_observation,
 )
-from policies.homing import Homing
+from policies.core.homing import Homing
+from policies.core.references import HoldReference
 from policies.nmpc_expert import NMPCExpert
-from policies.references import HoldReference
 
 STEPS = 80
 

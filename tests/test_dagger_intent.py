@@ -1,4 +1,4 @@
-"""DAgger with intent: the belief input (policies.intent_obs), the stateful deployed
+"""DAgger with intent: the belief input (policies.learning.intent_obs), the stateful deployed
 learner, the training script and the shipped ``dagger_assist`` checkpoint."""
 
 from __future__ import annotations
@@ -11,9 +11,14 @@ import pytest
 
 import jaco_env  # noqa: F401
 from jaco_env.robot import STATE_LAYOUT
-from policies.evaluation import evaluate
-from policies.intent_obs import INTENT_KEYS, BeliefFeatures, IntentObservation, IntentPolicy
-from policies.learned import CHECKPOINT_DIR, load_policy
+from policies.learning.evaluation import evaluate
+from policies.learning.intent_obs import (
+    INTENT_KEYS,
+    BeliefFeatures,
+    IntentObservation,
+    IntentPolicy,
+)
+from policies.learning.learned import CHECKPOINT_DIR, load_policy
 
 ENV_ID = "JacoSharedAutonomy-v0"
 EE_POS = STATE_LAYOUT["ee_pos"]
@@ -168,7 +173,7 @@ def test_shipped_checkpoint_loads_by_name_and_beats_random():
 
 def test_reaching_benchmark_runs_the_learner_by_path(tmp_path):
     """The benchmark's adapter passes raw observations and episode starts."""
-    from benchmarks.reaching_policies import learned_spec
+    from policies.registry import learned_spec
 
     spec = learned_spec(str(SHIPPED)) if SHIPPED.exists() else None
     if spec is None:

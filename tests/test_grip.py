@@ -21,7 +21,7 @@ from jaco_env.envs.pickup import (
 )
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import ASSETS_DIR, FINGER_JOINTS
-from policies.grasping import PickUpExpert
+from policies.assist.grasping import PickUpExpert
 
 #: Creep bound (mm/s) over the hold: the old physics crept at 1-3 mm/s (cup 2.9, bottle
 #: 1.0), this one at ~0.01 (cup 0.012, bottle 0.003).

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import jaco_env  # noqa: F401  (registers the environments)
-from policies.intent import GoalPredictor, PredictorConfig
+from policies.assist.intent import GoalPredictor, PredictorConfig
+from policies.assist.sides import NMPCTeleopPolicy
+from policies.core.observation import parse_observation
 from policies.nmpc_expert import NMPCExpert
-from policies.observation import parse_observation
-from policies.sides import NMPCTeleopPolicy
 
 GOALS = np.array([[0.5, 0, 0.1, 1, 0, 0, 0], [-0.5, 0, 0.1, 1, 0, 0, 0]], dtype=float)
 EE, QUAT = np.array([0.0, 0.0, 0.1]), np.array([1.0, 0, 0, 0])

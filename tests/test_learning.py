@@ -17,7 +17,7 @@ from gymnasium.wrappers import FlattenObservation, RescaleAction
 import jaco_env  # noqa: F401
 from jaco_env.kinematics import quat_mul
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
-from policies.imitation import (
+from policies.learning.imitation import (
     DAggerConfig,
     ExpertDataset,
     JointPController,
@@ -30,9 +30,9 @@ from policies.imitation import (
     reveal_true_goal,
     train_policy,
 )
-from policies.learned import SHIPPED_CHECKPOINTS, load_policy, shipped_checkpoint
-from policies.obs_features import flatten_dict_obs, goal_features
-from policies.residual import (
+from policies.learning.learned import SHIPPED_CHECKPOINTS, load_policy, shipped_checkpoint
+from policies.learning.obs_features import flatten_dict_obs, goal_features
+from policies.learning.residual import (
     BASE_ACTION_KEY,
     ResidualAssistWrapper,
     make_sb3_env,
@@ -218,6 +218,54 @@ def test_stateless_soft_reset_starts_from_the_measured_velocity(reach):
         obs, *_ = reach.step(a)
     assert np.abs(np.array(full_labels)[:, :6]).max() <= 0.2 + 1e-6
     assert np.abs(np.array(soft_labels)[:, :6]).max() > 0.3
+
+
+def test_stateless_labels_forget_the_objects_of_earlier_observations(reach):
+    from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+    # An expert that labelled observations with objects, then labels a view without
+    # the `obstacles` entry, gives the labels of a fresh expert: the objects it saw
+    # are memory of earlier calls (a process-cached expert once labelled differently
+    # in a worker and in the main process).
+    def make():
+        cfg = NMPCConfig(default_mode="autonomous_fast", cold_start_iterations=1)
+        return StatelessExpert(NMPCExpert(cfg))
+
+    used, fresh = make(), make()
+    obs, _ = reach.reset(seed=3)
+    assert np.any(np.reshape(obs["obstacles"], (-1, 5))[:, 4] > 0)
+    for _ in range(5):
+        obs, *_ = reach.step(used.predict(obs)[0])
+    assert np.any(used.expert.obstacles[:, 4] > 0)  # some slot holds an object
+    view = {k: obs[k] for k in ("observation", "desired_goal")}
+    np.testing.assert_array_equal(used.predict(view)[0], fresh.predict(view)[0])
+    np.testing.assert_array_equal(used.expert.obstacles, fresh.expert.obstacles)
+    # An observation whose object rows are all empty leaves no obstacle either.
+    nmpc = make().expert
+    nmpc.predict(obs)
+    nmpc.predict({**obs, "obstacles": np.zeros_like(obs["obstacles"])})
+    np.testing.assert_array_equal(nmpc.obstacles, fresh.expert.obstacles)
+
+
+def test_stateless_labels_do_not_depend_on_earlier_episodes():
+    from policies.learning.dataset import episode_seeds, label_episode
+    from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+    # An episode's labels are the same whichever episodes the expert labelled before
+    # (a worker that ran episode 0 and one that ran episode 1 label episode 2 alike):
+    # the soft reset also drops the QP solver's active set, whose pass limit once
+    # stopped the first QP of episode 2 0.4 rad/s away after episode 0.
+    env = gym.make("JacoReach-v0", max_episode_steps=100)
+    cfg = NMPCConfig(default_mode="autonomous_fast", cold_start_iterations=1)
+
+    def labels(history):
+        expert = StatelessExpert(NMPCExpert(cfg))
+        for k in (*history, 2):
+            seed, rng = episode_seeds(0, k)
+            out = label_episode(env, expert, seed, rng, 100)
+        return out.actions
+
+    np.testing.assert_array_equal(labels([0]), labels([]))
 
 
 def test_stateless_expert_resets_an_expert_without_soft_reset():

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks import metrics as M
+from benchmarks.metrics import mean_ci
 from jaco_env.kinematics import jacobian, joint_positions
 from jaco_env.users.joystick import JoystickConfig
+from policies import trace as M
 
 
 def _trace(T=10, dt=0.1, **kw):
@@ -137,20 +138,20 @@ def test_timing_columns():
 
 
 def test_mean_ci():
-    s = M.mean_ci([1.0, 1.0, 0.0, 0.0, float("nan")])
+    s = mean_ci([1.0, 1.0, 0.0, 0.0, float("nan")])
     assert s["mean"] == 0.5 and s["n"] == 4 and 0.0 <= s["lo"] <= 0.5 <= s["hi"] <= 1.0
-    assert M.mean_ci([2.0])["lo"] == 2.0
-    assert np.isnan(M.mean_ci([])["mean"])
+    assert mean_ci([2.0])["lo"] == 2.0
+    assert np.isnan(mean_ci([])["mean"])
 
 
 def test_bootstrap_ci_contains_the_mean_and_is_seeded():
     x = np.random.default_rng(1).normal(3.0, 1.0, 40)
-    s = M.mean_ci(x, seed=7)
+    s = mean_ci(x, seed=7)
     assert s["lo"] < s["mean"] < s["hi"] and s["mean"] == pytest.approx(x.mean())
     assert s["median"] == pytest.approx(np.median(x)) and s["n"] == 40
-    assert M.mean_ci(x, seed=7) == s  # deterministic under a seed
-    assert M.mean_ci(x, seed=8)["lo"] != s["lo"]
-    wide = M.mean_ci(x, confidence=0.99, seed=7)
+    assert mean_ci(x, seed=7) == s  # deterministic under a seed
+    assert mean_ci(x, seed=8)["lo"] != s["lo"]
+    wide = mean_ci(x, confidence=0.99, seed=7)
     assert wide["lo"] < s["lo"] and wide["hi"] > s["hi"]
     # about 1.96 standard errors each side for a normal sample of 40
     half = (s["hi"] - s["lo"]) / 2

@@ -13,10 +13,10 @@ from jaco_env import HOME_QPOS
 from jaco_env import kinematics as kin
 from jaco_env.robot import JacoRobot, load_model
 from jaco_env.users.joystick import COMMAND_DIM, COMMAND_LAYOUT
+from policies.core.references import ApproachConfig, approach_target
 from policies.nmpc import ocp
 from policies.nmpc.backend import QPBackend
 from policies.nmpc_expert import MODE_PRESETS, ModeWeights, NMPCConfig, NMPCExpert
-from policies.references import ApproachConfig, approach_target
 
 CONTROL_SUBSTEPS = 10  # 50 ms of 5 ms physics steps
 

@@ -20,16 +20,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from benchmarks.metrics import episode_metrics
 from benchmarks.reaching_episode import run_episode
 from jaco_env.kinematics import jacobian
 from jaco_env.robot import STATE_LAYOUT, home_error
 from jaco_env.users.adapters import KEY_UP, KEYBOARD_HELP, KeyboardAdapter, PersonUser
 from jaco_env.users.joystick import COMMAND_LAYOUT, JoystickCommand, JoystickInput, Mode
-from policies.dataset import ExpertDataset
-from policies.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS
-from policies.person.camera import apply_framing, frame_points, project, scene_points
-from policies.person.overlay import (
+from policies.core.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS
+from policies.learning.dataset import ExpertDataset
+from policies.teleop import TeleopPolicy, scale_to_limits
+from policies.teleop.camera import apply_framing, frame_points, project, scene_points
+from policies.teleop.overlay import (
     CANDIDATE_RGBA,
     GOAL_RGBA,
     GUESS_RGBA,
@@ -40,9 +40,10 @@ from policies.person.overlay import (
     overlay_view,
     scene_markers,
 )
-from policies.person.recorder import EpisodeRecorder
-from policies.person.viewer import KEY_F1, KEY_SLASH, SessionKeys
-from policies.teleop import ASSISTS, TeleopPolicy, build_assist, run_session, scale_to_limits
+from policies.teleop.recorder import EpisodeRecorder
+from policies.teleop.session import ASSISTS, build_assist, run_session
+from policies.teleop.viewer import KEY_F1, KEY_SLASH, SessionKeys
+from policies.trace import episode_metrics
 
 REPO = Path(__file__).resolve().parents[1]
 GRID = mujoco.mjtGridPos
@@ -114,7 +115,7 @@ def test_the_session_drives_behind_the_safety_filter_by_default_and_records_its_
     tmp_path,
 ):
     from policies.safety import SafetyFilterWrapper
-    from policies.teleop import applied_action, parse_args
+    from policies.teleop.session import applied_action, parse_args
 
     assert parse_args([]).safety_filter and not parse_args(["--no-safety-filter"]).safety_filter
 
@@ -452,7 +453,7 @@ def test_teleop_homing_is_the_gain_scaled_into_joint_and_ee_speed_limits():
 
 
 def test_assist_names_are_the_benchmarks_hidden_goal_policies():
-    from benchmarks.reaching_policies import POLICIES
+    from policies.registry import POLICIES
 
     assert ASSISTS[0] == "none" and isinstance(build_assist("none", 0.05), TeleopPolicy)
     for name in ASSISTS[1:]:

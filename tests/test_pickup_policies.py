@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from benchmarks import pickup as pickup_benchmark
-from benchmarks.reaching_policies import POLICIES
 from jaco_env.users import USER_MODELS, make_user
 from jaco_env.users.core import UserView
 from jaco_env.users.joystick import AXIS_LEFT, Mode
-from policies.grasping import PHASES, PickUpAssist, PickUpConfig, PickUpExpert
+from policies.assist.arbitration import HindsightAssist
+from policies.assist.grasping import PHASES, PickUpAssist, PickUpConfig, PickUpExpert
+from policies.registry import POLICIES
 
 
 def run(env, policy, seed: int, steps: int = 600) -> tuple[list[dict], list]:
@@ -93,7 +94,7 @@ def test_a_user_closes_then_squeezes_then_switches_and_lifts():
 @pytest.mark.parametrize(("name", "seed"), [("goal_directed", 1), ("laggy", 0)])
 def test_teleoperation_picks_the_object_up(name, seed):
     env = gym.make("JacoTeleop-v0", task="pickup", user=name, max_episode_steps=600)
-    policy = POLICIES["teleop"].build(env.unwrapped.dt)
+    policy = POLICIES["teleop"].make(env.unwrapped.dt, task="pickup")
     infos, obs = run(env, policy, seed=seed)
     last = infos[-1]
     assert last["is_success"] and not last["is_wrong_goal"]
@@ -105,7 +106,7 @@ def test_teleoperation_picks_the_object_up(name, seed):
 
 def test_the_reach_task_is_the_default_and_a_bad_task_is_named():
     env = gym.make("JacoTeleop-v0")
-    assert env.unwrapped.task == "reach" and "candidate_contacts" not in env.observation_space
+    assert env.unwrapped.task.name == "reach" and "candidate_contacts" not in env.observation_space
     with pytest.raises(ValueError, match="task"):
         gym.make("JacoTeleop-v0", task="juggle")
     with pytest.raises(ValueError, match="hold_time_s"):
@@ -115,7 +116,7 @@ def test_the_reach_task_is_the_default_and_a_bad_task_is_named():
 # -- the assistance ------------------------------------------------------------------
 def test_assisted_pickup_is_faster_and_closes_the_hand_for_the_user():
     env = gym.make("JacoSharedAutonomy-v0", task="pickup", max_episode_steps=600)
-    policy = POLICIES["hindsight"].build(env.unwrapped.dt)
+    policy = POLICIES["hindsight"].make(env.unwrapped.dt, task="pickup")
     infos, _ = run(env, policy, seed=0)
     last = infos[-1]
     assert last["is_success"] and not last["is_wrong_goal"] and last["time_s"] < 10.0
@@ -123,11 +124,34 @@ def test_assisted_pickup_is_faster_and_closes_the_hand_for_the_user():
     assert 3 not in {i["user_mode"] for i in infos}
 
 
+def test_the_task_chooses_the_assistance_not_the_observation():
+    from policies.assist.tasks import PickUpTaskAssist, ReachAssist, TaskAssist, task_assist
+    from policies.blending import SharedAutonomyPolicy
+    from policies.nmpc_expert import NMPCExpert
+
+    assert isinstance(task_assist("pickup"), PickUpTaskAssist)
+    assert isinstance(task_assist("reach"), ReachAssist)
+    assert type(task_assist("a_new_task")) is ReachAssist  # no entry: the plain help
+    with pytest.raises(TypeError, match="task name"):
+        task_assist(None)
+    assert type(POLICIES["hindsight"].make(0.05, task="pickup").task_assist) is PickUpTaskAssist
+    assert type(POLICIES["hindsight"].make(0.05).task_assist) is ReachAssist
+    none = SharedAutonomyPolicy(NMPCExpert(), HindsightAssist(), task="pickup", task_assist=False)
+    assert type(none.task_assist) is TaskAssist
+    # On a pick-up observation the reach assistance never closes the hand: what the
+    # policy does is the task's choice, whatever keys the observation carries.
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup", max_episode_steps=600)
+    reach_policy = POLICIES["hindsight"].make(env.unwrapped.dt, task="reach")
+    infos, _ = run(env, reach_policy, seed=0)
+    first = next((k for k, i in enumerate(infos) if i["is_grasped"]), len(infos) - 1)
+    assert 3 in {i["user_mode"] for i in infos[: first + 1]}  # the user had to close it
+
+
 def test_the_assistance_closes_only_when_confident_and_around_the_goal():
     assist = PickUpAssist()
     env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
     obs, _ = env.reset(seed=0)
-    from policies.observation import parse_observation
+    from policies.core.observation import parse_observation
 
     parsed = parse_observation(obs)
     goals = parsed.goals
@@ -150,9 +174,9 @@ def test_the_assistance_opens_a_closed_empty_hand_near_the_goal():
     command of the user the assistance opens a closed, empty hand near the goal."""
     import dataclasses
 
-    from policies.grasping import ready_hand
-    from policies.nmpc.expert import GRASP_FINGERS_OPEN_RAD
-    from policies.observation import parse_observation
+    from policies.assist.grasping import ready_hand
+    from policies.core.observation import parse_observation
+    from policies.nmpc.obstacles import GRASP_FINGERS_OPEN_RAD
 
     assist = PickUpAssist()
     env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
@@ -180,7 +204,7 @@ def test_the_robot_stays_with_the_object_the_hand_closes_on():
     the hand opens again."""
     import dataclasses
 
-    from policies.observation import parse_observation
+    from policies.core.observation import parse_observation
 
     assist = PickUpAssist()
     env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
@@ -275,7 +299,7 @@ def test_a_user_holding_what_it_no_longer_wants_opens_the_hand():
 def test_an_opening_command_in_the_air_must_last_before_it_passes():
     env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
     obs, _ = env.reset(seed=0)
-    from policies.observation import parse_observation
+    from policies.core.observation import parse_observation
 
     assist = PickUpAssist(dt_s=0.05)
     sure = np.array([0.05, 0.9, 0.05])

@@ -16,10 +16,10 @@ import pytest
 
 from benchmarks import plots, reaching
 from benchmarks import reaching_report as R
-from benchmarks.metrics import episode_metrics
 from benchmarks.reaching_episode import Job, run_job
-from benchmarks.reaching_policies import POLICIES, PolicySpec, learned_name, learned_spec
 from jaco_env.users import USER_MODELS
+from policies.registry import POLICIES, PolicySpec, learned_name, learned_spec
+from policies.trace import episode_metrics
 
 # -- arguments and registry -------------------------------------------------------------
 

@@ -13,14 +13,13 @@ import pytest
 import torch
 
 import jaco_env  # noqa: F401
-from policies.evaluation import evaluate
-from policies.learned import SB3Policy, load_policy, shipped_checkpoint
-from policies.residual import (
+from policies.learning.evaluation import evaluate
+from policies.learning.learned import SB3Policy, load_policy, shipped_checkpoint
+from policies.learning.residual import (
     INTENT_DEFAULTS,
     INTENT_KEYS,
     IntentFeatures,
     ResidualAssistWrapper,
-    _jacobian,
     make_sb3_env,
     sb3_spec,
 )
@@ -33,15 +32,6 @@ HARD = {"user": "laggy+noisy"}
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
-
-
-def test_fast_jacobian_equals_kinematics():
-    from jaco_env.kinematics import jacobian
-
-    rng = np.random.default_rng(0)
-    for _ in range(5):
-        q = rng.uniform(0.0, 2 * np.pi, 6)
-        np.testing.assert_allclose(_jacobian(q), jacobian(q), atol=1e-12)
 
 
 def test_intent_features_track_the_belief_and_reset_on_episode_start():

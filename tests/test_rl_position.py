@@ -199,7 +199,7 @@ def test_random_actions_rarely_succeed():
 
 def test_training_script_runs_and_writes_its_outputs(tmp_path, monkeypatch):
     from benchmarks import train_sac_her
-    from policies.learned import load_policy
+    from policies.learning.learned import load_policy
 
     monkeypatch.chdir(tmp_path)
     export = tmp_path / "small" / "agent.zip"
@@ -266,7 +266,7 @@ def test_sac_her_trains_behind_the_safety_filter_and_plots_beside_a_baseline(tmp
 def test_tqc_on_the_full_pose_runs_and_loads(tmp_path, monkeypatch):
     pytest.importorskip("sb3_contrib")
     from benchmarks import train_sac_her
-    from policies.learned import load_policy
+    from policies.learning.learned import load_policy
 
     monkeypatch.chdir(tmp_path)
     args = ["--algo", "TQC", "--env-id", "JacoReach-v0", "--total-timesteps", "400"]
@@ -285,7 +285,7 @@ def test_tqc_on_the_full_pose_runs_and_loads(tmp_path, monkeypatch):
 
 def test_ppo_script_runs_vectorised_and_writes_its_outputs(tmp_path, monkeypatch):
     from benchmarks import train_ppo_reach
-    from policies.learned import load_policy
+    from policies.learning.learned import load_policy
 
     monkeypatch.chdir(tmp_path)
     export = tmp_path / "ppo.zip"
@@ -328,8 +328,13 @@ def test_several_seeds_give_one_mean_and_spread_curve(tmp_path, monkeypatch):
     [("sac_her_reach_position", "SAC", 100_000), ("ppo_reach_position", "PPO", 1_000_000)],
 )
 def test_shipped_checkpoint_loads_by_name_and_beats_random(name, algo, budget):
-    from policies.evaluation import evaluate
-    from policies.learned import CHECKPOINT_DIR, OTHER_CHECKPOINTS, SHIPPED_CHECKPOINTS, load_policy
+    from policies.learning.evaluation import evaluate
+    from policies.learning.learned import (
+        CHECKPOINT_DIR,
+        OTHER_CHECKPOINTS,
+        SHIPPED_CHECKPOINTS,
+        load_policy,
+    )
 
     path = CHECKPOINT_DIR / OTHER_CHECKPOINTS[name]
     assert path.stat().st_size < 2_000_000

@@ -425,13 +425,13 @@ def test_the_grasp_admission_knows_an_object_in_the_hand_and_drops_a_sideways_sw
     assert admitted(0.8, row(0.055), expert)[1] == 0  # the closing hand keeps it
 
     # The entry is a cone: 5 cm off the line is let in 10 cm ahead, not beside the hand.
-    from policies.nmpc.expert import _funnel_offsets
+    from policies.nmpc.obstacles import funnel_offsets
 
     ahead = rot[:, 2] * np.array([1.0, 1.0, 0.0])
     ahead /= np.linalg.norm(ahead)
     far = row(0.05)
     far[0, :2] += 0.10 * ahead[:2]
-    lateral, behind = _funnel_offsets(far[0], pos, kin.mat_to_quat(rot))
+    lateral, behind = funnel_offsets(far[0], pos, kin.mat_to_quat(rot))
     assert 0.045 < lateral < 0.06 and -behind > 0.06
     assert admitted(0.2, far)[1] == 0
     assert admitted(0.2, row(0.05))[1] is None

@@ -13,7 +13,7 @@ from jaco_env.kinematics import jacobian
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT, JoystickInput
 from jaco_env.users.models import UserModel
-from policies.homing import Homing
+from policies.core.homing import Homing
 from policies.teleop import TeleopPolicy
 
 POLICY = TeleopPolicy()
@@ -281,7 +281,7 @@ class _FakeViewer:
 
 def test_person_session_loop_with_injected_key_events():
     from jaco_env.users.adapters import KEY_UP, KeyboardAdapter, PersonUser
-    from policies.teleop import run_session
+    from policies.teleop.session import run_session
 
     keyboard = KeyboardAdapter(hold_s=1e9)
     env = gym.make("JacoTeleop-v0", user=PersonUser(keyboard))

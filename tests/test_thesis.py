@@ -16,9 +16,9 @@ from benchmarks.thesis_table import reach_verdict
 from jaco_env import HOME_QPOS
 from jaco_env import kinematics as kin
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
+from policies.assist.sides import AutonomousPolicy, NMPCTeleopPolicy, ThesisTeleopPolicy
 from policies.nmpc import MODE_PRESETS, ModeWeights, NMPCConfig, NMPCExpert
 from policies.nmpc.ocp import P_LAYOUT, ee_pose_function
-from policies.sides import AutonomousPolicy, NMPCTeleopPolicy, ThesisTeleopPolicy
 
 DT = 0.1
 

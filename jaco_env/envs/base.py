@@ -44,7 +44,7 @@ from gymnasium import spaces
 from jaco_env import HOME_QPOS
 from jaco_env.envs.goals import ObservedGoals, make_goal_source
 from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
-from jaco_env.kinematics import quat_angle
+from jaco_env.kinematics import pose_error, pose_errors_to_goals, quat_angle
 from jaco_env.obstacles import MAX_OBSTACLES, OBSTACLE_DIM, ObjectCapsules
 from jaco_env.perception.calibration import CameraCalibration
 from jaco_env.perception.pipeline import PerceptionResult
@@ -61,24 +61,6 @@ from jaco_env.robot import (
 _QPOS = STATE_LAYOUT["qpos"]
 _EE_HEIGHT = STATE_LAYOUT["ee_pos"].start + 2
 _EE_LINEAR_VEL = slice(STATE_LAYOUT["ee_twist"].start, STATE_LAYOUT["ee_twist"].start + 3)
-
-
-def _errors_to_goals(pose: list[float], goals: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
-    """``goal_errors`` of one pose against ``n`` goals: the numpy batch's arithmetic
-    (``norm`` and ``kinematics.quat_angle``: products, sums left to right, numpy's
-    arctan2), to the bit, with the per-goal work in plain floats."""
-    x, y, z, w, a, b, c = pose
-    pos, diff, total = [], [], []
-    for gx, gy, gz, gw, ga, gb, gc in goals:
-        dx, dy, dz = x - gx, y - gy, z - gz
-        pos.append(math.sqrt(dx * dx + dy * dy + dz * dz))
-        if w * gw + a * ga + b * gb + c * gc < 0.0:
-            gw, ga, gb, gc = -gw, -ga, -gb, -gc
-        dw, da, db, dc = w - gw, a - ga, b - gb, c - gc
-        diff.append(math.sqrt(dw * dw + da * da + db * db + dc * dc))
-        sw, sa, sb, sc = w + gw, a + ga, b + gb, c + gc
-        total.append(math.sqrt(sw * sw + sa * sa + sb * sb + sc * sc))
-    return np.array(pos), 4.0 * np.arctan2(np.array(diff), np.array(total))
 
 
 class JacoBaseEnv(gym.Env):
@@ -437,7 +419,7 @@ class JacoBaseEnv(gym.Env):
         achieved = np.asarray(achieved, dtype=float)
         desired = np.asarray(desired, dtype=float)
         if achieved.shape == (7,) and desired.ndim == 2 and desired.shape[1] == 7:
-            return _errors_to_goals(achieved.tolist(), desired.tolist())
+            return pose_errors_to_goals(achieved.tolist(), desired.tolist())
         pos = np.linalg.norm(achieved[..., :3] - desired[..., :3], axis=-1)
         ori = quat_angle(achieved[..., 3:7], desired[..., 3:7])
         return pos, ori
@@ -445,15 +427,9 @@ class JacoBaseEnv(gym.Env):
     @staticmethod
     def pose_errors(achieved, desired) -> tuple[float, float]:
         """Position (m) and orientation (rad) errors of one pose against one goal, in
-        plain float arithmetic (the per-step path; ``goal_errors`` is the batch one)."""
-        ax, ay, az, aw, a1, a2, a3 = (float(v) for v in achieved)
-        dx, dy, dz, dw, d1, d2, d3 = (float(v) for v in desired)
-        pos = math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
-        if aw * dw + a1 * d1 + a2 * d2 + a3 * d3 < 0.0:
-            aw, a1, a2, a3 = -aw, -a1, -a2, -a3
-        diff = math.sqrt((dw - aw) ** 2 + (d1 - a1) ** 2 + (d2 - a2) ** 2 + (d3 - a3) ** 2)
-        total = math.sqrt((dw + aw) ** 2 + (d1 + a1) ** 2 + (d2 + a2) ** 2 + (d3 + a3) ** 2)
-        return pos, 4.0 * math.atan2(diff, total)  # same formula as kinematics.quat_angle
+        plain float arithmetic (the per-step path; ``goal_errors`` is the batch one;
+        :func:`jaco_env.kinematics.pose_error`)."""
+        return pose_error(achieved, desired)
 
     def is_reached(self, achieved: np.ndarray, desired: np.ndarray):
         """Success test of a pose against a goal; vectorised."""

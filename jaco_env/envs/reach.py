@@ -1,65 +1,20 @@
 """``JacoReach-v0``: goal-conditioned reaching of an object's grasp pose;
 ``JacoReachPosition-v0``: the same scenes with a position-only goal (``goal="position"``,
-the FetchReach / PandaReach convention), the RL benchmark task."""
+the FetchReach / PandaReach convention), the RL benchmark task. Both are a
+:class:`jaco_env.tasks.ReachTask` with no operator."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 
-from jaco_env.envs.base import JacoBaseEnv
-from jaco_env.envs.goals import ObservedGoals
-from jaco_env.kinematics import quat_z_axis
-from jaco_env.obstacles import obstacle_space
-from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT
-
-#: Goal kinds of :class:`JacoReachEnv` (``goal=``).
-GOALS = ("pose", "position")
-#: Default success radius of the position goal (m), ``goal="position"``: 3 cm, between
-#: the pose task's 1 cm and FetchReach's / PandaReach's 5 cm. The grasp point is the
-#: object's centroid, inside it (radii 2.8-4.5 cm), and the objects collide with the
-#: hand: within 3 cm the EE point (between the fingertips) is inside the object's
-#: outline, so the open hand is around the object, where a grasp would start; at 5 cm
-#: a fingertip touching the outside of a jar would count. Tighter than 3 cm asks a
-#: policy that is not told the grasp orientation for precision the task does not need.
-POSITION_SUCCESS_M = 0.03
-#: Default stand-off of ``JacoReachPosition-v0``'s goal (m): the point this far in front
-#: of the grasp along its approach axis (the pre-grasp point, where the autonomous
-#: reach's funnel aims first). It lies in free space, like FetchReach's goals; the grasp
-#: point itself is inside the object, which the hand collides with, and a policy pushing
-#: toward it stalls against the object's surface 3-4 cm away (measured with SAC + HER).
-PREGRASP_STANDOFF_M = 0.10
-
-_EE_POS = STATE_LAYOUT["ee_pos"]
+from jaco_env.envs.jaco import JacoEnv
+from jaco_env.operators import NoOperator
+from jaco_env.tasks.reach import GOALS, POSITION_SUCCESS_M, PREGRASP_STANDOFF_M, ReachTask
 
 
-class SingleTargetTask:
-    """What every one-target task (``JacoReach-v0``, ``JacoPickUp-v0``) shares: the goal
-    the policy sees, the ``info`` naming the target, and ending on success when asked.
-    Needs ``goal``, ``target_object``, ``observed`` and ``terminate_on_success``."""
-
-    @property
-    def observed_goal(self) -> np.ndarray:
-        """``desired_goal`` (7,): the true goal, or the camera's view of it."""
-        return self.observed.poses[0] if self.observed.perceived else self.goal
-
-    def _is_terminated(self, outcome: dict[str, Any]) -> bool:
-        return bool(self.terminate_on_success and outcome["is_success"])
-
-    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
-        return {
-            "target_object": self.target_object,
-            "goal_object": self.target_object,
-            "true_goal_pose": self.goal.copy(),
-            "goal_found": bool(self.observed.found[0]),
-            "objects_not_found": self.observed.not_found,
-        }
-
-
-class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
+class JacoReachEnv(JacoEnv):
     """Reach the grasp pose of one of the objects on the table.
 
     Goal-conditioned in the Gymnasium-Robotics style. Observation (Dict, float64):
@@ -112,7 +67,11 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
         goal: ``"pose"`` (grasp pose, 7) or ``"position"`` (a position, 3).
         standoff_m: position goal only: distance of the target point in front of the
             grasp along its approach axis (m, >= 0).
-        **kwargs: forwarded to :class:`JacoBaseEnv` (control_dt, render_mode, ...).
+        **kwargs: forwarded to :class:`jaco_env.envs.base.JacoBaseEnv` (control_dt,
+            render_mode, ...).
+
+    The env is :class:`jaco_env.tasks.ReachTask` with no operator
+    (:class:`jaco_env.operators.NoOperator`), assembled by :class:`JacoEnv`.
     """
 
     def __init__(
@@ -125,147 +84,27 @@ class JacoReachEnv(SingleTargetTask, JacoBaseEnv):
         standoff_m: float = 0.0,
         **kwargs: Any,
     ):
-        if goal not in GOALS:
-            raise ValueError(f"goal must be one of {GOALS}, got {goal!r}")
-        standoff_m = float(standoff_m)
-        if not (math.isfinite(standoff_m) and standoff_m >= 0.0):
-            raise ValueError(f"standoff_m must be a finite distance >= 0 (m), got {standoff_m}")
-        if standoff_m and goal != "position":
-            raise ValueError("standoff_m applies to goal='position' only")
+        task = ReachTask(reward_type, orientation_weight, goal, standoff_m)
         if goal == "position":
             kwargs.setdefault("success_position_m", POSITION_SUCCESS_M)
-        super().__init__(**kwargs)
-        self.goal_kind = goal
-        self._position_only = goal == "position"
-        self.standoff_m = standoff_m
-        if reward_type not in ("dense", "sparse"):
-            raise ValueError(f"reward_type must be 'dense' or 'sparse', got {reward_type!r}")
-        self.reward_type = reward_type
-        self.orientation_weight = float(orientation_weight)
-        self.n_objects = int(n_objects)
-        self.terminate_on_success = bool(terminate_on_success)
-        pose_space = self.pose_space()
-        if self._position_only:
-            pose_space = spaces.Box(-3.0, 3.0, (3,), dtype=np.float64)
-        low, high = self.robot.state_bounds()
-        self.observation_space = spaces.Dict(
-            {
-                "observation": spaces.Box(low, high, dtype=np.float64),
-                "achieved_goal": pose_space,
-                "desired_goal": pose_space,
-                "obstacles": obstacle_space(),
-            }
-        )
-        self.goal = np.zeros(7)
-        """True grasp pose (7,) of the target: what success is judged against."""
-        self.goal_position = np.zeros(3)
-        """Position goal: the true target point (3,), ``standoff_m`` in front of the
-        grasp; the grasp position with no stand-off."""
-        self.target_object = ""
-        self.objects: list[str] = []
-        self.observed: ObservedGoals | None = None
-        """What the latest reset showed of the placed objects (target first)."""
-
-    # -- task ----------------------------------------------------------------------
-    def _reset_task(self) -> None:
-        # Only the target's grasp must be reachable; the others are distractors.
-        self.objects, poses = self.sample_scene(self.n_objects, n_checked=1)
-        self.target_object = self.objects[0]
-        self.goal = poses[0]
-        self.goal_position = self.target_point(self.goal)
-        self.observed = self.observe_goals(self.objects, poses)
+        super().__init__(task, NoOperator(n_objects, terminate_on_success), **kwargs)
 
     def target_point(self, pose: np.ndarray) -> np.ndarray:
-        """Position goal of a grasp pose (7,): ``standoff_m`` back along its approach
-        axis (the hand's z)."""
-        pose = np.asarray(pose, dtype=float)
-        if not self.standoff_m:
-            return pose[:3].copy()
-        return pose[:3] - self.standoff_m * quat_z_axis(pose[3:7])
-
-    def _task_info(self, state: np.ndarray) -> dict[str, Any]:
-        info = super()._task_info(state)
-        if self._position_only:
-            info["true_goal_position"] = self.goal_position.copy()
-        return info
-
-    def _task_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        if self._position_only:
-            return {
-                "achieved_goal": state[_EE_POS].copy(),
-                "desired_goal": self.target_point(self.observed_goal),
-            }
-        return {
-            "achieved_goal": state[STATE_EE_POSE].copy(),
-            "desired_goal": self.observed_goal.copy(),
-        }
-
-    def _evaluate(self, state: np.ndarray) -> dict[str, Any]:
-        pos, ori = self.pose_errors(state[STATE_EE_POSE], self.goal)
-        if self._position_only:
-            pos = float(np.linalg.norm(state[_EE_POS] - self.goal_position))
-            return {
-                "is_success": pos < self.success_position_m,
-                "position_error_m": pos,
-                "orientation_error_rad": ori,
-            }
-        return {
-            "is_success": pos < self.success_position_m and ori < self.success_orientation_rad,
-            "position_error_m": pos,
-            "orientation_error_rad": ori,
-        }
-
-    def _reward_terms(self, state: np.ndarray, outcome: dict[str, Any]) -> dict[str, float]:
-        return self._terms(outcome["position_error_m"], outcome["orientation_error_rad"])
-
-    def _terms(self, pos_err, ori_err) -> dict[str, Any]:
-        if self._position_only:
-            return self._position_terms(pos_err)
-        if self.reward_type == "sparse":
-            reached = (pos_err < self.success_position_m) & (ori_err < self.success_orientation_rad)
-            return {
-                "success": np.where(reached, 0.0, -1.0)
-                if np.ndim(reached)
-                else (0.0 if reached else -1.0)
-            }
-        return {"position": -pos_err, "orientation": -self.orientation_weight * ori_err}
-
-    def _position_terms(self, pos_err) -> dict[str, Any]:
-        if self.reward_type == "sparse":
-            reached = pos_err < self.success_position_m
-            if np.ndim(reached):
-                return {"success": np.where(reached, 0.0, -1.0)}
-            return {"success": 0.0 if reached else -1.0}
-        return {"position": -pos_err}
+        """Position goal of a grasp pose (7,) (:meth:`ReachTask.target_point`)."""
+        return self.task.target_point(pose)
 
     def is_reached(self, achieved: np.ndarray, desired: np.ndarray):
         """Success test of a pose (or, with the position goal, a position) against a
         goal; vectorised."""
-        if not self._position_only:
-            return super().is_reached(achieved, desired)
-        achieved, desired = np.asarray(achieved, dtype=float), np.asarray(desired, dtype=float)
-        return (
-            np.linalg.norm(achieved[..., :3] - desired[..., :3], axis=-1) < self.success_position_m
-        )
+        return self.task.is_reached(achieved, desired)
 
     def reward_terms(self, achieved_goal, desired_goal) -> dict[str, Any]:
         """Named reward terms; vectorised over leading dimensions."""
-        achieved_goal = np.asarray(achieved_goal, dtype=float)
-        desired_goal = np.asarray(desired_goal, dtype=float)
-        if self._position_only:
-            if achieved_goal.ndim == 1 and desired_goal.ndim == 1:
-                (ax, ay, az), (dx, dy, dz) = achieved_goal.tolist(), desired_goal.tolist()
-                return self._position_terms(
-                    math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
-                )
-            return self._position_terms(np.linalg.norm(achieved_goal - desired_goal, axis=-1))
-        if achieved_goal.ndim == 1 and desired_goal.ndim == 1:
-            return self._terms(*self.pose_errors(achieved_goal, desired_goal))
-        return self._terms(*self.goal_errors(achieved_goal, desired_goal))
+        return self.task.reward_terms(achieved_goal, desired_goal)
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
         """Reward of (batches of) achieved and desired goals, equal to ``step``'s."""
-        return sum(self.reward_terms(achieved_goal, desired_goal).values())
+        return self.task.compute_reward(achieved_goal, desired_goal, info)
 
 
 class JacoReachPositionEnv(JacoReachEnv):
@@ -278,3 +117,12 @@ class JacoReachPositionEnv(JacoReachEnv):
         self, goal: str = "position", standoff_m: float = PREGRASP_STANDOFF_M, **kwargs: Any
     ):
         super().__init__(goal=goal, standoff_m=standoff_m, **kwargs)
+
+
+__all__ = [
+    "GOALS",
+    "POSITION_SUCCESS_M",
+    "PREGRASP_STANDOFF_M",
+    "JacoReachEnv",
+    "JacoReachPositionEnv",
+]

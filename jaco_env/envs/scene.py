@@ -13,6 +13,7 @@ from jaco_env import HOME_QPOS
 from jaco_env.kinematics import (
     THESIS_JOINT_HIGH_RAD,
     THESIS_JOINT_LOW_RAD,
+    damped_least_squares,
     mat_to_quat,
     rotation_error,
 )
@@ -202,6 +203,6 @@ class TableScene:
             mujoco.mj_jacSite(m, d, jp, jr, r.ee_site)
             jac = np.vstack([jp[:, r.dof_adr], jr[:, r.dof_adr]])
             err = np.concatenate([e_p, err_rot])
-            step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
+            step = damped_least_squares(jac, err, 0.01)
             q = np.clip(q + np.clip(step, -0.3, 0.3), low, high)
         return None

@@ -4,7 +4,8 @@
 ``csource`` + ``codegen`` (the C of the QP back ends from the templates in ``c/``,
 compiled with the stage functions and cached) -> ``backend`` (the QP interface) with
 ``riccati`` and ``condensed`` behind it, put together by ``build`` -> ``expert`` (the
-RTI core and ``predict``), which returns a ``record`` per call.
+RTI core, with ``obstacles``, the objects and the grasp admission, and ``predict``, the
+SB3 protocol), which returns a ``record`` per call.
 """
 
 from policies.nmpc.config import MODE_PRESETS, QP_SOLVERS, ModeWeights, NMPCConfig

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 from jaco_env.kinematics import THESIS_JOINT_HIGH_RAD, THESIS_JOINT_LOW_RAD
 from jaco_env.robot import SCENE_CAMERA
+from policies.core.references import ApproachConfig
 from policies.nmpc.codegen import DEFAULT_FLAGS
 from policies.nmpc.ocp import MAX_OBSTACLES, NH, NHN
-from policies.references import ApproachConfig
 
 __all__ = ["MODE_PRESETS", "OCCLUSION_TARGETS", "QP_SOLVERS", "ModeWeights", "NMPCConfig"]
 
@@ -230,7 +230,7 @@ class NMPCConfig:
         if self.qp_solver not in QP_SOLVERS:
             raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}")
         if not isinstance(self.approach, ApproachConfig):
-            raise TypeError("approach must be a policies.references.ApproachConfig")
+            raise TypeError("approach must be a policies.core.references.ApproachConfig")
         if self.occlusion_target not in OCCLUSION_TARGETS:
             raise ValueError(
                 f"occlusion_target must be one of {OCCLUSION_TARGETS}, "

@@ -11,7 +11,8 @@
   [-1, 1]^7, and sees ``a_h`` (in [-1, 1] units) as the extra observation entry
   ``base_action``. An optional penalty ``residual_penalty * mean(r^2)`` per step
   keeps the correction small unless it pays (reported as ``info["reward_residual"]``).
-- Intent-aware residual (``intent=``, :class:`IntentFeatures`): the agent also sees a
+- Intent-aware residual (``intent=``, :class:`IntentFeatures`, in
+  :mod:`policies.learning.intent_features`): the agent also sees a
   goal predictor's belief, the candidates' goal errors and ``assist``, joint
   velocities toward the most likely candidate; optionally an 8th action entry, a
   gain on ``assist``. The features are stateful (the belief) and are recomputed from
@@ -21,14 +22,13 @@
 
 :class:`ResidualAction` and :func:`plain_action_map` are the action maps themselves,
 shared by the wrappers and by the loader of trained agents
-(:mod:`policies.learned`), which replays them on raw env observations. The sidecar
+(:mod:`policies.learning.learned`), which replays them on raw env observations. The sidecar
 JSON (:func:`sb3_spec`, :func:`write_sidecar`) beside a saved ``model.zip`` records
 which env and which map an agent needs.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -41,19 +41,14 @@ from gymnasium.wrappers import FlattenObservation, RescaleAction
 from gymnasium.wrappers.utils import rescale_box
 
 import jaco_env  # noqa: F401  (registers the ids for gym.make, also in subprocess workers)
-from policies.file_format import read_checked
+from policies.learning.file_format import read_checked
+from policies.learning.intent_features import INTENT_DEFAULTS, INTENT_KEYS, IntentFeatures, unit_box
 
 SB3_SPEC_FORMAT = "jaco-sb3-assistant-v1"
-#: Extra observation entries of the intent-aware residual (:class:`IntentFeatures`).
-INTENT_KEYS = ("belief", "goal_errors", "assist")
 #: Name of the extra observation entry of the residual wrapper.
 BASE_ACTION_KEY = "base_action"
 #: Sidecar entries the loader needs to replay the wrappers.
 _SIDECAR_KEYS = ("algo", "wrapper", "residual_scale", "obs_shapes", "action_low", "action_high")
-
-
-def _unit_box(n: int) -> spaces.Box:
-    return spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
 
 
 def plain_action_map(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
@@ -61,158 +56,6 @@ def plain_action_map(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray]
     box = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32)
     _, _, to_env = rescale_box(box, np.float32(-1.0), np.float32(1.0))
     return to_env
-
-
-class IntentFeatures:
-    """Goal-inference features for a residual agent on a hidden-goal env, recomputed
-    from raw observations (so a loaded agent rebuilds them itself).
-
-    Per step, after the belief update of a maximum-entropy goal predictor
-    (:class:`policies.intent.GoalPredictor`) with the user's twist:
-
-    - ``belief`` (n,): the predictor's belief over the candidates;
-    - ``goal_errors`` (6 n,): per candidate, position and quaternion errors
-      (:func:`policies.obs_features.goal_features`) squashed, ``tanh(e / scale)``;
-    - ``assist`` (7,): the joint velocities (damped least squares) of a P-controlled
-      twist toward the most likely candidate, in correction units (a correction equal
-      to ``assist`` adds exactly them, up to the clip at +-1); zero during a home
-      request.
-
-    The env obs alone does not say which candidate the user wants; with these a
-    correction toward the believed goal is a function the network can learn early.
-    The predictor is stateful: reset it with ``episode_start`` (one per batch row).
-
-    Args:
-        half: half range of the env's action box (7,).
-        residual_scale: the residual's largest correction, fraction of ``half``.
-        config: settings (see :data:`INTENT_DEFAULTS`), e.g. from the sidecar.
-    """
-
-    def __init__(self, half: np.ndarray, residual_scale: float, config: dict | None = None):
-        from policies.intent import GoalPredictor, PredictorConfig
-
-        self.config = {**INTENT_DEFAULTS, **(config or {})}
-        unknown = set(self.config) - set(INTENT_DEFAULTS)
-        if unknown:
-            raise ValueError(f"unknown intent feature settings {sorted(unknown)}")
-        self._unit = residual_scale * np.asarray(half, dtype=np.float64)[:6]
-        self._predictor_config = PredictorConfig(
-            rationality_per_s=float(self.config["rationality_per_s"])
-        )
-        self._make = functools.partial(GoalPredictor, self._predictor_config, seed=0)
-        self._predictors: list = []
-        self._started: list[bool] = []
-
-    def spaces(self, n_goals: int) -> dict[str, spaces.Box]:
-        """Observation spaces of the entries."""
-        return {
-            "belief": spaces.Box(0.0, 1.0, shape=(n_goals,), dtype=np.float32),
-            "goal_errors": _unit_box(6 * n_goals),
-            "assist": _unit_box(7),
-        }
-
-    def reset(self, rows: int = 1) -> None:
-        """Forget every episode; ``rows`` parallel episodes follow."""
-        self._predictors = [self._make() for _ in range(rows)]
-        self._started = [False] * rows
-
-    def __call__(self, obs: dict[str, np.ndarray], episode_start=None) -> dict[str, np.ndarray]:
-        """The entries for one observation or a batch (``episode_start``: bool or
-        (B,) flags that start a new episode in that row)."""
-        state = np.asarray(obs["observation"], dtype=np.float64)
-        batch = state.ndim == 2
-        rows = state.shape[0] if batch else 1
-        if len(self._predictors) != rows:
-            self.reset(rows)
-        starts = (
-            np.zeros(rows, bool)
-            if episode_start is None
-            else np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (rows,))
-        )
-        if not batch:
-            return self._one(obs, 0, bool(starts[0]))
-        outs = [
-            self._one({k: np.asarray(v)[i] for k, v in obs.items()}, i, bool(starts[i]))
-            for i in range(rows)
-        ]
-        return {k: np.stack([o[k] for o in outs]) for k in INTENT_KEYS}
-
-    def _one(self, obs: dict[str, np.ndarray], row: int, start: bool) -> dict[str, np.ndarray]:
-        from jaco_env.kinematics import rotation_error
-        from jaco_env.robot import STATE_LAYOUT
-        from jaco_env.users.joystick import COMMAND_LAYOUT
-        from policies.obs_features import goal_features
-        from policies.teleop import scale_to_limits
-
-        cfg = self.config
-        state = np.asarray(obs["observation"], dtype=np.float64)
-        cmd = np.asarray(obs["user_command"], dtype=np.float64)
-        goals = np.asarray(obs["candidate_goals"], dtype=np.float64).reshape(-1, 7)
-        ee_pos, ee_quat = state[STATE_LAYOUT["ee_pos"]], state[STATE_LAYOUT["ee_quat"]]
-        pred = self._predictors[row]
-        if start or not self._started[row] or pred.n_goals != len(goals):
-            pred.reset(len(goals), seed=0)
-            self._started[row] = True
-        twist = cmd[COMMAND_LAYOUT["twist"]]
-        belief = pred.update(ee_pos, ee_quat, twist, goals, float(cfg["dt_s"]))
-        errors = goal_features(
-            {"observation": state, "candidate_goals": goals.ravel()},
-            batch=False,
-            keys=("candidate_goals",),
-            scales=(float(cfg["position_scale_m"]), float(cfg["quat_scale"])),
-        )
-        assist = np.zeros(7)
-        if cmd[COMMAND_LAYOUT["home_request"]][0] <= 0.5:
-            goal = goals[pred.predicted_goal]
-            v = _clip_norm(cfg["gain_per_s"] * (goal[:3] - ee_pos), cfg["max_linear_mps"])
-            w = _clip_norm(
-                cfg["gain_per_s"] * rotation_error(goal[3:7], ee_quat), cfg["max_angular_radps"]
-            )
-            jac = _jacobian(state[STATE_LAYOUT["qpos"]])
-            qdot = jac.T @ np.linalg.solve(jac @ jac.T + 0.05**2 * np.eye(6), np.r_[v, w])
-            assist[:6] = np.clip(scale_to_limits(qdot, self._unit) / self._unit, -1.0, 1.0)
-        return {
-            "belief": belief.astype(np.float32),
-            "goal_errors": errors.astype(np.float32),
-            "assist": assist.astype(np.float32),
-        }
-
-
-#: Settings of :class:`IntentFeatures`.
-INTENT_DEFAULTS: dict[str, float | bool] = {
-    "assist_action": False,
-    "dt_s": 0.05,
-    "rationality_per_s": 30.0,
-    "position_scale_m": 0.1,
-    "quat_scale": 0.25,
-    "gain_per_s": 2.0,
-    "max_linear_mps": 0.2,
-    "max_angular_radps": 0.4,
-}
-
-
-def _jacobian(qpos: np.ndarray) -> np.ndarray:
-    """:func:`jaco_env.kinematics.jacobian` with one vectorised cross product (the
-    per-column ``np.cross`` calls cost most of its ~1 ms)."""
-    from jaco_env.kinematics import DH_SIGN, frame_chain
-
-    frames = frame_chain(qpos)
-    chain = np.stack(frames[:6])
-    z, d = chain[:, 0:3, 2], frames[-1][0:3, 3] - chain[:, 0:3, 3]
-    lin = np.stack(
-        [
-            z[:, 1] * d[:, 2] - z[:, 2] * d[:, 1],
-            z[:, 2] * d[:, 0] - z[:, 0] * d[:, 2],
-            z[:, 0] * d[:, 1] - z[:, 1] * d[:, 0],
-        ],
-        axis=1,
-    )
-    return (np.concatenate([lin, z], axis=1) * np.asarray(DH_SIGN)[:, None]).T
-
-
-def _clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.linalg.norm(x))
-    return x * (float(limit) / n) if n > limit else x
 
 
 class ResidualAction:
@@ -232,7 +75,7 @@ class ResidualAction:
         self, low, high, residual_scale: float = 0.5, base_policy=None, intent: dict | None = None
     ):
         if base_policy is None:
-            from policies.teleop import TeleopPolicy
+            from policies.core.dls import TeleopPolicy
 
             base_policy = TeleopPolicy()
         self.low = np.asarray(low, dtype=np.float64)
@@ -327,13 +170,13 @@ class ResidualAssistWrapper(gym.Wrapper):
         self.residual_penalty = float(residual_penalty)
         self.progress_weight = float(progress_weight)
         self.correction_weight = float(correction_weight)
-        self.action_space = _unit_box(self.residual.action_dim)
+        self.action_space = unit_box(self.residual.action_dim)
         extra = {}
         if self.residual.intent is not None:
             n_goals = env.observation_space["candidate_goals"].shape[0] // 7
             extra = self.residual.intent.spaces(n_goals)
         self.observation_space = spaces.Dict(
-            {**env.observation_space.spaces, BASE_ACTION_KEY: _unit_box(box.shape[0]), **extra}
+            {**env.observation_space.spaces, BASE_ACTION_KEY: unit_box(box.shape[0]), **extra}
         )
         self._base = np.zeros(box.shape[0])
         self._to_go = 0.0
@@ -369,11 +212,11 @@ class ResidualAssistWrapper(gym.Wrapper):
     def _correction_progress(self, added: np.ndarray) -> float:
         """Rate (s of time to go per s) at which the added joint velocities ``added``
         (6,) bring the EE toward the true goal, to first order."""
-        from jaco_env.kinematics import rotation_error
+        from jaco_env.kinematics import jacobian, rotation_error
         from jaco_env.users.joystick import JoystickConfig
 
         cfg = JoystickConfig()
-        twist = _jacobian(self._qpos) @ added
+        twist = jacobian(self._qpos) @ added
         e_pos = self._goal[:3] - self._ee[0]
         e_rot = rotation_error(self._goal[3:7], self._ee[1])
         rate = 0.0
@@ -450,7 +293,7 @@ def sb3_spec(
     **extra: Any,
 ) -> dict[str, Any]:
     """Sidecar content for an agent trained on ``env`` (a :func:`make_sb3_env` env):
-    what :func:`policies.learned.load_policy` needs to replay the wrappers (with
+    what :func:`policies.learning.learned.load_policy` needs to replay the wrappers (with
     ``intent``, the :class:`IntentFeatures` settings, when the residual has them).
 
     ``obs_shapes`` is the Dict observation's key order before flattening (that of

@@ -3,10 +3,10 @@
 :class:`EpisodeRecorder` is fed step by step (``begin`` after a reset, ``step`` after
 each ``env.step``, ``end_episode`` when the episode ends) and writes, per episode:
 
-- a row of :func:`benchmarks.metrics.episode_metrics` appended to ``DIR/episodes.csv``,
+- a row of :func:`policies.trace.episode_metrics` appended to ``DIR/episodes.csv``,
   with the benchmark's columns (``policy, user, seed``, then the metrics), so a
   person's runs sit next to the simulated users' in one table;
-- the trajectory as an :class:`policies.dataset.ExpertDataset` ``.npz``
+- the trajectory as an :class:`policies.learning.dataset.ExpertDataset` ``.npz``
   (``DIR/episode_NNNN.npz``): ``obs`` = the env observation each action answered,
   ``actions`` = the applied actions, for imitation.
 
@@ -24,11 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.metrics import EpisodeTrace, episode_metrics
-from benchmarks.reaching_episode import STATE_ROWS, VIOLATIONS
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT
-from policies.dataset import ExpertDataset
+from policies.learning.dataset import ExpertDataset
+from policies.trace import STATE_ROWS, VIOLATIONS, EpisodeTrace, episode_metrics
 
 __all__ = ["EpisodeRecorder", "RecordedEpisode"]
 

@@ -17,9 +17,9 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from policies.dataset import ExpertDataset, ExpertObsFn, collect
-from policies.evaluation import evaluate
-from policies.mlp import MLPPolicy
+from policies.learning.dataset import ExpertDataset, ExpertObsFn, collect
+from policies.learning.evaluation import evaluate
+from policies.learning.mlp import MLPPolicy
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,7 @@ def dagger(
         progress: tqdm bars.
         on_iteration: called after each iteration with ``(i, policy, record)``
             (logging, checkpoints).
-        backend: where :func:`policies.dataset.collect` runs each iteration's
+        backend: where :func:`policies.learning.dataset.collect` runs each iteration's
             episodes (None: here); every backend gives the same data, so the same
             learner.
 
@@ -140,7 +140,7 @@ def dagger(
         The learner, the aggregated dataset and one record per iteration
         (``iteration``, ``beta``, ``samples``, ``loss``, ``collect_steps_per_s``,
         ``collect_steps_per_cpu_s``, ``train_s`` and, with ``config.eval_episodes``,
-        the figures of :func:`policies.evaluation.evaluate`).
+        the figures of :func:`policies.learning.evaluation.evaluate`).
     """
     torch.manual_seed(seed)
     policy = policy if policy is not None else MLPPolicy.for_env(env)

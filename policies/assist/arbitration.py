@@ -39,10 +39,10 @@ import numpy as np
 from jaco_env.kinematics import jacobian, rotation_errors
 from jaco_env.users.joystick import JoystickConfig
 from jaco_env.users.models import clip_norm
+from policies.assist.sides import AutonomousPolicy, NMPCTeleopPolicy, solve_times
+from policies.core.observation import ParsedObservation
+from policies.core.references import ApproachConfig, HoldReference, approach_targets
 from policies.nmpc_expert import ModeWeights, NMPCExpert
-from policies.observation import ParsedObservation
-from policies.references import ApproachConfig, HoldReference, approach_targets
-from policies.sides import AutonomousPolicy, NMPCTeleopPolicy, solve_times
 
 __all__ = [
     "TRACK_WEIGHTS",
@@ -313,8 +313,7 @@ class CostBlending(Arbitration):
 
 def _clip_rows(v: np.ndarray, max_norm: float) -> np.ndarray:
     """:func:`jaco_env.users.models.clip_norm` applied to every row of ``v`` (n, d)."""
-    n = np.linalg.norm(v, axis=1, keepdims=True)
-    return v * np.minimum(1.0, max_norm / np.maximum(n, 1e-300))
+    return np.array([clip_norm(row, max_norm) for row in v]).reshape(v.shape)
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,5 @@
-"""Reference teleoperation policy: the user's twist through damped least squares; and
-the person-at-the-controls session, ``python -m policies.teleop --device keyboard``
+"""The person-at-the-controls session, ``python -m policies.teleop --device keyboard``
 (or ``jaco-teleop``).
-
-The policy works on the observations of ``JacoTeleop-v0`` and ``JacoSharedAutonomy-v0``
-(Dict with ``observation`` = robot state, ``user_command`` = ``COMMAND_LAYOUT`` vector)
-and answers the stable-baselines3 ``predict`` signature, so one evaluation loop serves
-it, the NMPC and learned assistants. It is pure teleoperation: no assistance.
 
 The session opens the MuJoCo viewer on ``JacoTeleop-v0`` (``JacoSharedAutonomy-v0``
 with an assistant) with a person behind the thesis joystick interface, through the
@@ -13,7 +7,8 @@ keyboard or a gamepad (``jaco_env.users.adapters``), and this policy or one of t
 benchmark's assistants (``--assist hindsight``) turning the command into joint
 velocities, behind the predictive safety filter (:class:`policies.safety.SafetyFilterWrapper`;
 ``--no-safety-filter`` drives without it), so the constraints hold whatever the person
-commands. The viewer, its overlay and the recorder are in :mod:`policies.person`;
+commands. The viewer, its overlay and the recorder are :mod:`.viewer`, :mod:`.overlay` and
+:mod:`.recorder`;
 ``python -m policies.teleop --help`` lists the options, ``SESSION_KEYS`` the keys.
 """
 
@@ -26,103 +21,8 @@ import gymnasium as gym
 import numpy as np
 
 import jaco_env  # noqa: F401  (registers the ids)
-from jaco_env.kinematics import jacobian
-from jaco_env.robot import STATE_LAYOUT, JacoRobot, load_model
 from jaco_env.users.adapters import KEYBOARD_HELP, GamepadAdapter, KeyboardAdapter, PersonUser
-from jaco_env.users.joystick import COMMAND_LAYOUT
-from policies.homing import Homing, model_joint_limits
-
-
-def scale_to_limits(qdot: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """Scale a joint-velocity vector uniformly so each entry is within ``+-limit``
-    (keeps the direction of the EE motion, unlike per-joint clipping)."""
-    ratio = float(np.max(np.abs(qdot) / limit))
-    return qdot / ratio if ratio > 1.0 else qdot
-
-
-class TeleopPolicy:
-    """``qdot = J^T (J J^T + damping^2 I)^-1 twist``, plus homing on request.
-
-    Args:
-        damping: DLS damping lambda (m-equivalent); larger is more robust near
-            singularities and less exact.
-        home_gain_per_s: proportional gain of the joint-space homing motion (1/s).
-        joint_vel_limit: per-joint speed limits (rad/s); read from the model if None.
-        finger_vel_limit: finger speed limit (rad/s); read from the model if None.
-        joint_limited: which arm joints have position limits (no wrap when homing);
-            read from the model if None.
-    """
-
-    def __init__(
-        self,
-        damping: float = 0.05,
-        home_gain_per_s: float = 1.5,
-        joint_vel_limit: np.ndarray | None = None,
-        finger_vel_limit: float | None = None,
-        joint_limited: np.ndarray | None = None,
-    ):
-        _, vel_high, limited = model_joint_limits()
-        if finger_vel_limit is None:
-            import mujoco
-
-            model = load_model()
-            finger_vel_limit = JacoRobot(model, mujoco.MjData(model)).finger_vel_high
-        self.damping = float(damping)
-        self.joint_vel_limit = np.asarray(
-            vel_high if joint_vel_limit is None else joint_vel_limit, dtype=float
-        )
-        self.finger_vel_limit = float(finger_vel_limit)
-        self.joint_limited = np.asarray(
-            limited if joint_limited is None else joint_limited, dtype=bool
-        )
-        self.homing = Homing(
-            home_gain_per_s, -self.joint_vel_limit, self.joint_vel_limit, self.joint_limited
-        )
-        """Joint-space homing on the home request (the symmetric speed limits)."""
-
-    @property
-    def home_gain_per_s(self) -> float:
-        """Proportional gain of the homing motion (1/s)."""
-        return self.homing.gain_per_s
-
-    def joint_velocities(
-        self, qpos: np.ndarray, twist: np.ndarray, finger_vel: float, home: bool
-    ) -> np.ndarray:
-        """Action (7,) = joint velocities (rad/s) and finger velocity for one state."""
-        if home:
-            return np.append(self.homing.command(qpos), 0.0)
-        jac = jacobian(qpos)
-        lam2 = self.damping**2
-        qdot = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), twist)
-        finger = float(np.clip(finger_vel, -self.finger_vel_limit, self.finger_vel_limit))
-        return np.append(scale_to_limits(qdot, self.joint_vel_limit), finger)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3-style prediction on one observation or a batch (vector env).
-
-        Returns:
-            ``(action, state)``: action (7,) or (n, 7) float32; ``state`` is passed
-            through (the policy is stateless).
-        """
-        robot = np.asarray(observation["observation"], dtype=float)
-        cmd = np.asarray(observation["user_command"], dtype=float)
-        single = robot.ndim == 1
-        robot, cmd = np.atleast_2d(robot), np.atleast_2d(cmd)
-        actions = np.stack(
-            [
-                self.joint_velocities(
-                    r[STATE_LAYOUT["qpos"]],
-                    c[COMMAND_LAYOUT["twist"]],
-                    float(c[COMMAND_LAYOUT["finger_vel"]][0]),
-                    bool(c[COMMAND_LAYOUT["home_request"]][0] > 0.5),
-                )
-                for r, c in zip(robot, cmd, strict=True)
-            ]
-        ).astype(np.float32)
-        return (actions[0] if single else actions), state
-
-
-# -- a person at the controls -----------------------------------------------------------
+from policies.core.dls import TeleopPolicy
 
 #: The keyboard layout, printed when a session starts (``?`` or F1 shows it in the viewer).
 SESSION_KEYS = (
@@ -137,17 +37,17 @@ ASSISTS = ("none", "teleop", "fixed", "ramp", "predict_then_act", "hindsight", "
 DLS_NAME = "teleop_dls"
 
 
-def build_assist(name: str, control_dt_s: float):
+def build_assist(name: str, control_dt_s: float, task: str = "reach"):
     """The policy of ``--assist name`` for an env's control period (s): the reference
     :class:`TeleopPolicy` for ``none``, else the benchmark's entry of that name (the
-    NMPC and arbitration it evaluates, ``benchmarks.reaching_policies.POLICIES``)."""
+    NMPC and arbitration it evaluates, ``policies.registry.POLICIES``)."""
     if name == "none":
         return TeleopPolicy()
     if name not in ASSISTS:
         raise ValueError(f"unknown assistant {name!r}; choose from {ASSISTS}")
-    from benchmarks.reaching_policies import POLICIES
+    from policies.registry import POLICIES
 
-    return POLICIES[name].build(control_dt_s)
+    return POLICIES[name].make(control_dt_s, task)
 
 
 def _last_record(policy):
@@ -177,15 +77,15 @@ def run_session(
         max_episodes: stop after this many episodes (None: until the window closes).
         realtime: sleep so that one control step takes ``dt`` of wall time.
         seed: episode ``i`` (from 0) resets with ``seed + i``; None: unseeded resets.
-        recorder: an :class:`policies.person.recorder.EpisodeRecorder`, or None.
+        recorder: an :class:`policies.teleop.recorder.EpisodeRecorder`, or None.
         overlay: object with ``show(env, obs, info, record, episode, outcome)`` called
-            before each sync (:class:`policies.person.viewer.ViewerOverlay`), or None.
+            before each sync (:class:`policies.teleop.viewer.ViewerOverlay`), or None.
         pause_s: how long a finished episode's outcome stays on screen (s).
 
     Returns:
         List of the final ``info`` of each finished episode.
     """
-    from policies.person.overlay import outcome_of
+    from policies.teleop.overlay import outcome_of
 
     dt = env.unwrapped.control_dt
     results: list[dict] = []
@@ -255,6 +155,7 @@ def _hold(viewer, seconds: float) -> None:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The session's command line (``--help``)."""
     p = argparse.ArgumentParser(
+        prog="python -m policies.teleop",
         description="Drive the Jaco yourself in the MuJoCo viewer.",
         epilog=SESSION_KEYS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -295,8 +196,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     """Parse arguments, open the viewer and run the session until the window closes."""
     args = parse_args(argv)
-    from policies.person.recorder import EpisodeRecorder
-    from policies.person.viewer import SessionKeys, ViewerOverlay, close_viewer, open_viewer
+    from policies.teleop.recorder import EpisodeRecorder
+    from policies.teleop.viewer import SessionKeys, ViewerOverlay, close_viewer, open_viewer
 
     adapter = KeyboardAdapter() if args.device == "keyboard" else GamepadAdapter()
     env_id = args.env or ("JacoTeleop-v0" if args.assist == "none" else "JacoSharedAutonomy-v0")
@@ -312,7 +213,7 @@ def main(argv: list[str] | None = None) -> None:
         from policies.safety import SafetyFilterWrapper
 
         env = SafetyFilterWrapper(env)
-    policy = build_assist(args.assist, env.unwrapped.control_dt)
+    policy = build_assist(args.assist, env.unwrapped.control_dt, env.unwrapped.task.name)
     user = f"person:{args.device}"
     recorder = None
     if args.record is not None:
@@ -354,15 +255,9 @@ def main(argv: list[str] | None = None) -> None:
 __all__ = [
     "ASSISTS",
     "SESSION_KEYS",
-    "TeleopPolicy",
     "applied_action",
     "build_assist",
     "main",
     "parse_args",
     "run_session",
-    "scale_to_limits",
 ]
-
-
-if __name__ == "__main__":
-    main()

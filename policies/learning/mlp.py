@@ -22,8 +22,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from policies.file_format import read_checked
-from policies.obs_features import (
+from policies.core.policy import Policy
+from policies.learning.file_format import read_checked
+from policies.learning.obs_features import (
     flatten_dict_obs,
     goal_feature_scales,
     goal_features,
@@ -74,12 +75,12 @@ def build_mlp(n_in: int, n_out: int, hidden_sizes: tuple[int, ...], activation: 
     return nn.Sequential(*layers)
 
 
-class MLPPolicy:
+class MLPPolicy(Policy):
     """MLP from (normalised) observation features to actions, with SB3 ``predict``.
 
     Features are the flattened observation entries (``obs_shapes`` order; of the
     robot state only ``state_entries``, ``jaco_env.robot.STATE_LAYOUT`` names) followed,
-    if ``use_goal_features``, by :func:`policies.obs_features.goal_features` (and,
+    if ``use_goal_features``, by :func:`policies.learning.obs_features.goal_features` (and,
     with ``fine_goal_scales``, their squashed versions); they are
     standardised with ``feature_mean``/``feature_std`` (fitted on the first dataset).
     The network's tanh output in [-1, 1] maps affinely onto ``[action_low,
@@ -244,15 +245,15 @@ class MLPPolicy:
             x = act(x) if i < last else np.tanh(x)
         return x.astype(np.float64)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3 protocol on one Dict observation or a batch.
+    #: A function of the observation: one observation or a batch at once.
+    stateful = False
 
-        Returns:
-            ``(action, state)``: (7,) or (B, 7) float32 actions in the env's units;
-            ``state`` is passed through (the policy is stateless).
-        """
-        unit = self.forward_numpy(self.normalised_features(observation))
-        return self.from_unit(unit).astype(np.float32), state
+    def _predict(self, observation, deterministic):
+        """Actions in the env's units (SB3 ``predict`` of
+        :class:`policies.core.policy.Policy`: (7,) or (B, 7) float32)."""
+        return self.from_unit(self.forward_numpy(self.normalised_features(observation)))
+
+    _predict_batch = _predict
 
     # -- persistence ---------------------------------------------------------------
     def save(self, path: str | Path, sidecar: bool = True) -> Path:

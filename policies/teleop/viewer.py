@@ -4,7 +4,7 @@ framed default camera, with the session's keys and the overlay.
 :class:`SessionKeys` is the viewer's key callback: the help toggle, the joystick keys
 (forwarded to the keyboard adapter), and the undoing of the display options the
 viewer itself binds to those keys. :class:`ViewerOverlay` draws the overlay's texts
-and markers (:mod:`policies.person.overlay`) into the viewer before each sync.
+and markers (:mod:`policies.teleop.overlay`) into the viewer before each sync.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from policies.person.camera import apply_framing, frame_points, scene_points
-from policies.person.overlay import draw_markers, overlay_texts, overlay_view, scene_markers
+from policies.teleop.camera import apply_framing, frame_points, scene_points
+from policies.teleop.overlay import draw_markers, overlay_texts, overlay_view, scene_markers
 
 __all__ = [
     "HELP_KEYS",

@@ -1,7 +1,7 @@
 """Dict observations of the Jaco environments as flat feature vectors for learners.
 
-Two pieces, shared by the imitation MLP (``policies.mlp``) and the SB3 adapters
-(``policies.residual``, ``policies.learned``):
+Two pieces, shared by the imitation MLP (``policies.learning.mlp``) and the SB3 adapters
+(``policies.learning.residual``, ``policies.learning.learned``):
 
 - :func:`flatten_dict_obs` concatenates the entries of a Dict observation in a given
   key order, for one observation or a batch; with the keys in the order of the

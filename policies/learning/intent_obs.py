@@ -2,7 +2,7 @@
 shared-autonomy env (``JacoSharedAutonomy-v0``).
 
 A stateless learner that sees the candidates and the user's current command must
-guess the goal from one command; the arbitration's :class:`policies.intent.GoalPredictor`
+guess the goal from one command; the arbitration's :class:`policies.assist.intent.GoalPredictor`
 integrates every command of the episode. Three pieces share one feature map:
 
 - :class:`BeliefFeatures` runs a ``GoalPredictor`` on a stream of raw observations
@@ -18,11 +18,11 @@ integrates every command of the episode. Three pieces share one feature map:
 
 - :class:`IntentObservation`, a Gymnasium ``ObservationWrapper`` that applies it to an
   env (reset with the episode's candidates): training collects and evaluates on it.
-- :class:`IntentPolicy`, the deployed learner: an :class:`policies.mlp.MLPPolicy`
+- :class:`IntentPolicy`, the deployed learner: an :class:`policies.learning.mlp.MLPPolicy`
   trained on the wrapped observations, acting on the raw env observation with SB3's
   ``predict``; it keeps the predictor and resets it on ``episode_start``, on its first
   call and when the candidates change (their number, or one moving more than
-  :data:`CANDIDATE_JUMP_M`). :func:`policies.learned.load_policy` returns one for a
+  :data:`CANDIDATE_JUMP_M`). :func:`policies.learning.learned.load_policy` returns one for a
   checkpoint whose ``meta`` has an ``"intent"`` entry (:meth:`BeliefFeatures.meta`).
 """
 
@@ -38,9 +38,9 @@ from gymnasium import spaces
 
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT
-from policies.intent import GoalPredictor, PredictorConfig
-from policies.obs_features import goal_features
-from policies.observation import is_episode_start
+from policies.assist.intent import BeliefDriver, GoalPredictor, PredictorConfig
+from policies.core.policy import Policy
+from policies.learning.obs_features import goal_features
 
 #: Observation entries :class:`BeliefFeatures` adds.
 INTENT_KEYS = ("goal_belief", "intent_goal_error", "intent_goal_error_fine", "belief_goal_error")
@@ -77,6 +77,8 @@ class BeliefFeatures:
     ):
         self.config = predictor or PredictorConfig()
         self.predictor = GoalPredictor(self.config, seed=seed)
+        self.driver = BeliefDriver(self.predictor, dt_s, seed)
+        """The goal predictor over the stream (the one driver of the package)."""
         self.dt_s = float(dt_s)
         self.seed = int(seed)
         self.fine_scales = (float(fine_scales[0]), float(fine_scales[1]))
@@ -84,7 +86,7 @@ class BeliefFeatures:
 
     def reset(self, n_goals: int) -> None:
         """Start an episode with ``n_goals`` candidates (uniform belief)."""
-        self.predictor.reset(int(n_goals), seed=self.seed)
+        self.driver.restart(n_goals)
         self._goals = None
 
     @property
@@ -110,9 +112,9 @@ class BeliefFeatures:
         state = np.asarray(observation["observation"], dtype=np.float64)
         goals = np.asarray(observation["candidate_goals"], dtype=np.float64).reshape(-1, 7)
         if len(goals) != self.predictor.n_goals:
-            self.reset(len(goals))
+            self._goals = None  # another set of candidates (the driver restarts)
         twist = np.asarray(observation["user_command"], dtype=np.float64)[_TWIST]
-        belief = self.predictor.update(state[_EE_POS], state[_EE_QUAT], twist, goals, self.dt_s)
+        belief = self.driver.update(state[_EE_POS], state[_EE_QUAT], twist, goals)
         self._goals = goals.copy()
         return {**observation, **self.features(observation, belief)}
 
@@ -201,12 +203,12 @@ class IntentObservation(gym.ObservationWrapper):
         return self.features.step(observation)
 
 
-class IntentPolicy:
+class IntentPolicy(Policy):
     """A learner trained on :class:`IntentObservation` observations, acting on the raw
     env observation: it runs the goal predictor itself (SB3 ``predict``, stateful).
 
     Args:
-        policy: the trained learner (:class:`policies.mlp.MLPPolicy`, or any SB3-style
+        policy: the trained learner (:class:`policies.learning.mlp.MLPPolicy`, or any SB3-style
             policy of the wrapped observations).
         features: its feature map (default: from ``policy.meta["intent"]``).
 
@@ -229,35 +231,16 @@ class IntentPolicy:
         """The current belief over the candidates (n,)."""
         return self.features.belief
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3 protocol on one raw observation (or a batch of one).
-
-        Returns:
-            ``(action (7,) float32, state)`` (or (1, 7) for a batch of one).
-
-        Raises:
-            ValueError: a batch of more than one (the belief is one episode's).
-        """
-        obs = observation
-        batch = np.ndim(obs["observation"]) == 2
-        if batch:
-            if np.shape(obs["observation"])[0] != 1:
-                raise ValueError(
-                    "IntentPolicy keeps one episode's goal belief; pass one observation at "
-                    f"a time, got a batch of {np.shape(obs['observation'])[0]}"
-                )
-            obs = {k: np.asarray(v)[0] for k, v in obs.items()}
+    def _predict(self, obs, deterministic):
+        """The learner's action on one raw observation, the belief updated first (SB3
+        ``predict`` of :class:`policies.core.policy.Policy`: one observation or a batch
+        of one; the belief is one episode's)."""
         goals = np.asarray(obs["candidate_goals"]).reshape(-1, 7)
-        if (
-            is_episode_start(episode_start)
-            or not self._started
-            or self.features.candidates_changed(obs)
-        ):
+        if not self._started or self.features.candidates_changed(obs):
             self.features.reset(len(goals))
             self._started = True
-        action, state = self.policy.predict(self.features.step(obs), state, None, deterministic)
-        action = np.asarray(action, dtype=np.float32)
-        return (action.reshape(1, -1) if batch else action.reshape(-1)), state
+        action, _ = self.policy.predict(self.features.step(obs), None, None, deterministic)
+        return np.asarray(action, dtype=np.float32).reshape(-1)
 
 
 __all__ = [

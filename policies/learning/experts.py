@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from jaco_env.robot import STATE_LAYOUT
+from policies.core.policy import Policy
 
 
-class StatelessExpert:
+class StatelessExpert(Policy):
     """An expert restarted before every call, so that its action depends on the
     observation alone.
 
@@ -17,12 +18,13 @@ class StatelessExpert:
     them. Restarted from the measured state at every call (with
     ``NMPCConfig(cold_start_iterations=1)``), the NMPC gives labels an MLP can fit.
 
-    The soft restart (``NMPCExpert.forget_warm_start``) forgets the RTI guess and the
-    hold pose, takes the measured joint velocities as the last command (the one the
-    joint-acceleration limit refers to; a full ``reset()`` zeroes it, which caps
-    every label near standstill) and keeps the QP solver, so it is faster than
-    ``reset()`` and gives the same labels without the acceleration limit. An expert
-    without ``forget_warm_start`` gets ``reset()``.
+    The soft restart (``NMPCExpert.forget_warm_start(..., keep_qp=False)``) forgets
+    the RTI guess, the hold pose and the QP solver's active set, and takes the measured
+    joint velocities as the last command (the one the joint-acceleration limit refers
+    to; a full ``reset()`` zeroes it, which caps every label near standstill). The
+    label is a function of the observation alone, so every process and every order of
+    episodes gives the same labels. An expert without ``forget_warm_start`` gets
+    ``reset()``.
 
     Args:
         expert: SB3-``predict`` policy with a ``reset()`` method.
@@ -37,22 +39,20 @@ class StatelessExpert:
         if not self.soft_reset:
             self.expert.reset()
             return
-        self.expert.forget_warm_start(None if robot is None else robot[STATE_LAYOUT["qvel"]])
+        qvel = None if robot is None else robot[STATE_LAYOUT["qvel"]]
+        self.expert.forget_warm_start(qvel, keep_qp=False)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """The expert's action after a restart (one observation or a batch)."""
-        robot = observation.get("observation") if isinstance(observation, dict) else None
-        if robot is not None and np.ndim(robot) > 1:
-            out = [
-                self.predict({k: v[i] for k, v in observation.items()})[0]
-                for i in range(np.shape(robot)[0])
-            ]
-            return np.stack(out).astype(np.float32), state
-        self._restart(None if robot is None else np.asarray(robot, dtype=np.float64))
-        return self.expert.predict(observation, state, None, deterministic)
+    #: Restarted before every label: the label is a function of the observation.
+    stateful = False
+
+    def _predict(self, observation, deterministic):
+        """The expert's action after a restart (SB3 ``predict`` of
+        :class:`policies.core.policy.Policy`: one observation or a batch)."""
+        self._restart(np.asarray(observation["observation"], dtype=np.float64))
+        return self.expert.predict(observation, None, None, deterministic)[0]
 
 
-class JointPController:
+class JointPController(Policy):
     """Joint-space P-controller toward an IK solution of ``desired_goal``.
 
     A cheap, deterministic expert for tests and smoke runs (the NMPC is the real one):
@@ -83,14 +83,12 @@ class JointPController:
         qdot = np.zeros(6) if q_goal is None else self.gain_per_s * (q_goal - q)
         return np.clip(np.append(qdot, 0.0), self.low, self.high)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3 protocol on ``JacoReach``-style observations (one or a batch)."""
+    stateful = False
+
+    def _predict(self, observation, deterministic):
+        """The action on a ``JacoReach``-style observation."""
         robot = np.asarray(observation["observation"], dtype=np.float64)
-        goal = np.asarray(observation["desired_goal"], dtype=np.float64)
-        if robot.ndim == 1:
-            return self._action(robot, goal).astype(np.float32), state
-        out = np.stack([self._action(r, g) for r, g in zip(robot, goal, strict=True)])
-        return out.astype(np.float32), state
+        return self._action(robot, np.asarray(observation["desired_goal"], dtype=np.float64))
 
 
 __all__ = ["JointPController", "StatelessExpert"]

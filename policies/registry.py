@@ -1,4 +1,5 @@
-"""The policies of the reaching benchmark: a registry of factories by name.
+"""The policies by name: a registry of factories, used by the benchmarks and by a
+person's session (``python -m policies.teleop --assist NAME``).
 
 Each entry of :data:`POLICIES` says how to build the policy for an env's control period
 and whether the env must reveal the user's true goal to it; :func:`learned_spec` makes
@@ -15,9 +16,9 @@ from typing import Any
 
 from jaco_env.robot import STATE_LAYOUT
 from policies import blending as bl
+from policies.assist.sides import ThesisTeleopPolicy
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.safety import SafetyFilter
-from policies.sides import ThesisTeleopPolicy
 
 #: NMPC weight modes of joystick modes 1, 2, 3 for the user's side: ``position_fast``
 #: holds the orientation within 2 deg where the thesis ``position`` weights drift up to
@@ -32,7 +33,7 @@ EE_POSE = slice(STATE_LAYOUT["ee_pos"].start, STATE_LAYOUT["ee_quat"].stop)
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """How the benchmark builds one policy."""
+    """How to build one policy."""
 
     description: str
     """One line for the report and ``summary.json``."""
@@ -41,11 +42,20 @@ class PolicySpec:
     oracle: bool = False
     """The policy acts on the user's true goal, so the env reveals it."""
     arbitration: bool = False
-    """An assisted policy: a candidate for the best arbitration of a user."""
+    """An assisted policy: a candidate for the best arbitration of a user; its builder
+    takes the env's task (``build(control_dt_s, task=name)``)."""
+
+    def make(self, control_dt_s: float, task: str = "reach") -> Any:
+        """A fresh policy for an env with control period ``control_dt_s`` and task
+        ``task`` (``env.unwrapped.task.name``): an assisted policy gets the task's
+        assistance (:data:`policies.assist.tasks.TASK_ASSISTS`)."""
+        if self.arbitration:
+            return self.build(control_dt_s, task=task)
+        return self.build(control_dt_s)
 
 
-def _filtered_build(build: Callable[[float], Any], control_dt_s: float) -> SafetyFilter:
-    return SafetyFilter(build(control_dt_s), control_dt_s=control_dt_s)
+def _filtered_build(build: Callable[..., Any], control_dt_s: float, **task) -> SafetyFilter:
+    return SafetyFilter(build(control_dt_s, **task), control_dt_s=control_dt_s)
 
 
 def filtered_spec(spec: PolicySpec) -> PolicySpec:
@@ -75,14 +85,17 @@ def _thesis_teleop(control_dt_s: float) -> ThesisTeleopPolicy:
 
 
 def _assisted(
-    arbitration: Callable[[], Any], control_dt_s: float, rationality_per_s: float | None = None
+    arbitration: Callable[[], Any],
+    control_dt_s: float,
+    rationality_per_s: float | None = None,
+    task: str = "reach",
 ) -> bl.SharedAutonomyPolicy:
-    """Shared autonomy with a fresh ``arbitration()``; ``rationality_per_s`` overrides
-    the goal predictor's beta (1/s)."""
+    """Shared autonomy with a fresh ``arbitration()`` and the assistance of ``task``;
+    ``rationality_per_s`` overrides the goal predictor's beta (1/s)."""
     expert, rule, predictor = nmpc_expert(control_dt_s), arbitration(), None
     if rationality_per_s is not None:
         predictor = bl.GoalPredictor(bl.PredictorConfig(rationality_per_s=rationality_per_s))
-    return bl.SharedAutonomyPolicy(expert, rule, predictor)
+    return bl.SharedAutonomyPolicy(expert, rule, predictor, task=task)
 
 
 #: The built-in policies by name. Betas other than the predictor's default were tuned
@@ -161,10 +174,12 @@ class LearnedAdapter:
         return self.policy.predict(observation, state, episode_start, deterministic)
 
 
-def _load_learned(path: str, control_dt_s: float | None = None) -> LearnedAdapter:
-    """The checkpoint at ``path`` (its control period is its own; ``control_dt_s`` is
-    the factory's argument, unused)."""
-    from policies.learned import load_policy
+def _load_learned(
+    path: str, control_dt_s: float | None = None, task: str = "reach"
+) -> LearnedAdapter:
+    """The checkpoint at ``path`` (its control period and task are its own;
+    ``control_dt_s`` and ``task`` are the factory's arguments, unused)."""
+    from policies.learning.learned import load_policy
 
     return LearnedAdapter(load_policy(path))
 
@@ -195,6 +210,6 @@ def learned_spec(path: str) -> PolicySpec:
 
 def shipped_learned() -> tuple[str, ...]:
     """Names of the checkpoints shipped with the package that are present."""
-    from policies.learned import SHIPPED_CHECKPOINTS, shipped_checkpoint
+    from policies.learning.learned import SHIPPED_CHECKPOINTS, shipped_checkpoint
 
     return tuple(n for n in SHIPPED_CHECKPOINTS if shipped_checkpoint(n).exists())
