@@ -435,3 +435,24 @@ def test_the_grasp_admission_knows_an_object_in_the_hand_and_drops_a_sideways_sw
     assert 0.045 < lateral < 0.06 and -behind > 0.06
     assert admitted(0.2, far)[1] == 0
     assert admitted(0.2, row(0.05))[1] is None
+
+
+def test_a_cold_start_between_objects_moves_the_arm_within_its_bounds():
+    """Seed 37 of the shared-autonomy env (three objects near the path, the open
+    fingers' points in the NMPC): the cold start's Riccati QP stops at its pass limit
+    inside a primal-dual pass. Its iterate used to break the bounds (179 rad/s in the
+    guess), the next linearisation failed, and the arm stood still for the episode."""
+    from policies.assist.sides import AutonomousPolicy
+
+    env = gym.make("JacoSharedAutonomy-v0", user="goal_directed", reveal_goal=True)
+    obs, _ = env.reset(seed=37)
+    expert = NMPCExpert(NMPCConfig(joystick_modes=("position_fast", "orientation", "fingers")))
+    policy = AutonomousPolicy(expert)
+    ee0 = obs["observation"][EE_POS].copy()
+    for t in range(10):
+        a, _ = policy.predict(obs, episode_start=np.array([t == 0]), deterministic=True)
+        rec = expert.last_record
+        assert rec.success, (t, rec.status, rec.qp_status)
+        assert np.all(np.abs(rec.controls) <= expert.joint_vel_high + 1e-9)
+        obs, *_ = env.step(a)
+    assert np.linalg.norm(obs["observation"][EE_POS] - ee0) > 0.02

@@ -77,17 +77,21 @@ class ArmPoint(NamedTuple):
 
 
 #: Arm points kept out of the obstacles (frame 6 is the tool point between the finger
-#: tips; the Jaco's forearm tube is 0.04 m wide at the wrist). Points offset in the EE
-#: frame (``ArmPoint.offset``) can cover the open fingers (7.5 cm off the tool axis);
-#: three such points were tried and taken out: with them the Riccati QP of the fast
-#: autonomous mode stopped at its pass limit with an iterate outside its bounds on
-#: some cold starts (reaching seeds 37 and 41), and the arm stood still.
+#: tips; the Jaco's forearm tube is 0.04 m wide at the wrist). The three finger points
+#: (offset in the EE frame, ``ArmPoint.offset``) cover each finger's two capsules with
+#: the hand open (MuJoCo's geoms in the EE frame: the thumb's at x = 0.050 and 0.077 m,
+#: the two others' at x = -0.045 and -0.072, y = +-0.026 and +-0.031, 1.3-4.2 cm behind
+#: the tool point): with the palm points alone the open finger tips, 7.5 cm off the
+#: axis, brushed objects the NMPC kept clear of.
 ARM_POINTS = {
     "forearm": ArmPoint(3, 4, 0.5, 0.045, False),
     "wrist": ArmPoint(5, 5, 0.0, 0.045, False),
     "palm": ArmPoint(5, 6, 0.45, 0.05, True),
     "fingers": ArmPoint(5, 6, 0.75, 0.05, True),
     "tips": ArmPoint(6, 6, 0.0, 0.03, True),
+    "thumb": ArmPoint(6, 6, 0.0, 0.04, True, (0.064, 0.0, -0.028)),
+    "finger2": ArmPoint(6, 6, 0.0, 0.04, True, (-0.059, -0.029, -0.028)),
+    "finger3": ArmPoint(6, 6, 0.0, 0.04, True, (-0.059, 0.029, -0.028)),
 }
 #: State layout of the ``"jacobian"`` model (the ``"kinematic"`` one has ``theta`` only).
 X_LAYOUT = {"theta": slice(0, 6), "p_ee": slice(6, 9), "q_ee": slice(9, 13)}

@@ -31,7 +31,8 @@ per constraint group over the horizon). The C (``c/riccati.c``):
 The factorisation does not depend on the measured state: ``nmpc_sp_prep`` (the RTI
 preparation) evaluates the stage functions and factorises for the previous active
 set; ``nmpc_sp_solve`` (the feedback) embeds the measurement and finishes the loop.
-It returns 0 (converged), 1 (pass limit; the iterate is the feasible primal one) or
+It returns 0 (converged), 1 (pass limit; the iterate applied keeps the bounds: the
+primal one, or the projection of the primal-dual one and the states it gives) or
 2 (a reduced Hessian was not positive definite). Entry points::
 
     long nmpc_sp_work_size(void);

@@ -544,6 +544,19 @@ int nmpc_sp_solve(const double *xmeas, const double *X, const double *lbu, const
     if (primal) {  /* the last bound-feasible iterate */
         memcpy(du, pu, sizeof(double) * NN * NU);
         memcpy(dx, px, sizeof(double) * (NN + 1) * NX);
+    } else if (status == 1) {
+        /* pass limit inside a primal-dual pass: its iterate may break the bounds (an
+           active set that has not settled); apply its projection onto the bounds and
+           the states it gives, so the step is bound-feasible and dynamically consistent */
+        for (int j = 0; j < NN * NU; ++j)
+            du[j] = du[j] < lbu[j] ? lbu[j] : (du[j] > ubu[j] ? ubu[j] : du[j]);
+        for (int i = 0; i < NX; ++i) dx[i] = e0[i];
+        for (int k = 0; k < NN; ++k) {
+            double *xn = dx + (k + 1) * NX;
+            for (int i = 0; i < NX; ++i) xn[i] = w[SO_BV + k * NX + i];
+            gemm_a_nn(1, w + SO_A + k * NX * NX, dx + k * NX, NX, xn, NX, 1);
+            gemm_nn(NX, 1, NU, w + SO_B + k * NX * NU, NX, du + k * NU, NU, xn, NX, 1);
+        }
     }
     /* outputs: dU, slack (largest violation) per group, dX (dX_0 = e0) */
     for (int i = 0; i < NN * NU; ++i) dz[i] = du[i];
