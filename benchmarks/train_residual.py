@@ -76,6 +76,7 @@ from benchmarks._machine import machine_line
 from benchmarks._sb3 import configure_logger, zero_init_residual
 from policies.learning.learned import SB3Policy, load_policy
 from policies.learning.residual import INTENT_DEFAULTS, make_sb3_env, sb3_spec, write_sidecar
+from policies.safety import SafetyFilterWrapper
 from policies.teleop import TeleopPolicy
 
 EXPERIMENT = "train_residual"
@@ -142,12 +143,17 @@ class Args:
     """Also save the final model (without optimiser state) and its sidecar here."""
     torch_threads: int = 1
     """Torch CPU threads (the machine is shared)."""
+    safety_filter: bool = False
+    """Train and evaluate behind the predictive safety filter
+    (``policies.safety.SafetyFilterWrapper`` right on the env, inside the residual
+    action map); the teleoperation baseline of the evaluations runs behind it too."""
 
 
 def env_settings(args: Args) -> dict[str, Any]:
     """Keyword arguments of :func:`policies.learning.residual.make_sb3_env` for ``args``."""
     return {
         "residual": True,
+        "safety_filter": args.safety_filter,
         "residual_scale": args.residual_scale,
         "residual_penalty": args.residual_penalty,
         "intent": {**INTENT_DEFAULTS, "assist_action": args.assist_action} if args.intent else None,
@@ -375,6 +381,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         train_env_kwargs=json.loads(args.train_env_kwargs),
         progress_weight=args.progress_weight,
         correction_weight=args.correction_weight,
+        safety_filter=args.safety_filter,
     )
     local.close()
     model = PPO(
@@ -399,6 +406,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     zero_init_residual(model)
     configure_logger(model, run_dir)
     eval_env = gym.make(args.env_id, **env_kwargs)
+    if args.safety_filter:
+        eval_env = SafetyFilterWrapper(eval_env)
     callback = CurveCallback(
         spec, eval_env, run_dir, args.eval_freq, args.eval_episodes, args.eval_seed
     )

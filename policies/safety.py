@@ -69,6 +69,8 @@ __all__ = [
 
 #: The filter's cost: only the joint-velocity residual ``theta_dot - u_proposed``.
 FILTER_WEIGHTS = ModeWeights(stage=(0.0,) * 12 + (1.0,) * 6, terminal=(0.0,) * 6)
+#: The filter's names of the NMPC's slack groups (``ocp.SLACK_GROUPS``) where they differ.
+_GROUP_NAMES = {"joint_low": "joint_box", "joint_high": "joint_box"}
 #: Constraint names a record may list (``FilterRecord.active``).
 CONSTRAINTS = (
     "joint_speed",
@@ -105,8 +107,9 @@ class SafetyFilterConfig:
     pass_tolerance_radps: float = 1e-6
     """A filtered command within this of the proposal (max abs, rad/s) is the proposal."""
     margin_tolerance: float = 1e-3
-    """How close to a bound the proposal's own held prediction must come (m, rad) for
-    the bound to be named in ``FilterRecord.active``."""
+    """With a QP back end that keeps no row states (qpOASES): how close to a bound the
+    proposal's own held prediction must come (m, rad) for the bound to be named in
+    ``FilterRecord.active`` (the Riccati back end names the rows its QP holds)."""
 
     def __post_init__(self):
         if not isinstance(self.nmpc, NMPCConfig):
@@ -128,9 +131,9 @@ class FilterRecord:
     change_norm_radps: float
     """Euclidean norm of the change of the joint velocities (rad/s)."""
     active: tuple[str, ...]
-    """The constraints (``CONSTRAINTS``) the proposal would break or touch: at the
-    command (joint speed and acceleration, EE speeds) or along its prediction held
-    over the horizon (ground, joint boxes, line of sight, obstacles)."""
+    """The constraints (``CONSTRAINTS``) behind the change: at the command (joint speed
+    and acceleration, the proposal's EE speeds) or held at a bound by the QP over the
+    horizon (EE speeds, ground, joint boxes, line of sight, obstacles)."""
     status: str
     """The NMPC's status: ``ok``, ``slack_active`` (soft fallback), ``solver_failed``
     (the last command decelerated), ``target_unreachable``."""
@@ -318,16 +321,40 @@ class SafetyFilter:
         return np.append(u, a[6]).astype(np.float32)
 
     def _active(self, expert, raw, proposed, last, qpos) -> tuple[str, ...]:
-        """The constraints the proposal breaks or touches (held over the horizon):
-        one batched forward-kinematics pass over the horizon (:func:`_chain`)."""
-        cfg, tol = expert.config, self.config.margin_tolerance
-        spec = expert.spec
+        """The constraints that made the filter change the proposal: at the command
+        (joint speed and acceleration, the proposal's EE speeds now) and, over the
+        horizon, the groups the QP holds at a bound (the Riccati back end's row states;
+        with qpOASES, which keeps none, the proposal's prediction is checked instead)."""
+        cfg = expert.config
         out = []
-        if np.any(np.abs(raw - proposed) > 1e-6):  # not float32 rounding at a bound
+        if np.any(np.abs(raw - proposed) > 1e-6) or np.any(  # not float32 rounding
+            np.abs(expert.last_record.controls) >= expert.joint_vel_high - 1e-9
+        ):
             out.append("joint_speed")
         acc = cfg.joint_accel_limit_radps2
         if acc is not None and np.max(np.abs(proposed - last)) > acc * cfg.control_dt_s + 1e-9:
             out.append("joint_acceleration")
+        groups = expert.binding_groups()
+        if groups is None:
+            return tuple(out) + self._active_along_prediction(expert, proposed, qpos)
+        twist = expert.ee_twist(proposed)
+        f = cfg.speed_filter_margin
+        hit = {_GROUP_NAMES.get(g, g) for g in groups}
+        if cfg.ee_speed_bound and np.linalg.norm(twist[:3]) > f * cfg.ee_speed_max_mps:
+            hit.add("ee_speed")
+        if cfg.ee_angular_speed_bound and np.linalg.norm(twist[3:]) > (
+            f * cfg.ee_angular_speed_max_radps
+        ):
+            hit.add("ee_angular_speed")
+        return tuple(out) + tuple(c for c in CONSTRAINTS[2:] if c in hit)
+
+    def _active_along_prediction(self, expert, proposed, qpos) -> tuple[str, ...]:
+        """The constraints the proposal breaks or touches at its EE speeds now and
+        along its prediction held over the horizon: one batched forward-kinematics pass
+        (:func:`_chain`)."""
+        cfg, tol = expert.config, self.config.margin_tolerance
+        spec = expert.spec
+        out = []
         steps = np.arange(cfg.horizon + 1, dtype=float)[:, None]
         origins, twists, rots = _chain(qpos + steps * cfg.ts_s * proposed, proposed)
         v, w = twists[0, :3], twists[0, 3:]  # the proposal's EE twist now
@@ -357,7 +384,8 @@ class SafetyFilter:
         rows = expert.obstacles[: spec.obstacles]
         rows = rows[rows[:, 4] > 0.0]
         if rows.size and spec.arm_points:
-            names = spec.arm_points
+            fingers_open = params[P_LAYOUT["fingers_open"].start] > 0.0
+            names = [n for n in spec.arm_points if fingers_open or ARM_POINTS[n].offset is None]
             pts = np.stack([_arm_points(frames, ee, n, rots[1:]) for n in names], axis=1)
             r_pt = np.array([ARM_POINTS[n][3] for n in names])
             is_hand = np.array([ARM_POINTS[n][4] for n in names])

@@ -109,8 +109,13 @@ def test_hindsight_alpha_is_the_users_share_of_the_twists(config, observations):
     for s, c in zip(steps, contexts, strict=True):
         assist = rule.assistance(c.obs, c.belief, c.robot.approach)
         assert s.alpha == rule.user_share(c.obs.twist, assist)
-        assert np.linalg.norm(s.reference_twist[:3]) <= TWIST_SCALE[0] + 1e-12
-        assert np.linalg.norm(s.reference_twist[3:]) <= TWIST_SCALE[3] + 1e-12
+        # the reference stops at the arm's EE speed limits, twice the stick's full scale
+        cap = rule.speed_scale * TWIST_SCALE
+        assert np.linalg.norm(s.reference_twist[:3]) <= cap[0] + 1e-12
+        assert np.linalg.norm(s.reference_twist[3:]) <= cap[3] + 1e-12
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="speed_scale"):
+            HindsightAssist(speed_scale=bad)
     share = HindsightAssist.user_share
     full_linear, full_angular = np.zeros(6), np.zeros(6)
     full_linear[0], full_angular[3] = TWIST_SCALE[0], TWIST_SCALE[3]

@@ -78,6 +78,15 @@ def test_an_action_into_the_table_is_corrected():
     safe, records = _drive(env, down, low, 80)
     assert safe["violation_ground"] == 0
     assert any("ground" in r.active for r in records if r.intervened)
+    # qpOASES keeps no row states: the proposal's own prediction names the bound
+    dense = SafetyFilter(
+        config=SafetyFilterConfig(
+            nmpc=filter_nmpc_config(ee_height_min_m=0.15, qp_solver="condensed")
+        )
+    )
+    safe, records = _drive(env, down, dense, 80)
+    assert safe["violation_ground"] == 0
+    assert any("ground" in r.active for r in records if r.intervened)
 
 
 def test_an_action_past_a_joint_box_is_corrected(safety):
@@ -88,6 +97,7 @@ def test_an_action_past_a_joint_box_is_corrected(safety):
     safe, records = _drive(env, push, safety, 80)
     assert safe["violation_joint_limits"] == 0
     assert any(r.intervened for r in records)
+    assert any("joint_box" in r.active for r in records if r.intervened)
 
 
 def test_an_action_faster_than_the_speed_limit_is_slowed(safety):

@@ -30,6 +30,7 @@ goal.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
@@ -332,7 +333,20 @@ class HindsightAssist(Arbitration):
     """P-gain of each goal's angular assistance (1/s)."""
     track_weights: ModeWeights = TRACK_WEIGHTS
     """NMPC weights: track the reference twist (linear and angular) tightly."""
+    speed_scale: float = 2.0
+    """The reference's linear and angular speeds are clipped at this multiple of the
+    joystick's full-scale twist (:data:`TWIST_SCALE`): 2 is the NMPC's EE speed limits
+    (0.4 m/s, 0.8 rad/s), so a user at full deflection and an assistance that agrees
+    add up; at 1 the assistance could only make up for a stick short of full scale
+    (the goal-directed user's effort fell by 47-50 % instead of 60 %, reaching seeds
+    1000-1019)."""
     name: str = "hindsight"
+
+    def __post_init__(self):
+        for field_name in ("gain", "position_gain_per_s", "orientation_gain_per_s", "speed_scale"):
+            v = getattr(self, field_name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{field_name} must be a finite number >= 0, got {v!r}")
 
     def assistance(self, obs: ParsedObservation, belief, approach: ApproachConfig):
         """Belief-weighted assistance twist (6,), [m/s; rad/s]."""
@@ -357,8 +371,8 @@ class HindsightAssist(Arbitration):
         obs, expert = context.obs, context.robot.expert
         assist = self.assistance(obs, context.belief, context.robot.approach)
         ref = obs.twist + assist
-        ref[:3] = clip_norm(ref[:3], TWIST_SCALE[0])
-        ref[3:] = clip_norm(ref[3:], TWIST_SCALE[3])
+        ref[:3] = clip_norm(ref[:3], self.speed_scale * TWIST_SCALE[0])
+        ref[3:] = clip_norm(ref[3:], self.speed_scale * TWIST_SCALE[3])
         hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
         obj = expert.occlusion_target(context.goal)
         u = expert.solve(

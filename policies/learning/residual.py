@@ -262,12 +262,20 @@ def make_sb3_env(
     intent: dict | None = None,
     progress_weight: float = 0.0,
     correction_weight: float = 0.0,
+    safety_filter: bool = False,
 ) -> gym.Env:
     """``gym.make(env_id)`` with the plain or residual action map and a flattened
     observation, ready for ``MlpPolicy`` agents (picklable for ``SubprocVecEnv``
     through ``functools.partial``); ``intent``, ``progress_weight`` and
-    ``correction_weight``: see :class:`ResidualAssistWrapper` (residual only)."""
+    ``correction_weight``: see :class:`ResidualAssistWrapper` (residual only);
+    ``safety_filter``: every action the env applies passes
+    :class:`policies.safety.SafetyFilterWrapper` first (right on the env, inside the
+    action maps, so the agent learns what the filter lets through)."""
     env = gym.make(env_id, **(env_kwargs or {}))
+    if safety_filter:
+        from policies.safety import SafetyFilterWrapper
+
+        env = SafetyFilterWrapper(env)
     if residual:
         env = ResidualAssistWrapper(
             env,

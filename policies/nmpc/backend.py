@@ -163,6 +163,11 @@ class QPBackend(ABC):
     def iterations(self) -> int | None:
         """Iterations of the last QP, when the solver reports them."""
 
+    def held_rows(self) -> np.ndarray | None:
+        """Indices of the constraint rows held at a bound or violated at the last QP's
+        solution, when the solver keeps row states (None: it does not say)."""
+        return None
+
     @abstractmethod
     def _forget(self) -> None:
         """Drop the warm start (``reset`` hook)."""

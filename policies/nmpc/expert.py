@@ -93,6 +93,9 @@ class NMPCExpert(ObstacleHandling, SB3Predict):
         )
         built = ocp.build(self._spec)
         self.nx, self.nz, self.nr, self.ns = built.nx, built.nz, built.nr, built.ns
+        self._row_group = np.full(built.nr, -1, dtype=np.int64)  # a row's slack group
+        for r, grp, _ in built.slack_entries:
+            self._row_group[r] = grp
         self._buf = RtiBuffers.zeros(cfg.horizon, built.nx, built.nz)
         self._backend, info = make_backend(cfg, built, self._buf)
         self.qp_solver = self._backend.name
@@ -429,6 +432,21 @@ class NMPCExpert(ObstacleHandling, SB3Predict):
         if low is not None and z < low - 1e-3:
             return True
         return math.dist((x, y, z), _SHOULDER_M) > REACH_M
+
+    def ee_twist(self, joint_velocities) -> np.ndarray:
+        """EE twist (6,) [m/s; rad/s] of ``joint_velocities`` (6,) at the joints of the
+        last call (its measured Jacobian)."""
+        return np.asarray(joint_velocities, dtype=float) @ self._buf.jac_t
+
+    def binding_groups(self) -> tuple[str, ...] | None:
+        """The constraint groups (``SLACK_GROUPS``) with a row held at its bound or
+        violated at the last QP's solution, in that order; None when the QP back end
+        keeps no row states (qpOASES) or the last call solved no QP."""
+        rows = self._backend.held_rows()
+        if rows is None or self.last_record is None or not self.last_record.success:
+            return None
+        groups = set(self._row_group[rows].tolist())
+        return tuple(g for i, g in enumerate(SLACK_GROUPS) if i in groups)
 
     def qp_iterations(self) -> int | None:
         """Iterations of the latest QP: qpOASES working-set changes (reads solver

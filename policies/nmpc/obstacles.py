@@ -152,7 +152,9 @@ class ObstacleHandling:
     def _flag_goal_obstacle(self, target_xyz: np.ndarray) -> None:
         """Write the observed obstacles: the one nearest ``target_xyz`` (if within its
         radius + ``GOAL_CAPTURE_M``) with its hand rows off while the grasp admission
-        holds (``GRASP_*``; the EE pose from ``buffers.qpos``), every other one whole."""
+        holds (``GRASP_*``; the EE pose from ``buffers.qpos``), every other one whole;
+        the finger points count while the hand is open (``ocp.ARM_POINTS``)."""
+        self._buf.P[P_LAYOUT["fingers_open"]] = float(self._fingers_max <= GRASP_FINGERS_OPEN_RAD)
         rows = self._observed_obstacles
         if rows.shape[0] == 0:
             self._admitted = None

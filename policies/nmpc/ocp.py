@@ -33,7 +33,8 @@ NHN = 6
 #: Levenberg-Marquardt term, the two points of the line of sight (eq. 4.4): the
 #: object it must reach (``p_obj``, the thesis code's ``OnlineData prx, pry, prz``)
 #: and its apex, the camera (``camera``), both in the base frame (m), the joint
-#: velocity reference ``u_ref`` (rad/s) and the obstacle capsules.
+#: velocity reference ``u_ref`` (rad/s), the obstacle capsules and ``fingers_open`` (1:
+#: the hand is open and its finger points count, 0: they do not).
 P_LAYOUT = {
     "p_ref": slice(0, 3),
     "q_ref": slice(3, 7),
@@ -46,8 +47,9 @@ P_LAYOUT = {
     "camera": slice(41, 44),
     "u_ref": slice(44, 50),
     "obstacles": slice(50, 80),
+    "fingers_open": slice(80, 81),
 }
-NP = 80
+NP = 81
 #: Obstacles: up to ``MAX_OBSTACLES`` vertical capsules (upright objects on the table),
 #: each ``OBSTACLE_WIDTH`` parameters in ``P_LAYOUT["obstacles"]``: axis x, y (m), axis
 #: z from ``z_low`` to ``z_high`` (m), radius (m, with its safety margin), and
@@ -82,7 +84,11 @@ class ArmPoint(NamedTuple):
 #: the hand open (MuJoCo's geoms in the EE frame: the thumb's at x = 0.050 and 0.077 m,
 #: the two others' at x = -0.045 and -0.072, y = +-0.026 and +-0.031, 1.3-4.2 cm behind
 #: the tool point): with the palm points alone the open finger tips, 7.5 cm off the
-#: axis, brushed objects the NMPC kept clear of.
+#: axis, brushed objects the NMPC kept clear of. They count only while the hand is open
+#: (the parameter ``fingers_open``): closed fingers curl in toward the tool axis, where
+#: the palm and tip points cover them, and the open-hand points would keep a closed
+#: hand needlessly far from the objects (a position-goal RL policy that closes its
+#: hand stopped 3-4 cm short of pre-grasp points beside an object behind the filter).
 ARM_POINTS = {
     "forearm": ArmPoint(3, 4, 0.5, 0.045, False),
     "wrist": ArmPoint(5, 5, 0.0, 0.045, False),
@@ -349,7 +355,8 @@ def arm_point(frames, ee, name: str, rot=None):
 def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
     """``flag (r^2 - d^2) <= 0`` for every obstacle slot and arm point: d is the
     distance from the point to the capsule's axis segment, r the capsule's radius plus
-    the point's; ``flag`` is the slot's ``hand`` for hand points, 1 otherwise."""
+    the point's; ``flag`` is the slot's ``hand`` for hand points, 1 otherwise, times
+    ``fingers_open`` for the finger points."""
     rows = []
     obs = m.obstacles
     for i in range(spec.obstacles):
@@ -360,6 +367,8 @@ def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
             dz = ca.fmax(ca.fmax(z_lo - p[2], p[2] - z_hi), 0.0)
             d2 = (p[0] - x) ** 2 + (p[1] - y) ** 2 + dz * dz
             row = (radius + r_point) ** 2 - d2
+            if ARM_POINTS[name].offset is not None:  # an open finger
+                row = m.fingers_open * row
             rows.append(hand * row if is_hand else row)
     return rows
 
@@ -385,6 +394,7 @@ def build(spec: OcpSpec) -> Ocp:
     m.occlusion_target = par[P_LAYOUT["p_obj"]]
     m.camera = par[P_LAYOUT["camera"]]
     m.obstacles = par[P_LAYOUT["obstacles"]]
+    m.fingers_open = par[P_LAYOUT["fingers_open"].start]
     p_ref, q_ref = par[P_LAYOUT["p_ref"]], par[P_LAYOUT["q_ref"]]
     v_ref, w_ref = par[P_LAYOUT["v_ref"]], par[P_LAYOUT["w_ref"]]
     w_stage, w_term = par[P_LAYOUT["w_stage"]], par[P_LAYOUT["w_term"]]

@@ -87,6 +87,7 @@ class RiccatiBackend(QPBackend):
         #: bound; per constraint row 0 off, 1/2 held at its lower/upper bound, 3/4
         #: violated below/above (int32, 6N + nr).
         self.active_set = np.zeros(NU * n + built.nr, dtype=np.int32)
+        self._n_bounds = NU * n
         self._y = np.zeros(max(built.nr, 1))  # row multiplier estimates
         self._info = np.zeros(3, dtype=np.int32)  # passes, held rows, factorisations
         dx = np.zeros((n + 1) * built.nx)
@@ -125,6 +126,10 @@ class RiccatiBackend(QPBackend):
     def iterations(self) -> int | None:
         """Active-set passes of the last QP."""
         return int(self._info[0])
+
+    def held_rows(self) -> np.ndarray:
+        """Rows held at a bound or violated (their pieces of ``active_set``)."""
+        return np.flatnonzero(self.active_set[self._n_bounds :])
 
     def _forget(self) -> None:
         """Every bound and row inactive, multipliers zero, the factorisation stale."""
