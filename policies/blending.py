@@ -205,6 +205,18 @@ class SharedAutonomyPolicy(Policy):
         a grasped goal), reached straight (no pre-grasp funnel) while ``lifting``."""
         obs = dataclasses.replace(obs, goals=assist.goals)
         robot = self._straight_robot if assist.lifting else self.robot
+        if assist.grasping:  # the robot's side alone holds the arm still while it grasps
+            u = robot.hold_still(obs, assist.goals[assist.goal_index])
+            if self.user is not None:
+                self.user.reset()  # a side with no share starts cold when it returns
+            return ArbitrationStep(
+                u,
+                0.0,
+                np.zeros(6),
+                robot.last_solve_time_s,
+                robot.last_feedback_time_s,
+                robot.last_status,
+            )
         context = ArbitrationContext(obs, belief, assist.goal_index, robot, self.user, self._hold)
         return self.arbitration.step(context)
 

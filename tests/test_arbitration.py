@@ -109,10 +109,14 @@ def test_hindsight_alpha_is_the_users_share_of_the_twists(config, observations):
     for s, c in zip(steps, contexts, strict=True):
         assist = rule.assistance(c.obs, c.belief, c.robot.approach)
         assert s.alpha == rule.user_share(c.obs.twist, assist)
-        # the reference stops at the arm's EE speed limits, twice the stick's full scale
-        cap = rule.speed_scale * TWIST_SCALE
+        # the reference stops at the stick's full scale with no lead of the top goal and
+        # at the arm's EE speed limits (twice that) with a sure belief
+        cap = rule.reference_scale(c.belief) * TWIST_SCALE
         assert np.linalg.norm(s.reference_twist[:3]) <= cap[0] + 1e-12
         assert np.linalg.norm(s.reference_twist[3:]) <= cap[3] + 1e-12
+    assert rule.reference_scale(np.array([0.5, 0.5, 0.0])) == 1.0
+    assert rule.reference_scale(np.array([1.0, 0.0, 0.0])) == rule.speed_scale == 2.0
+    assert rule.reference_scale(np.array([0.6, 0.2, 0.2])) == pytest.approx(1.4)
     for bad in (-1.0, float("nan")):
         with pytest.raises(ValueError, match="speed_scale"):
             HindsightAssist(speed_scale=bad)

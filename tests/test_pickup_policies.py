@@ -221,6 +221,40 @@ def test_the_robot_stays_with_the_object_the_hand_closes_on():
     assert assist.step(obs, away, other, 0).goal_index == 0  # not at candidate 1
 
 
+def test_the_arm_holds_still_while_the_assistance_grasps():
+    """Once the assistance closes the hand (confident, at the grasp pose, no finger
+    command of the user) the robot's side alone holds the arm still, at most
+    ``grasp_hold_s``; the user's opening command ends it."""
+    import dataclasses
+
+    from policies.assist.grasping import PickUpAssistConfig
+    from policies.blending import SharedAutonomyPolicy
+    from policies.core.observation import parse_observation
+
+    env = gym.make("JacoSharedAutonomy-v0", task="pickup").unwrapped
+    obs, _ = env.reset(seed=0)
+    parsed = parse_observation(obs)
+    goal = parsed.goals[1]
+    at = dataclasses.replace(parsed, ee_pos=goal[:3], ee_quat=goal[3:7])
+    sure = np.array([0.05, 0.9, 0.05])
+    assist = PickUpAssist(PickUpAssistConfig(grasp_hold_s=0.2), dt_s=0.05)
+    steps = [assist.step(obs, at, sure, 1) for _ in range(6)]
+    assert [s.grasping for s in steps] == [True] * 4 + [False] * 2  # 0.2 s of 0.05 s
+    assert all(s.finger_velocity > 0 for s in steps)  # it keeps closing
+    opening = dataclasses.replace(at, finger_vel=-0.5)
+    assert not assist.step(obs, opening, sure, 1).grasping
+    assert assist.step(obs, at, sure, 1).grasping  # a new grasp: the hold again
+
+    # In the policy: the arm command is the hold, whatever the user's twist.
+    policy, twin = (POLICIES["cost_blend"].make(0.05, task="pickup") for _ in range(2))
+    step = policy.task_assist.step(obs, at, sure, 1)
+    assert isinstance(policy, SharedAutonomyPolicy) and step.grasping
+    pushed = dataclasses.replace(at, twist=np.array([0.2, 0.0, -0.2, 0.0, 0.0, 0.0]))
+    a = policy._assisted_step(pushed, sure, step)
+    np.testing.assert_allclose(a.joint_velocities, twin.robot.hold_still(at, goal), atol=1e-12)
+    assert a.alpha == 0.0
+
+
 def test_every_user_model_is_accepted_by_the_pickup_task():
     for name in USER_MODELS:
         env = gym.make("JacoSharedAutonomy-v0", task="pickup", user=name)

@@ -466,3 +466,29 @@ def test_a_cold_start_between_objects_moves_the_arm_within_its_bounds():
         assert np.all(np.abs(rec.controls) <= expert.joint_vel_high + 1e-9)
         obs, *_ = env.step(a)
     assert np.linalg.norm(obs["observation"][EE_POS] - ee0) > 0.02
+
+
+def test_the_finger_points_count_only_while_the_hand_is_open():
+    """The three open-finger points keep objects off the open fingers; a closed hand
+    (a finger past GRASP_FINGERS_OPEN_RAD) curls in, and its finger rows are zero."""
+    from policies.nmpc import ocp
+    from policies.nmpc.obstacles import GRASP_FINGERS_OPEN_RAD
+
+    env = gym.make("JacoReach-v0")
+    obs, _ = env.reset(seed=1)
+    expert = NMPCExpert()
+    qpos, goal = obs["observation"][QPOS], obs["desired_goal"]
+    expert.observe_obstacles(obs["obstacles"])
+    built = ocp.build(expert.spec)
+    values = {}
+    for fingers in (0.2, GRASP_FINGERS_OPEN_RAD + 0.1):
+        expert.solve(qpos, goal, fingers=np.full(3, fingers))
+        p = expert.parameters
+        values[fingers] = (p[ocp.P_LAYOUT["fingers_open"]][0], p)
+    assert values[0.2][0] == 1.0 and values[GRASP_FINGERS_OPEN_RAD + 0.1][0] == 0.0
+    x = np.concatenate([qpos, kin.forward_kinematics(qpos)[0], [1.0, 0.0, 0.0, 0.0]])
+    rows = [np.array(built.stage_fn(x, np.zeros(6), p)[10]).ravel() for _, p in values.values()]
+    offs = [n for n in expert.spec.arm_points if ARM_POINTS[n].offset is not None]
+    assert len(offs) == 3
+    changed = np.flatnonzero(rows[0] != rows[1])
+    assert changed.size > 0 and np.all(rows[1][changed] == 0.0)  # only finger rows, zeroed

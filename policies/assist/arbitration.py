@@ -334,12 +334,15 @@ class HindsightAssist(Arbitration):
     track_weights: ModeWeights = TRACK_WEIGHTS
     """NMPC weights: track the reference twist (linear and angular) tightly."""
     speed_scale: float = 2.0
-    """The reference's linear and angular speeds are clipped at this multiple of the
-    joystick's full-scale twist (:data:`TWIST_SCALE`): 2 is the NMPC's EE speed limits
-    (0.4 m/s, 0.8 rad/s), so a user at full deflection and an assistance that agrees
-    add up; at 1 the assistance could only make up for a stick short of full scale
-    (the goal-directed user's effort fell by 47-50 % instead of 60 %, reaching seeds
-    1000-1019)."""
+    """With a sure belief the reference's linear and angular speeds are clipped at this
+    multiple of the joystick's full-scale twist (:data:`TWIST_SCALE`; with none, at 1:
+    :meth:`reference_scale`). 2 is the NMPC's EE speed limits (0.4 m/s, 0.8 rad/s), so
+    a user at full deflection and an assistance that agrees add up; capped at the
+    stick's scale the assistance could only make up for a stick short of full
+    deflection (the goal-directed user's effort fell by 47-50 % instead of 54-60 %,
+    reaching seeds 1000-1049). Scaled by the belief margin, not fixed at 2, so that an
+    unsure assistance does not hurry a noisy user toward the wrong goal (laggy+noisy
+    success 0.98 against 0.96 on those seeds)."""
     name: str = "hindsight"
 
     def __post_init__(self):
@@ -359,6 +362,14 @@ class HindsightAssist(Arbitration):
         b = np.asarray(belief, dtype=float)
         return self.gain * np.concatenate([b @ v, b @ w])
 
+    def reference_scale(self, belief) -> float:
+        """The reference's speed cap, in multiples of :data:`TWIST_SCALE`: from 1 (the
+        stick's full scale) with no lead of the top goal to ``speed_scale`` with a sure
+        one, linear in the belief margin ``p1 - p2``."""
+        p = np.sort(np.asarray(belief, dtype=float))
+        margin = 1.0 if p.size < 2 else float(p[-1] - p[-2])
+        return 1.0 + (self.speed_scale - 1.0) * min(max(margin, 0.0), 1.0)
+
     @staticmethod
     def user_share(user_twist: np.ndarray, assist: np.ndarray) -> float:
         """alpha = ``|u_h| / (|u_h| + |assist|)`` of the twists normalised by
@@ -371,8 +382,9 @@ class HindsightAssist(Arbitration):
         obs, expert = context.obs, context.robot.expert
         assist = self.assistance(obs, context.belief, context.robot.approach)
         ref = obs.twist + assist
-        ref[:3] = clip_norm(ref[:3], self.speed_scale * TWIST_SCALE[0])
-        ref[3:] = clip_norm(ref[3:], self.speed_scale * TWIST_SCALE[3])
+        scale = self.reference_scale(context.belief)
+        ref[:3] = clip_norm(ref[:3], scale * TWIST_SCALE[0])
+        ref[3:] = clip_norm(ref[3:], scale * TWIST_SCALE[3])
         hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
         obj = expert.occlusion_target(context.goal)
         u = expert.solve(

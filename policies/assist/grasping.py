@@ -306,6 +306,13 @@ class PickUpAssistConfig:
     over (``benchmarks.pickup``, seeds 96000-96049). The user ends it by opening."""
     closing_hold_deg: float = 15.0
     """See ``closing_hold_m`` (deg)."""
+    grasp_hold_s: float = 2.5
+    """While the assistance closes the hand (confident belief, EE at the grasp pose, no
+    finger command of the user) the robot's side alone holds the arm still, for at most
+    this long (s) without the object in the hand: the user's share, still pushing at the
+    grasp pose (a laggy user's overshoot, a noisy one's jitter), pushed the object out
+    of the closing hand (``cost_blend``: 2.25 % of its pick-ups knocked the goal over,
+    seeds 101000-101049). The user's opening command ends it at once."""
 
 
 @dataclass(frozen=True)
@@ -325,6 +332,9 @@ class PickUpAssistStep:
     with the object off the table once it lasted ``release_confirm_s``); else closing
     when the assistance grasps, opening when it readies a closed empty hand near the
     goal (``open_within_m``), else 0 (the hand keeps its state)."""
+    grasping: bool = False
+    """The assistance closes the hand on that goal this step (``grasp_hold_s``): the arm
+    holds still at the grasp pose, the user's twist left out."""
 
 
 class PickUpAssist:
@@ -342,11 +352,14 @@ class PickUpAssist:
     def __init__(self, config: PickUpAssistConfig | None = None, dt_s: float = 0.05):
         self.config = config or PickUpAssistConfig()
         self._confirm_steps = max(1, round(self.config.release_confirm_s / float(dt_s)))
+        self._hold_steps = max(0, round(self.config.grasp_hold_s / float(dt_s)))
         self._opening = 0
+        self._grasp_steps = 0
 
     def reset(self) -> None:
         """Start an episode."""
         self._opening = 0
+        self._grasp_steps = 0
 
     def _closing_on(self, obs) -> int | None:
         """The candidate whose grasp pose the EE is at within ``closing_hold_m`` and
@@ -394,11 +407,16 @@ class PickUpAssist:
         at = at_grasp(
             obs.ee_pos, obs.ee_quat, goal, cfg.grasp_position_m, cfg.grasp_orientation_deg
         )
+        grasping = False
         if finger == 0.0 and not in_hand and belief[goal_index] >= cfg.grasp_belief and at:
             finger = cfg.finger_velocity_radps
-        elif finger == 0.0 and not in_hand and not at:
-            finger = ready_hand(obs, goal, cfg.open_within_m, cfg.finger_velocity_radps)
-        return PickUpAssistStep(goals, goal_index, in_hand, finger)
+            self._grasp_steps += 1
+            grasping = self._grasp_steps <= self._hold_steps
+        else:
+            self._grasp_steps = 0
+            if finger == 0.0 and not in_hand and not at:
+                finger = ready_hand(obs, goal, cfg.open_within_m, cfg.finger_velocity_radps)
+        return PickUpAssistStep(goals, goal_index, in_hand, finger, grasping)
 
 
 __all__ += ["PickUpAssist", "PickUpAssistConfig", "PickUpAssistStep", "ready_hand"]

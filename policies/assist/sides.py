@@ -12,6 +12,7 @@ sight to its hold pose, the hand, since it knows no object."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 
@@ -171,6 +172,13 @@ class AutonomousPolicy(_NMPCSide):
         camera's line of sight to the goal object (``NMPCExpert.occlusion_target``)."""
         obj = self.expert.occlusion_target(goal)
         return self._solve(obs, self.target(obs, goal), self.robot_mode, obj)
+
+    def hold_still(self, obs: ParsedObservation, goal: np.ndarray) -> np.ndarray:
+        """Joint velocities (6,), rad/s, that hold the arm still at ``goal`` (7,) while
+        the hand works: the weight mode ``fingers`` (joint velocities toward zero), no
+        twist reference, every constraint kept."""
+        still = dataclasses.replace(obs, twist=np.zeros(6))
+        return self._solve(still, goal, "fingers", self.expert.occlusion_target(goal))
 
     def _predict(self, observation, deterministic):
         """The reach of ``desired_goal``."""
