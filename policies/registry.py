@@ -95,7 +95,7 @@ def _assisted(
     expert, rule, predictor = nmpc_expert(control_dt_s), arbitration(), None
     if rationality_per_s is not None:
         predictor = bl.GoalPredictor(bl.PredictorConfig(rationality_per_s=rationality_per_s))
-    return bl.SharedAutonomyPolicy(expert, rule, predictor, task=task)
+    return bl.SharedAutonomyPolicy(expert, rule, predictor, dt_s=control_dt_s, task=task)
 
 
 #: The built-in policies by name. Betas other than the predictor's default were tuned

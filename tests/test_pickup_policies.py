@@ -350,3 +350,12 @@ def test_an_opening_command_in_the_air_must_last_before_it_passes():
     on_table = {**held, "candidate_lift_m": np.zeros(3)}
     assist.reset()
     assert assist.step(on_table, parse_observation(on_table), sure, 1).finger_velocity == -1.0
+
+
+def test_the_registry_gives_the_assistance_the_envs_control_period():
+    """The soak and the person's viewer run at 10-100 Hz: the assistance's timers
+    (release confirmation, grasp hold) count in the env's control period."""
+    for dt in (0.01, 0.05, 0.1):
+        assist = POLICIES["fixed"].make(dt, task="pickup").task_assist
+        assert assist._confirm_steps == round(0.3 / dt)
+        assert assist._hold_steps == round(2.5 / dt)

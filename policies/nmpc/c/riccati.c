@@ -224,6 +224,19 @@ static int sp_factor(double *w, const int *state, int kfrom)
     return 1;
 }
 
+/* the states dx (N+1 stages) that the controls du give from dx_0 = e0 along the
+   linearised dynamics dx_{k+1} = A_k dx_k + B_k du_k + b_k */
+static void sp_simulate(const double *w, const double *e0, const double *du, double *dx)
+{
+    for (int i = 0; i < NX; ++i) dx[i] = e0[i];
+    for (int k = 0; k < NN; ++k) {
+        double *xn = dx + (k + 1) * NX;
+        for (int i = 0; i < NX; ++i) xn[i] = w[SO_BV + k * NX + i];
+        gemm_a_nn(1, w + SO_A + k * NX * NX, dx + k * NX, NX, xn, NX, 1);
+        gemm_nn(NX, 1, NU, w + SO_B + k * NX * NU, NX, du + k * NU, NU, xn, NX, 1);
+    }
+}
+
 /* linear pass for the current factorisation: stage gradients gq/gr, defects bv,
    fixed values cf of the fixed components, initial state x0; writes dx, du (and the
    reduced control gradients su used for the multipliers) */
@@ -350,13 +363,7 @@ int nmpc_sp_solve(const double *xmeas, const double *X, const double *lbu, const
                 else if (v >= ubu[j]) { v = ubu[j]; us[j] = 2; }
                 pu[j] = v;
             }
-            for (int i = 0; i < NX; ++i) px[i] = e0[i];
-            for (int k = 0; k < NN; ++k) {
-                double *xn = px + (k + 1) * NX;
-                for (int i = 0; i < NX; ++i) xn[i] = w[SO_BV + k * NX + i];
-                gemm_a_nn(1, w + SO_A + k * NX * NX, px + k * NX, NX, xn, NX, 1);
-                gemm_nn(NX, 1, NU, w + SO_B + k * NX * NU, NX, pu + k * NU, NU, xn, NX, 1);
-            }
+            sp_simulate(w, e0, pu, px);
             kdirty = NN;
             continue;
         }
@@ -550,13 +557,7 @@ int nmpc_sp_solve(const double *xmeas, const double *X, const double *lbu, const
            the states it gives, so the step is bound-feasible and dynamically consistent */
         for (int j = 0; j < NN * NU; ++j)
             du[j] = du[j] < lbu[j] ? lbu[j] : (du[j] > ubu[j] ? ubu[j] : du[j]);
-        for (int i = 0; i < NX; ++i) dx[i] = e0[i];
-        for (int k = 0; k < NN; ++k) {
-            double *xn = dx + (k + 1) * NX;
-            for (int i = 0; i < NX; ++i) xn[i] = w[SO_BV + k * NX + i];
-            gemm_a_nn(1, w + SO_A + k * NX * NX, dx + k * NX, NX, xn, NX, 1);
-            gemm_nn(NX, 1, NU, w + SO_B + k * NX * NU, NX, du + k * NU, NU, xn, NX, 1);
-        }
+        sp_simulate(w, e0, du, dx);
     }
     /* outputs: dU, slack (largest violation) per group, dX (dX_0 = e0) */
     for (int i = 0; i < NN * NU; ++i) dz[i] = du[i];
