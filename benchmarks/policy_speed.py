@@ -28,6 +28,11 @@ from policies.nmpc_expert import NMPCConfig, NMPCExpert
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", default="dagger_reach", help="learned policy to load")
+    parser.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load an SB3 --policy with SB3's own (unpickling) load: only for files you trust",
+    )
     parser.add_argument("--env-id", default="JacoReach-v0", help="environment id")
     parser.add_argument("--episodes", type=int, default=50, help="episodes per policy")
     parser.add_argument("--seed", type=int, default=100_000, help="first reset seed")
@@ -36,7 +41,7 @@ def main(argv: list[str] | None = None) -> dict:
     env = gym.make(ns.env_id)
     print(f"machine: {machine_line()}")
     candidates = {
-        f"learned {ns.policy}": load_policy(ns.policy),
+        f"learned {ns.policy}": load_policy(ns.policy, trusted=ns.trust_checkpoint),
         "NMPC riccati": NMPCExpert(NMPCConfig(default_mode="autonomous_fast")),
         "NMPC condensed": NMPCExpert(
             NMPCConfig(default_mode="autonomous_fast", qp_solver="condensed")

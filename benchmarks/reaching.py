@@ -94,6 +94,10 @@ class Args:
     the true objects)."""
     calibration_seed: int = 0
     """Seed of the four-point camera calibration made at env construction (camera)."""
+    trust_checkpoint: bool = False
+    """Load --policy SB3 archives with SB3's own load, which unpickles (runs) the
+    objects stored in them: only for files you trust (by default they are rebuilt from
+    their readable fields and weights, running nothing)."""
     safety_filter: bool = False
     """Run every policy behind the predictive safety filter (policies.safety); the
     table names gain "+filter"."""
@@ -133,7 +137,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
 def policy_specs(args: Args) -> dict[str, PolicySpec]:
     """Table name -> entry of every policy to run: the built-ins, then the learned."""
     specs = {name: POLICIES[name] for name in args.policies}
-    specs.update({learned_name(p): learned_spec(p) for p in args.policy})
+    specs.update(
+        {learned_name(p): learned_spec(p, trusted=args.trust_checkpoint) for p in args.policy}
+    )
     if args.safety_filter:
         specs = {f"{name}+filter": filtered_spec(spec) for name, spec in specs.items()}
     return specs

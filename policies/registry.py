@@ -175,13 +175,14 @@ class LearnedAdapter:
 
 
 def _load_learned(
-    path: str, control_dt_s: float | None = None, task: str = "reach"
+    path: str, control_dt_s: float | None = None, task: str = "reach", trusted: bool = False
 ) -> LearnedAdapter:
     """The checkpoint at ``path`` (its control period and task are its own;
-    ``control_dt_s`` and ``task`` are the factory's arguments, unused)."""
+    ``control_dt_s`` and ``task`` are the factory's arguments, unused); ``trusted``:
+    :func:`policies.learning.learned.load_policy`'s."""
     from policies.learning.learned import load_policy
 
-    return LearnedAdapter(load_policy(path))
+    return LearnedAdapter(load_policy(path, trusted=trusted))
 
 
 def learned_name(path: str) -> str:
@@ -194,15 +195,15 @@ def learned_name(path: str) -> str:
     return "learned:" + stem
 
 
-def learned_spec(path: str) -> PolicySpec:
+def learned_spec(path: str, trusted: bool = False) -> PolicySpec:
     """The entry of a learned checkpoint (SB3 .zip, DAgger .pt or a shipped name); loads
     it once to read which env it was trained on. A hidden-goal policy competes for the
     best arbitration; one trained on ``JacoReach-v0`` is an oracle."""
-    oracle = _load_learned(path).oracle
+    oracle = _load_learned(path, trusted=trusted).oracle
     kind = "oracle goal, trained on JacoReach-v0" if oracle else "hidden goal"
     return PolicySpec(
         f"learned policy {path} ({kind})",
-        partial(_load_learned, str(path)),
+        partial(_load_learned, str(path), trusted=trusted),
         oracle=oracle,
         arbitration=not oracle,
     )

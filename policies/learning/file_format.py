@@ -3,6 +3,7 @@ the file and what is wrong with it."""
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -43,4 +44,21 @@ def read_checked(
     return content
 
 
-__all__ = ["read_checked"]
+def check_archive(path: str | Path) -> None:
+    """Refuse ``path`` unless it is a zip archive whose every entry passes its CRC.
+
+    Raises:
+        ValueError: naming the file and the first damaged entry.
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise ValueError(f"{path}: damaged zip archive ({exc})") from exc
+    except Exception as exc:  # zlib errors on a corrupted deflate stream
+        raise ValueError(f"{path}: damaged zip archive ({type(exc).__name__}: {exc})") from exc
+    if bad is not None:
+        raise ValueError(f"{path}: damaged file: entry {bad!r} fails its CRC check")
+
+
+__all__ = ["check_archive", "read_checked"]

@@ -35,6 +35,7 @@ from gymnasium import spaces
 from policies.learning.mlp import MLPPolicy
 from policies.learning.obs_features import flatten_dict_obs, is_batch
 from policies.learning.residual import ResidualAction, plain_action_map, read_sidecar, sidecar_path
+from policies.learning.sb3_safe import check_archive, load_sb3_safely
 
 #: Directory of the checkpoints shipped with the package.
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
@@ -109,9 +110,15 @@ class SB3Policy:
             raise ValueError(f"unknown wrapper {spec['wrapper']!r} in the sidecar")
 
     @classmethod
-    def load(cls, path: str | Path, device: str = "cpu") -> SB3Policy:
+    def load(cls, path: str | Path, device: str = "cpu", trusted: bool = False) -> SB3Policy:
         """Load ``path`` (``.zip``) with the algorithm named in its sidecar (else try
         the common SB3 algorithms in turn).
+
+        By default nothing in the archive is unpickled
+        (:func:`policies.learning.sb3_safe.load_sb3_safely`: the model is rebuilt from
+        its readable fields and ``policy.pth``); ``trusted=True`` hands the file to
+        SB3's own ``load``, which runs the pickled objects in it (a crafted file runs
+        its code): only for files whose origin you trust, e.g. a custom policy class.
 
         Raises:
             ValueError: the file is not an SB3 model archive, its sidecar is broken,
@@ -126,6 +133,7 @@ class SB3Policy:
                 f"{path}: not a stable-baselines3 model: not a zip archive (truncated, or "
                 f"another format){no_sidecar}"
             )
+        check_archive(path)
         with zipfile.ZipFile(path) as archive:
             if "data" not in archive.namelist():
                 raise ValueError(
@@ -147,7 +155,10 @@ class SB3Policy:
             if algo is None:
                 raise ValueError(f"{sidecar_path(path)}: unknown SB3 algorithm {name!r}")
             try:
-                model = algo.load(str(path), device=device, custom_objects=_NO_REPLAY)
+                if trusted:
+                    model = algo.load(str(path), device=device, custom_objects=_NO_REPLAY)
+                else:
+                    model = load_sb3_safely(algo, path, device=device)
                 break
             except Exception as exc:
                 errors.append(f"{name}: {type(exc).__name__}: {exc}")
@@ -193,12 +204,16 @@ class SB3Policy:
         return action, state
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
+def load_policy(
+    path: str | Path, device: str = "cpu", trusted: bool = False
+) -> MLPPolicy | SB3Policy:
     """Load a trained assistant (see the module docstring) as an SB3-``predict`` policy.
 
     Args:
         path: ``.pt`` imitation checkpoint, SB3 ``.zip``, or a shipped name.
         device: torch device for SB3 models.
+        trusted: SB3 archives only: load with SB3's own unpickling ``load``
+            (:meth:`SB3Policy.load`); ``.pt`` files never unpickle.
 
     Raises:
         FileNotFoundError: no such file, nor a shipped checkpoint of that name.
@@ -220,7 +235,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> MLPPolicy | SB3Policy:
             return IntentPolicy(policy)
         return policy
     if path.suffix == ".zip":
-        return SB3Policy.load(path, device=device)
+        return SB3Policy.load(path, device=device, trusted=trusted)
     raise ValueError(f"{path}: unknown policy file type {path.suffix!r} (expected .pt or .zip)")
 
 

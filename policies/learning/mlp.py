@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from policies.core.policy import Policy
-from policies.learning.file_format import read_checked
+from policies.learning.file_format import check_archive, read_checked
 from policies.learning.obs_features import (
     flatten_dict_obs,
     goal_feature_scales,
@@ -346,6 +346,8 @@ def _read_checkpoint(path: str | Path) -> dict[str, Any]:
     def read(p: Path) -> Any:
         return torch.load(p, map_location="cpu", weights_only=True)
 
+    if zipfile.is_zipfile(path):  # torch.load does not check the CRCs: damaged bytes load
+        check_archive(path)
     return read_checked(path, "checkpoint", CHECKPOINT_FORMAT, _CHECKPOINT_KEYS, read, problem)
 
 
