@@ -79,7 +79,8 @@ def _valid(lib: Path) -> bool:
     """The library matches its metadata file."""
     meta = json.loads(codegen.metadata_path(lib).read_text())
     data = lib.read_bytes()
-    return meta == {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    want = {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    return {k: meta.get(k) for k in want} == want and len(meta.get("source_sha256", "")) == 64
 
 
 @pytest.fixture(scope="module")
@@ -132,6 +133,70 @@ def test_a_damaged_cache_is_rebuilt_with_a_warning(fresh, tmp_path, damage, reas
     assert "rebuilding" in result["warnings"][0]
     assert result["commands"] == first["commands"]  # the rebuilt solver is the fresh one
     assert _valid(lib)
+
+
+def _plant(lib: Path, marker: Path, full_metadata: bool = True) -> None:
+    """Replace ``lib`` by a library whose constructor creates ``marker``, with a metadata
+    file that matches it (keeping the recorded source hash: what an attacker who can
+    write the cache directory could do)."""
+    src = lib.parent / "evil.c"
+    src.write_text(
+        "#include <stdio.h>\n__attribute__((constructor)) static void pwn(void) {"
+        f' FILE *f = fopen("{marker}", "w"); if (f) fclose(f); }}\n'
+    )
+    subprocess.run(["gcc", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True)
+    src.unlink()
+    meta_path = codegen.metadata_path(lib)
+    meta = json.loads(meta_path.read_text())
+    data = lib.read_bytes()
+    new = {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    if full_metadata:
+        new["source_sha256"] = meta["source_sha256"]
+    meta_path.write_text(json.dumps(new))
+
+
+def test_a_planted_library_with_an_old_style_metadata_file_is_rebuilt_unrun(fresh, tmp_path):
+    cache, first = fresh
+    shutil.copytree(cache, tmp_path / "c", dirs_exist_ok=True)
+    lib = tmp_path / "c" / Path(first["path"]).relative_to(cache)
+    _plant(lib, tmp_path / "pwned", full_metadata=False)
+    result = _nmpc(tmp_path / "c")
+    assert not (tmp_path / "pwned").exists()
+    assert result["compiled"] and not result["cached"] and "source hash" in result["warnings"][0]
+    assert result["commands"] == first["commands"] and _valid(lib)
+
+
+def test_a_cache_directory_others_can_write_is_not_loaded_from(fresh, tmp_path):
+    """Anyone who can write the cache can plant a library with a matching metadata
+    file: such a directory is refused (the solver is built in a private one)."""
+    cache, first = fresh
+    shutil.copytree(cache, tmp_path / "c", dirs_exist_ok=True)
+    lib = tmp_path / "c" / Path(first["path"]).relative_to(cache)
+    _plant(lib, tmp_path / "pwned")
+    os.chmod(lib.parent, 0o777)
+    result = _nmpc(tmp_path / "c")
+    assert not (tmp_path / "pwned").exists()
+    assert result["compiled"] and "writable by other users" in result["warnings"][0]
+    assert Path(result["path"]).parent != lib.parent
+    assert result["commands"] == first["commands"]
+    shutil.rmtree(Path(result["path"]).parent)
+
+
+def test_a_truncated_library_with_a_matching_metadata_file_is_rebuilt_not_a_crash(fresh, tmp_path):
+    """Regression: a library cut to 100,000 bytes whose metadata file was rewritten to
+    match killed the process (bus error in ``casadi.external``)."""
+    cache, first = fresh
+    shutil.copytree(cache, tmp_path, dirs_exist_ok=True)
+    lib = tmp_path / Path(first["path"]).relative_to(cache)
+    meta_path = codegen.metadata_path(lib)
+    meta = json.loads(meta_path.read_text())
+    data = lib.read_bytes()[:100_000]
+    lib.write_bytes(data)
+    meta.update(size=len(data), sha256=hashlib.sha256(data).hexdigest())
+    meta_path.write_text(json.dumps(meta))
+    result = _nmpc(tmp_path)
+    assert result["compiled"] and "truncated" in result["warnings"][0]
+    assert result["commands"] == first["commands"] and _valid(lib)
 
 
 def _tiny_function(tag: str) -> ca.Function:

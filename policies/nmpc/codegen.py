@@ -1,14 +1,25 @@
 """Compile CasADi functions (plus hand-written C) to a shared library, cached on disk.
 
-The cache key hashes the serialized functions, the extra C source, the compiler
-command and the CasADi version, so any change of formulation or options builds a new
-library. Each library is written to a temporary file and moved into place with
-``os.replace`` (atomic), under an advisory file lock so that concurrent processes build
-it once, together with a small metadata file (size and SHA-256 of the library). A
-cached library is loaded only if it matches its metadata; a truncated, overwritten or
-orphaned one is rebuilt with a warning (loading a truncated shared object can kill the
-process with a bus error). Without a working C compiler the uncompiled functions are
-returned with a warning.
+The generated C source (CasADi's code for the functions plus the hand-written C) is
+produced in memory first; the cache key hashes that source with the compiler command,
+the platform and the CasADi version, so any change of formulation or options builds a
+new library, and the library is built from exactly the source that was hashed. Each
+library is written to a temporary file and moved into place with ``os.replace``
+(atomic), under an advisory file lock so that concurrent processes build it once (a
+process that waited for another's build reports it as cached), together with a
+metadata file: the library's size and SHA-256 and the source's SHA-256.
+
+Before a cached library is loaded (``dlopen`` runs its constructors, and a truncated
+shared object can kill the process with a bus error) it must
+
+- sit in a directory owned by this user and writable by no one else (else the cache is
+  refused with a warning and the library is built in a private temporary directory:
+  anyone who can write the cache could plant a library with a matching metadata file);
+- match its metadata (size, SHA-256, the source hash of this key);
+- be a complete ELF file (every segment and the section table inside the file).
+
+A library that fails a check is rebuilt with a warning naming the file. Without a
+working C compiler the uncompiled functions are returned with a warning.
 """
 
 from __future__ import annotations
@@ -63,24 +74,89 @@ def _cpu_model() -> str:
     return platform.processor()
 
 
-def cache_key(
-    functions: Sequence[ca.Function],
-    compiler: str,
-    flags: Sequence[str],
-    extra_source: str = "",
+def generate_source(
+    functions: Sequence[ca.Function], name: str = "jaco", extra_source: str = ""
 ) -> str:
-    """Hash of the serialized functions, the extra C source, compiler, flags, platform
-    and CasADi version (plus the CPU model when the flags tune for the host CPU)."""
+    """The C translation unit of a library: CasADi's code for ``functions`` followed by
+    ``extra_source``."""
+    gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for f in functions:
+        gen.add(f)
+    return gen.dump() + extra_source
+
+
+def _key_of_source(source: str, compiler: str, flags: Sequence[str]) -> str:
     h = hashlib.sha256()
     cpu = _cpu_model() if any("native" in f for f in flags) else ""
     for part in (ca.__version__, compiler, " ".join(flags), platform.machine(), sys.platform, cpu):
         h.update(part.encode())
         h.update(b"\0")
-    for f in functions:
-        h.update(f.serialize().encode())
-        h.update(b"\0")
-    h.update(extra_source.encode())
-    return h.hexdigest()[:24]
+    h.update(source.encode())
+    return h.hexdigest()
+
+
+def cache_key(
+    functions: Sequence[ca.Function],
+    compiler: str,
+    flags: Sequence[str],
+    extra_source: str = "",
+    name: str = "jaco",
+) -> str:
+    """Hash of the generated C source (:func:`generate_source`), compiler, flags,
+    platform and CasADi version (plus the CPU model when the flags tune for the host
+    CPU); 24 hex digits."""
+    return _key_of_source(generate_source(functions, name, extra_source), compiler, flags)[:24]
+
+
+def _elf_problem(path: Path) -> str | None:
+    """None if ``path`` is a complete ELF file (every program segment and the section
+    header table lie inside it), else what is wrong."""
+    import struct
+
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(64)
+        if len(head) < 52 or head[:4] != b"\x7fELF":
+            return "not an ELF shared object"
+        wide, order = head[4] == 2, "<" if head[5] == 1 else ">"
+        if wide:
+            phoff, shoff = struct.unpack_from(order + "QQ", head, 32)
+            phentsize, phnum, shentsize, shnum = struct.unpack_from(order + "HHHH", head, 54)
+        else:
+            phoff, shoff = struct.unpack_from(order + "II", head, 28)
+            phentsize, phnum, shentsize, shnum = struct.unpack_from(order + "HHHH", head, 42)
+        if shoff + shnum * shentsize > size or phoff + phnum * phentsize > size:
+            return f"{size} bytes long, shorter than its ELF headers say (truncated)"
+        fh.seek(phoff)
+        table = fh.read(phnum * phentsize)
+    for i in range(phnum):
+        entry = table[i * phentsize : (i + 1) * phentsize]
+        if wide:
+            offset, filesz = (
+                struct.unpack_from(order + "Q", entry, 8)[0],
+                struct.unpack_from(order + "Q", entry, 32)[0],
+            )
+        else:
+            offset, filesz = (
+                struct.unpack_from(order + "I", entry, 4)[0],
+                struct.unpack_from(order + "I", entry, 16)[0],
+            )
+        if offset + filesz > size:
+            return f"{size} bytes long, shorter than its segments (truncated)"
+    return None
+
+
+def directory_problem(folder: Path) -> str | None:
+    """None if ``folder`` is owned by this user and writable by no one else (POSIX;
+    always None elsewhere), else what is wrong with it."""
+    if not hasattr(os, "getuid"):  # pragma: no cover - Windows
+        return None
+    st = folder.stat()
+    if st.st_uid != os.getuid():
+        return f"owned by another user (uid {st.st_uid})"
+    if st.st_mode & 0o022:
+        return f"writable by other users (mode {oct(st.st_mode & 0o777)})"
+    return None
 
 
 @contextlib.contextmanager
@@ -113,8 +189,9 @@ def metadata_path(library: str | os.PathLike) -> Path:
     return Path(library).with_suffix(".json")
 
 
-def _check(lib: Path) -> str | None:
-    """None if ``lib`` matches its metadata, else what is wrong with the cache entry."""
+def _check(lib: Path, source_sha256: str = "") -> str | None:
+    """None if ``lib`` matches its metadata (and, given, the source hash of its key)
+    and is a complete ELF file, else what is wrong with the cache entry."""
     meta = metadata_path(lib)
     if not lib.exists():
         return "missing (its metadata file is there)" if meta.exists() else _NOT_BUILT
@@ -134,34 +211,28 @@ def _check(lib: Path) -> str | None:
         return f"{got['size']} bytes long, not {want.get('size')} (truncated or replaced)"
     if got["sha256"] != want.get("sha256"):
         return "changed since it was built (SHA-256 mismatch)"
-    return None
+    if source_sha256 and want.get("source_sha256") != source_sha256:
+        return "not recorded as built from this key's source (source hash mismatch)"
+    try:
+        return _elf_problem(lib)
+    except (OSError, ValueError) as err:  # struct.error is a ValueError
+        return f"unreadable as ELF ({err})"
 
 
-def _build(
-    functions: Sequence[ca.Function],
-    name: str,
-    target: Path,
-    compiler: str,
-    flags: Sequence[str],
-    extra_source: str = "",
-) -> None:
-    """Generate C for ``functions`` (plus ``extra_source``, appended to the same
-    translation unit), compile it to a temp file, move it and its metadata into place."""
+def _build(source: str, name: str, target: Path, compiler: str, flags: Sequence[str]) -> None:
+    """Compile ``source`` to a temp file, move it and its metadata into place."""
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
-        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        for f in functions:
-            gen.add(f)
-        src = Path(gen.generate(tmp + os.sep))
-        if extra_source:
-            with open(src, "a") as fh:
-                fh.write(extra_source)
+        src = Path(tmp) / f"{name}.c"
+        src.write_text(source)
         tmp_lib = Path(tmp) / f"{name}.so"
         cmd = [compiler, *flags, str(src), "-o", str(tmp_lib), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise RuntimeError(f"compiling {src.name} failed: {proc.stderr[-2000:]}")
         tmp_meta = Path(tmp) / f"{name}.json"
-        tmp_meta.write_text(json.dumps(_digest(tmp_lib)))
+        meta = _digest(tmp_lib)
+        meta["source_sha256"] = hashlib.sha256(source.encode()).hexdigest()
+        tmp_meta.write_text(json.dumps(meta))
         os.replace(tmp_lib, target)
         os.replace(tmp_meta, metadata_path(target))
 
@@ -206,24 +277,40 @@ def compile_functions(
     if exe is None:
         return _uncompiled(functions, info, f"C compiler {compiler!r} not found")
     folder = cache_dir(directory)
-    folder.mkdir(parents=True, exist_ok=True)
-    key = cache_key(functions, compiler, flags, extra_source)
+    try:
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        unsafe = directory_problem(folder)
+    except OSError as err:
+        unsafe = f"unusable ({err})"
+    if unsafe is not None:
+        warnings.warn(
+            f"NMPC cache directory {folder} is {unsafe}: not loading from it; building "
+            "in a private temporary directory instead",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+        folder = Path(tempfile.mkdtemp(prefix="jaco_env-casadi-"))
+    source = generate_source(functions, name, extra_source)
+    source_sha256 = hashlib.sha256(source.encode()).hexdigest()
+    key = _key_of_source(source, compiler, flags)[:24]
     lib = folder / f"{name}_{key}.so"
     info["path"] = str(lib)
-    info["cached"] = _check(lib) is None
+    info["cached"] = _check(lib, source_sha256) is None
     if not info["cached"]:
         t0 = time.perf_counter()
         try:
             with _file_lock(folder / f"{name}_{key}.lock"):
-                problem = _check(lib)  # another process may have built it meanwhile
-                if problem is not None:
+                problem = _check(lib, source_sha256)  # another process may have built it
+                if problem is None:
+                    info["cached"] = True  # built by the process we waited for
+                else:
                     if problem != _NOT_BUILT:
                         warnings.warn(
                             f"cached NMPC library {lib} is {problem}: rebuilding it",
                             RuntimeWarning,
                             stacklevel=4,  # the caller of NMPCExpert()
                         )
-                    _build(functions, name, lib, exe, flags, extra_source)
+                    _build(source, name, lib, exe, flags)
         except (OSError, RuntimeError) as err:
             return _uncompiled(functions, info, f"building the NMPC library failed ({err})")
         info["build_s"] = time.perf_counter() - t0
