@@ -51,11 +51,27 @@ BASE_ACTION_KEY = "base_action"
 _SIDECAR_KEYS = ("algo", "wrapper", "residual_scale", "obs_shapes", "action_low", "action_high")
 
 
+class _PlainActionMap:
+    """Gymnasium's ``RescaleAction`` map [-1, 1] -> ``[low, high]``, picklable (the
+    closure ``rescale_box`` returns is rebuilt after unpickling)."""
+
+    def __init__(self, low: np.ndarray, high: np.ndarray):
+        self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        self._map = None
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        if self._map is None:
+            box = spaces.Box(self.low, self.high, dtype=np.float32)
+            self._map = rescale_box(box, np.float32(-1.0), np.float32(1.0))[2]
+        return self._map(action)
+
+    def __getstate__(self) -> dict:
+        return {"low": self.low, "high": self.high, "_map": None}
+
+
 def plain_action_map(low: np.ndarray, high: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     """[-1, 1] -> ``[low, high]``, the map of Gymnasium's ``RescaleAction``."""
-    box = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32)
-    _, _, to_env = rescale_box(box, np.float32(-1.0), np.float32(1.0))
-    return to_env
+    return _PlainActionMap(low, high)
 
 
 class ResidualAction:

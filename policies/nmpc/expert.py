@@ -29,6 +29,7 @@ from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
 from policies.nmpc.numerics import finite, shift_matrices, speed_filter
 from policies.nmpc.obstacles import ObstacleHandling
 from policies.nmpc.ocp import NU, P_LAYOUT, SLACK_GROUPS
+from policies.nmpc.pickling import RebuiltOnUnpickle
 from policies.nmpc.predict import SB3Predict
 from policies.nmpc.record import NMPCRecord
 
@@ -46,7 +47,7 @@ def homing_velocity_change(cfg: NMPCConfig) -> float | None:
     return None if a is None else a * cfg.control_dt_s
 
 
-class NMPCExpert(ObstacleHandling, SB3Predict):
+class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
     """The thesis NMPC as a policy: ``solve`` for joint velocities, ``predict`` for SB3.
 
     Args:
@@ -118,6 +119,9 @@ class NMPCExpert(ObstacleHandling, SB3Predict):
         self.reset()
         info["construct_s"] = time.perf_counter() - t_start
         self.build_info = info
+
+    def _build_from_config(self, config: NMPCConfig) -> None:
+        NMPCExpert.__init__(self, config)  # pickling: rebuilt, then given the state
 
     @property
     def backend(self) -> QPBackend:
