@@ -4,6 +4,8 @@ run directories for the training experiments.
 Each field of the dataclass becomes ``--field-name``; its one-line docstring (the
 string literal under the field) is the help text, its default the default. Booleans
 get ``--flag/--no-flag``; tuples take several values; a ``Literal`` lists its choices.
+A float must be finite, and a class attribute ``MINIMUMS`` (field -> least value) is
+checked, each with an argparse error naming the flag.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import dataclasses
 import inspect
 import itertools
 import json
+import math
 import textwrap
 import time
 import types
@@ -79,9 +82,16 @@ def parse_args(cls: type[T], argv: list[str] | None = None) -> T:
             kwargs["type"] = _scalar_type(tp)
         parser.add_argument(flag, dest=f.name, **kwargs)
     ns = vars(parser.parse_args(argv))
+    minimums = getattr(cls, "MINIMUMS", {})
     for f in dataclasses.fields(cls):
         if typing.get_origin(hints[f.name]) is tuple:
             ns[f.name] = tuple(ns[f.name])
+        flag, value = "--" + f.name.replace("_", "-"), ns[f.name]
+        if isinstance(value, float) and not math.isfinite(value):
+            parser.error(f"{flag} must be a finite number, got {value}")
+        low = minimums.get(f.name)
+        if low is not None and value is not None and value < low:
+            parser.error(f"{flag} must be >= {low}, got {value}")
     return cls(**ns)
 
 

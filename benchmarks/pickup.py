@@ -36,7 +36,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -87,6 +87,14 @@ POLICY_NAMES = (
 @dataclass(frozen=True)
 class Args:
     """Command-line arguments of the pick-up benchmark."""
+
+    #: Least value of each numeric option (checked by ``_args.parse_args``).
+    MINIMUMS: ClassVar[dict[str, float]] = {
+        "episodes": 1,
+        "auto_per_kind": 0,
+        "max_steps": 1,
+        "workers": 0,
+    }
 
     quick: bool = False
     """Two episodes per cell, two users, 4 autonomous episodes per object kind."""

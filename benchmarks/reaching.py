@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import gymnasium as gym
 from tqdm import tqdm
@@ -61,6 +61,9 @@ TIMING_COLUMNS = ("solver_time", "feedback_time", "policy_time")
 @dataclass(frozen=True)
 class Args:
     """Command-line arguments of the reaching benchmark."""
+
+    #: Least value of each numeric option (checked by ``_args.parse_args``).
+    MINIMUMS: ClassVar[dict[str, float]] = {"episodes": 1, "max_steps": 1, "workers": 0}
 
     quick: bool = False
     """Short run: 2 episodes per policy x user (about half a minute)."""

@@ -40,7 +40,7 @@ from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -66,6 +66,18 @@ SPEED_TOLERANCE = 0.02
 @dataclass(frozen=True)
 class Args:
     """Command-line arguments of the soak."""
+
+    #: Least value of each numeric option (checked by ``_args.parse_args``).
+    MINIMUMS: ClassVar[dict[str, float]] = {
+        "episodes": 1,
+        "minutes": 0.0,
+        "min_steps": 1,
+        "max_steps": 1,
+        "batch": 1,
+        "repeat_every": 1,
+        "env_creations": 0,
+        "creation_minutes": 0.0,
+    }
 
     quick: bool = False
     """Short soak for the test suite (120 episodes of <= 30 steps, 50 env creations)."""
@@ -407,8 +419,26 @@ def creations(args: Args) -> dict:
 
 
 def replay(scenario: dict) -> None:
-    """Run one scenario of a report and print its outcome (or raise its exception)."""
-    spec = {p.name: p for p in soak_policies()}[scenario["policy"]]
+    """Run one scenario of a report and print its outcome (or raise its exception).
+
+    Raises:
+        ValueError: a scenario that is not a JSON object with the report's keys, or
+            names an unknown env id or policy.
+    """
+    keys = ("env_id", "env_kwargs", "policy", "seed", "max_steps")
+    if not isinstance(scenario, dict) or any(k not in scenario for k in keys):
+        got = sorted(scenario) if isinstance(scenario, dict) else type(scenario).__name__
+        raise ValueError(f"--replay needs a scenario with the keys {list(keys)}, got {got}")
+    policies = {p.name: p for p in soak_policies()}
+    if scenario["policy"] not in policies:
+        raise ValueError(
+            f"--replay: unknown policy {scenario['policy']!r}; known: {sorted(policies)}"
+        )
+    if scenario["env_id"] not in gym.registry:
+        raise ValueError(f"--replay: unknown env id {scenario['env_id']!r}")
+    if "control_dt" not in scenario["env_kwargs"]:
+        raise ValueError("--replay: the scenario's env_kwargs lack control_dt")
+    spec = policies[scenario["policy"]]
     env = make_env(scenario)
     dt, task = scenario["env_kwargs"]["control_dt"], env.unwrapped.task.name
     policy = spec.build(dt, env.action_space, task)
@@ -422,7 +452,11 @@ def main(argv: list[str] | None = None) -> dict:
     """Run the soak, print and write its report; returns the report document."""
     args = _args.parse_args(Args, argv).resolved()
     if args.replay:
-        replay(json.loads(args.replay))
+        try:
+            scenario = json.loads(args.replay)
+        except json.JSONDecodeError as exc:
+            raise SystemExit(f"--replay is not JSON: {exc}") from exc
+        replay(scenario)
         return {}
     nmpc = {p.name for p in soak_policies() if p.nmpc}
     tally, memory, figures = campaign(args)

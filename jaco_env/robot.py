@@ -259,6 +259,19 @@ class JacoRobot:
                 raise ValueError(
                     f"{name} must be {len(self.qpos_adr)} finite joint values, got {value!r}"
                 )
+            if np.any(np.abs(arr) > _BOUND_JOINT_RAD):
+                raise ValueError(
+                    f"{name} must lie within +-{_BOUND_JOINT_RAD:.4g} (the state's bounds), "
+                    f"got {value!r}"
+                )
+        if finger_qpos is not None:
+            f = np.asarray(finger_qpos, dtype=float)
+            lo, hi = self.finger_low - 0.2, self.finger_high + 0.2
+            if f.size not in (1, 3) or not np.all(np.isfinite(f)) or f.min() < lo or f.max() > hi:
+                raise ValueError(
+                    f"finger_qpos must be 1 or 3 finite values in [{lo:.3g}, {hi:.3g}] rad, "
+                    f"got {finger_qpos!r}"
+                )
         self.data.qpos[self.qpos_adr] = qpos
         self.data.qvel[self.dof_adr] = 0.0 if qvel is None else qvel
         if finger_qpos is not None:

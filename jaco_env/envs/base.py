@@ -40,8 +40,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from jaco_env import HOME_QPOS
+from jaco_env.checks import finite_number, integer
 from jaco_env.envs.goals import ObservedGoals, make_goal_source
 from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
 from jaco_env.kinematics import pose_error, pose_errors_to_goals, quat_angle
@@ -59,6 +61,10 @@ from jaco_env.robot import (
 
 # Entries of the robot-state vector the safety flags read.
 _QPOS = STATE_LAYOUT["qpos"]
+#: ``MUJOCO_GL`` values of MuJoCo's headless OpenGL back ends: no ``human`` window.
+HEADLESS_GL = ("egl", "osmesa")
+#: Largest ``home_noise_rad`` (rad): a wider draw leaves the joints' ranges.
+MAX_HOME_NOISE_RAD = 0.5
 _EE_HEIGHT = STATE_LAYOUT["ee_pos"].start + 2
 _EE_LINEAR_VEL = slice(STATE_LAYOUT["ee_twist"].start, STATE_LAYOUT["ee_twist"].start + 3)
 
@@ -127,6 +133,12 @@ class JacoBaseEnv(gym.Env):
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
+        if render_mode == "human" and os.environ.get("MUJOCO_GL", "").lower() in HEADLESS_GL:
+            raise RuntimeError(
+                f"render_mode='human' opens a GLFW window, which cannot share a process with "
+                f"MUJOCO_GL={os.environ['MUJOCO_GL']} (MuJoCo's headless OpenGL): unset "
+                "MUJOCO_GL (or set it to glfw) for the window, or use 'rgb_array'"
+            )
         if (
             render_mode == "human"
             and sys.platform.startswith("linux")
@@ -137,6 +149,14 @@ class JacoBaseEnv(gym.Env):
                 "render_mode='human' needs a display (DISPLAY is not set); use "
                 "'rgb_array' or 'depth_array' for headless rendering"
             )
+        control_dt = finite_number("control_dt", control_dt, 0.0, low_inclusive=False)
+        width, height = integer("width", width, 1, 8192), integer("height", height, 1, 8192)
+        home_noise_rad = finite_number("home_noise_rad", home_noise_rad, 0.0, MAX_HOME_NOISE_RAD)
+        finite_number("success_position_m", success_position_m, 0.0, low_inclusive=False)
+        finite_number("success_orientation_deg", success_orientation_deg, 0.0, 180.0,
+                      low_inclusive=False)  # fmt: skip
+        finite_number("ground_height_m", ground_height_m, -1.0, 1.0)
+        finite_number("max_ee_speed_mps", max_ee_speed_mps, 0.0, low_inclusive=False)
         self.model = load_model(self.scene_xml)
         self.data = mujoco.MjData(self.model)
         self.robot = JacoRobot(self.model, self.data)
@@ -149,7 +169,14 @@ class JacoBaseEnv(gym.Env):
             )
         self.frame_skip = frame_skip
         self._dt = frame_skip * timestep
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self._dt)}
+        modes = self.metadata["render_modes"]
+        if os.environ.get("MUJOCO_GL", "").lower() in HEADLESS_GL:
+            modes = [m for m in modes if m != "human"]  # no window with a headless GL
+        self.metadata = {
+            **self.metadata,
+            "render_fps": round(1.0 / self._dt),
+            "render_modes": modes,
+        }
         self.render_mode = render_mode
         self.width, self.height, self.camera_name = int(width), int(height), camera_name
         self.home_noise_rad = float(home_noise_rad)
@@ -173,6 +200,7 @@ class JacoBaseEnv(gym.Env):
         self._act_high = self.action_space.high.astype(np.float64)
 
         self._renderer = None
+        self._was_reset = False
         self._time_s = 0.0
         self._last_violations: dict[str, bool] = {}
         self.capsules = ObjectCapsules(self.model, OBJECT_NAMES)
@@ -220,6 +248,7 @@ class JacoBaseEnv(gym.Env):
             self.goal_source.reseed(self.np_random_seed)  # draws nothing from np_random
         self._reset_robot()
         self._reset_task()
+        self._was_reset = True
         self._obstacles_at_reset = self._placed_obstacles()
         self._show_obstacles = "obstacles" in getattr(self.observation_space, "spaces", {})
         state = self.robot.state_vector()
@@ -227,6 +256,8 @@ class JacoBaseEnv(gym.Env):
         return self._get_obs(state), self._get_info(state, outcome, terms)
 
     def step(self, action):
+        if not self._was_reset:
+            raise ResetNeeded(f"{type(self).__name__}.step() before reset(): call reset() first")
         self._apply_action(self._check_action(action))
         state = self.robot.state_vector()
         outcome = self._evaluate(state)
@@ -471,7 +502,15 @@ class JacoBaseEnv(gym.Env):
 
     def close(self):
         if self._renderer is not None:
-            self._renderer.close()
+            if self.render_mode == "human":
+                # Gymnasium's WindowViewer.close ends with glfw.terminate(), which kills
+                # every GLFW context of the process, the offscreen ones of other envs
+                # included (their Renderer then segfaults when freed): free the window,
+                # leave GLFW running.
+                for viewer in getattr(self._renderer, "_viewers", {}).values():
+                    viewer.free()
+            else:
+                self._renderer.close()
             self._renderer = None
         self.goal_source.close()
 

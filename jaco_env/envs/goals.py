@@ -38,6 +38,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from jaco_env.checks import integer, one_of
 from jaco_env.kinematics import mat_to_quat
 from jaco_env.perception.calibration import CameraCalibration
 from jaco_env.perception.camera import D435Camera
@@ -305,6 +306,9 @@ def make_goal_source(
     """
     if goal_source not in GOAL_SOURCES:
         raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {goal_source!r}")
+    # checked whichever source is used: a typo must not pass silently with ground truth
+    one_of("perception_method", perception_method, METHODS)
+    integer("calibration_seed", calibration_seed, 0)
     if goal_source == "ground_truth":
         if calibration is not None:
             raise ValueError("calibration is only used with goal_source='camera'")

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from jaco_env.checks import integer
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.operators.base import Operator
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT, home_error
@@ -66,8 +67,7 @@ class JoystickOperator(Operator):
         agreement_weight: float = 0.01,
         home_tolerance_rad: float = 0.05,
     ):
-        if not 1 <= int(n_goals) <= len(OBJECT_NAMES):
-            raise ValueError(f"n_goals must be in 1..{len(OBJECT_NAMES)}, got {n_goals}")
+        n_goals = integer("n_goals", n_goals, 1, len(OBJECT_NAMES))
         if isinstance(user, UserModel):
             if user_kwargs:
                 raise ValueError("user_kwargs can only be given with a user name")

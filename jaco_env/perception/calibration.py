@@ -214,16 +214,36 @@ class CameraCalibration:
 
     @classmethod
     def load(cls, path: str | Path) -> CameraCalibration:
-        """Read a calibration written by :meth:`save`."""
-        d = json.loads(Path(path).read_text())
-        t = np.asarray(d["base_from_link"], dtype=float)
-        if t.shape != (4, 4):
-            raise ValueError(f"{path}: base_from_link must be 4 x 4, got {t.shape}")
+        """Read a calibration written by :meth:`save`.
+
+        Raises:
+            ValueError: the file is not JSON, or not a calibration (a missing, malformed
+                or non-finite ``base_from_link``, an unknown method); the message names
+                the file.
+        """
+        try:
+            d = json.loads(Path(path).read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: not a calibration file: not JSON ({exc})") from exc
+        if not isinstance(d, dict) or "base_from_link" not in d:
+            raise ValueError(f"{path}: not a calibration file: no 'base_from_link' entry")
+        try:
+            t = np.asarray(d["base_from_link"], dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: base_from_link must be 4 x 4 numbers ({exc})") from exc
+        if t.shape != (4, 4) or not np.isfinite(t).all():
+            raise ValueError(f"{path}: base_from_link must be 4 x 4 finite numbers, got {t}")
+        method = d.get("method", "kabsch")
+        if method not in METHODS:
+            raise ValueError(f"{path}: method must be one of {METHODS}, got {method!r}")
 
         def opt(k):
-            return None if d.get(k) is None else np.asarray(d[k], dtype=float)
+            try:
+                return None if d.get(k) is None else np.asarray(d[k], dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{path}: {k} must be numbers ({exc})") from exc
 
-        return cls(t, d.get("method", "kabsch"), opt("camera_points_m"), opt("robot_points_m"))
+        return cls(t, method, opt("camera_points_m"), opt("robot_points_m"))
 
 
 @dataclass(frozen=True)

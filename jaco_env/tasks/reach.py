@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from jaco_env.checks import finite_number
 from jaco_env.kinematics import quat_z_axis
 from jaco_env.robot import STATE_EE_POSE, STATE_LAYOUT
 from jaco_env.tasks.base import Task
@@ -31,6 +32,11 @@ POSITION_SUCCESS_M = 0.03
 PREGRASP_STANDOFF_M = 0.10
 
 _EE_POS = STATE_LAYOUT["ee_pos"]
+
+
+#: Largest ``standoff_m`` (m): the target point stays in the arm's reach and inside
+#: the observation bounds.
+MAX_STANDOFF_M = 0.5
 
 
 class ReachTask(Task):
@@ -63,9 +69,8 @@ class ReachTask(Task):
     ):
         if goal not in GOALS:
             raise ValueError(f"goal must be one of {GOALS}, got {goal!r}")
-        standoff_m = float(standoff_m)
-        if not (math.isfinite(standoff_m) and standoff_m >= 0.0):
-            raise ValueError(f"standoff_m must be a finite distance >= 0 (m), got {standoff_m}")
+        standoff_m = finite_number("standoff_m", standoff_m, 0.0, MAX_STANDOFF_M)
+        orientation_weight = finite_number("orientation_weight", orientation_weight, 0.0)
         if standoff_m and goal != "position":
             raise ValueError("standoff_m applies to goal='position' only")
         if reward_type not in ("dense", "sparse"):

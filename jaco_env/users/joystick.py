@@ -246,7 +246,7 @@ class JoystickCommand:
         of the vector and decodes as False.
 
         Raises:
-            ValueError: wrong shape, NaN/inf entries, or no active mode.
+            ValueError: wrong shape, NaN/inf entries, no active mode or several.
         """
         v = np.asarray(vector, dtype=np.float64)
         if v.shape != (COMMAND_DIM,):
@@ -262,6 +262,10 @@ class JoystickCommand:
         onehot = v[COMMAND_LAYOUT["mode_one_hot"]]
         if onehot.max() <= 0.5:
             raise ValueError(f"user_command has no active mode in its one-hot block: {onehot}")
+        if np.count_nonzero(onehot > 0.5) > 1:
+            raise ValueError(
+                f"user_command has several active modes in its one-hot block: {onehot}"
+            )
         buttons = v[COMMAND_LAYOUT["buttons"]] > 0.5
         return cls(
             twist=v[COMMAND_LAYOUT["twist"]].copy(),

@@ -32,7 +32,7 @@ import numpy as np
 from jaco_env.kinematics import quat_angle
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.tasks.pickup_scene import is_grasp
-from policies.core.observation import obstacle_rows, require_keys
+from policies.core.observation import finite_entry, obstacle_rows, require_keys
 from policies.core.policy import Policy
 from policies.core.references import approach_target
 from policies.nmpc import NMPCConfig, NMPCExpert, NMPCRecord
@@ -198,6 +198,8 @@ class PickUpExpert(Policy):
         require_keys(
             observation, ("observation", "desired_goal", *task_keys), "PickUpExpert.predict"
         )
+        for key in ("observation", "desired_goal", *task_keys):
+            finite_entry(observation, key)  # a NaN lift would stall the phase machine
         robot = np.asarray(observation["observation"], dtype=float)
         goal = np.asarray(observation["desired_goal"], dtype=float).reshape(7)
         if joystick:  # the revealed goal's row among the candidates

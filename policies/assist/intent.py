@@ -153,7 +153,8 @@ class BeliefDriver:
     :meth:`update` takes a step's EE pose, user twist and candidates; it restarts the
     predictor (uniform belief over the candidates, its tie-breaking generator reseeded
     with ``seed``, so an episode does not depend on the ones before it) on the first
-    step after :meth:`start`, and whenever the number of candidates changes.
+    step after :meth:`start`; another number of candidates within an episode is an
+    error (a belief over other goals would go on silently).
 
     Args:
         predictor: the predictor it drives (a default one if None).
@@ -179,8 +180,14 @@ class BeliefDriver:
     def update(self, ee_pos, ee_quat, twist, goals: np.ndarray) -> np.ndarray:
         """The belief (n,) after this step's user ``twist`` at the EE pose, over the
         candidate poses ``goals`` (n, 7)."""
-        if not self._started or len(goals) != self.predictor.n_goals:
+        if not self._started:
             self.restart(len(goals))
+        elif len(goals) != self.predictor.n_goals:
+            raise ValueError(
+                f"candidate_goals changed from {self.predictor.n_goals} to {len(goals)} "
+                "candidates mid-episode: start a new episode (episode_start=True, or "
+                "reset()) when the candidates change"
+            )
         return self.predictor.update(ee_pos, ee_quat, twist, goals, self.dt_s)
 
     @property

@@ -14,6 +14,8 @@ from jaco_env.users.joystick import JoystickCommand, Mode
 
 __all__ = [
     "ParsedObservation",
+    "check_observation",
+    "finite_entry",
     "is_episode_start",
     "obstacle_rows",
     "parse_observation",
@@ -89,22 +91,65 @@ def parse_observation(observation) -> ParsedObservation:
         robot = robot[0]
     if robot.shape != (STATE_DIM,):
         raise ValueError(f"'observation' must have shape ({STATE_DIM},), got {robot.shape}")
+    if not np.isfinite(robot).all():
+        raise ValueError(f"'observation' (the robot state) contains NaN or inf: {robot}")
     cmd = JoystickCommand.from_vector(observation["user_command"])
+    goals = finite_entry(observation, "candidate_goals")
+    if goals.size == 0 or goals.size % 7:
+        raise ValueError(
+            f"'candidate_goals' must hold n grasp poses of 7 values, got {goals.size} values"
+        )
     desired = observation.get("desired_goal")
+    if desired is not None:
+        desired = finite_entry(observation, "desired_goal")
     return ParsedObservation(
         qpos=robot[STATE_LAYOUT["qpos"]],
         ee_pos=robot[STATE_LAYOUT["ee_pos"]],
         ee_quat=robot[STATE_LAYOUT["ee_quat"]],
-        goals=np.asarray(observation["candidate_goals"], dtype=float).reshape(-1, 7),
+        goals=goals.reshape(-1, 7),
         twist=cmd.twist,
         finger_vel=cmd.finger_vel,
         mode=cmd.mode,
         home=cmd.home_request,
-        desired_goal=None if desired is None else np.asarray(desired, dtype=float),
+        desired_goal=desired,
         qvel=robot[STATE_LAYOUT["qvel"]],
         obstacles=obstacle_rows(observation),
         finger_qpos=robot[STATE_LAYOUT["finger_qpos"]],
     )
+
+
+def finite_entry(observation, key: str) -> np.ndarray:
+    """``observation[key]`` as floats, or a ValueError naming the key if it holds NaN,
+    inf or something that is not numbers."""
+    try:
+        value = np.asarray(observation[key], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{key!r} must hold numbers, got {observation[key]!r}") from exc
+    if not np.isfinite(value).all():
+        raise ValueError(f"{key!r} contains NaN or inf: {value}")
+    return value
+
+
+def check_observation(observation, shapes, who: str) -> bool:
+    """Check a dict observation (or a batch) against per-sample ``shapes`` before a
+    learned policy reads it; returns whether it is a batch.
+
+    Raises:
+        TypeError, KeyError: not a dict, or a key missing (:func:`require_keys`).
+        ValueError: an entry of the wrong shape (or batch size), or with NaN or inf;
+            the message names the entry.
+    """
+    require_keys(observation, tuple(shapes), who)
+    first = next(iter(shapes))
+    batch = np.ndim(observation[first]) == len(shapes[first]) + 1
+    lead = (np.shape(observation[first])[0],) if batch else ()
+    for key, shape in shapes.items():
+        want = lead + tuple(shape)
+        got = np.shape(observation[key])
+        if got != want:
+            raise ValueError(f"{who}: observation[{key!r}] must have shape {want}, got {got}")
+        finite_entry(observation, key)
+    return batch
 
 
 def obstacle_rows(observation) -> np.ndarray | None:

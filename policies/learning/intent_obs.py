@@ -39,6 +39,7 @@ from gymnasium import spaces
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.joystick import COMMAND_LAYOUT
 from policies.assist.intent import BeliefDriver, GoalPredictor, PredictorConfig
+from policies.core.observation import finite_entry
 from policies.core.policy import Policy
 from policies.learning.obs_features import goal_features
 
@@ -235,6 +236,8 @@ class IntentPolicy(Policy):
         """The learner's action on one raw observation, the belief updated first (SB3
         ``predict`` of :class:`policies.core.policy.Policy`: one observation or a batch
         of one; the belief is one episode's)."""
+        for key in ("observation", "user_command", "candidate_goals"):
+            finite_entry(obs, key)  # before the belief: a NaN would spread through it
         goals = np.asarray(obs["candidate_goals"]).reshape(-1, 7)
         if not self._started or self.features.candidates_changed(obs):
             self.features.reset(len(goals))

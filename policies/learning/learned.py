@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from policies.core.observation import check_observation
 from policies.learning.mlp import MLPPolicy
 from policies.learning.obs_features import flatten_dict_obs, is_batch
 from policies.learning.residual import ResidualAction, plain_action_map, read_sidecar, sidecar_path
@@ -97,9 +98,21 @@ class SB3Policy:
                 stacklevel=3,
             )
             return
-        self._shapes = {k: tuple(s) for k, s in spec["obs_shapes"].items()}
+        where = sidecar_path(path) if path is not None else "the sidecar"
+        try:
+            self._shapes = {k: tuple(int(n) for n in s) for k, s in spec["obs_shapes"].items()}
+            low = np.array(spec["action_low"], dtype=float)
+            high = np.array(spec["action_high"], dtype=float)
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: malformed obs_shapes or action bounds ({exc})") from exc
+        if low.shape != (7,) or high.shape != (7,) or not np.all(np.isfinite(low)):
+            raise ValueError(
+                f"{where}: action_low and action_high must be 7 finite numbers each, got "
+                f"{spec['action_low']!r} and {spec['action_high']!r}"
+            )
+        if not (np.all(np.isfinite(high)) and np.all(low < high)):
+            raise ValueError(f"{where}: action_low must lie below action_high, got {low}, {high}")
         self._dict_obs = spec.get("observation", "flat") == "dict"
-        low, high = np.array(spec["action_low"]), np.array(spec["action_high"])
         if spec["wrapper"] == "residual":
             self._residual = ResidualAction(
                 low, high, spec["residual_scale"], intent=spec.get("intent")
@@ -107,7 +120,9 @@ class SB3Policy:
         elif spec["wrapper"] == "plain":
             self._to_env = plain_action_map(low, high)
         else:
-            raise ValueError(f"unknown wrapper {spec['wrapper']!r} in the sidecar")
+            raise ValueError(
+                f"{where}: unknown wrapper {spec['wrapper']!r} (expected 'plain' or 'residual')"
+            )
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", trusted: bool = False) -> SB3Policy:
@@ -189,6 +204,7 @@ class SB3Policy:
         base = None
         if self._residual is not None:
             obs, base = self._residual.augment(observation, episode_start)
+        check_observation(obs, self._shapes, f"SB3Policy({self.path or 'model'})")
         if self._dict_obs:  # a MultiInputPolicy (e.g. SAC + HER): the Dict as it is
             model_obs = {k: np.asarray(obs[k], dtype=np.float32) for k in self._shapes}
         else:

@@ -22,13 +22,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from policies.core.observation import check_observation
 from policies.core.policy import Policy
 from policies.learning.file_format import check_archive, read_checked
 from policies.learning.obs_features import (
     flatten_dict_obs,
     goal_feature_scales,
     goal_features,
-    is_batch,
     state_columns,
 )
 
@@ -145,8 +145,14 @@ class MLPPolicy(Policy):
 
     # -- features and actions ------------------------------------------------------
     def raw_features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Unnormalised features, (F,) or (B, F)."""
-        batch = is_batch(obs, self.obs_shapes)
+        """Unnormalised features, (F,) or (B, F).
+
+        Raises:
+            TypeError, KeyError, ValueError: an observation that is not a dict of
+                finite entries of the shapes the policy was trained on (the message
+                names the entry).
+        """
+        batch = check_observation(obs, self.obs_shapes, "MLPPolicy")
         if not batch:
             return self._one_features(obs)
         flat = flatten_dict_obs(obs, self.obs_shapes, self._columns)

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
+import numpy as np
+
+from jaco_env.checks import finite_number, integer
 from jaco_env.kinematics import THESIS_JOINT_HIGH_RAD, THESIS_JOINT_LOW_RAD
 from jaco_env.robot import SCENE_CAMERA
 from policies.core.references import ApproachConfig
@@ -78,6 +81,12 @@ MODE_PRESETS: dict[str, ModeWeights] = {
 DEFAULT_APPROACH = ApproachConfig(
     distance_m=0.12, lateral_tolerance_m=0.12 / 1.5, angle_tolerance_rad=math.inf
 )
+
+
+#: NMPCConfig fields that must be > 0 and >= 0 (beyond being finite).
+_POSITIVE = ("ts_s", "control_dt_s", "ee_speed_max_mps", "ee_angular_speed_max_radps",
+             "home_gain_per_s", "slack_penalty")  # fmt: skip
+_NON_NEGATIVE = ("slack_hessian", "levenberg_marquardt", "occlusion_radius_m")
 
 
 @dataclass(frozen=True)
@@ -202,7 +211,38 @@ class NMPCConfig:
     cache_dir: str | None = None
     """Compile cache directory; default ``$JACO_ENV_CACHE`` or ``~/.cache/jaco_env``."""
 
+    def _check_numbers(self) -> None:
+        """Every numeric field a number of its declared kind: an integer where the
+        annotation says ``int``, finite where it says ``float`` (a NaN would reach the
+        generated C as a ``nan`` literal, or the closed loop as NaN commands)."""
+        for f in fields(self):
+            value, name = getattr(self, f.name), f"NMPCConfig.{f.name}"
+            kind = str(f.type)
+            if value is None and "None" in kind:
+                continue
+            if kind.startswith("int"):
+                integer(name, value, 0)
+            elif kind.startswith("float") and not isinstance(value, tuple):
+                finite_number(name, value)
+            elif kind.startswith(("tuple[float", "float")):
+                for i, v in enumerate(value):
+                    finite_number(f"{name}[{i}]", v)
+        for name in _POSITIVE:
+            finite_number(f"NMPCConfig.{name}", getattr(self, name), 0.0, low_inclusive=False)
+        for name in _NON_NEGATIVE:
+            finite_number(f"NMPCConfig.{name}", getattr(self, name), 0.0)
+        finite_number("NMPCConfig.deceleration_factor", self.deceleration_factor, 0.0, 1.0,
+                      low_inclusive=False)  # fmt: skip
+        if self.joint_velocity_limit_radps is not None:
+            limits = np.atleast_1d(np.asarray(self.joint_velocity_limit_radps, dtype=float))
+            if limits.size not in (1, 6) or not np.all(limits > 0):
+                raise ValueError(
+                    "NMPCConfig.joint_velocity_limit_radps must be one or six positive "
+                    f"numbers, got {self.joint_velocity_limit_radps!r}"
+                )
+
     def __post_init__(self):
+        self._check_numbers()
         if self.model not in ("jacobian", "kinematic"):
             raise ValueError(f"model must be 'jacobian' or 'kinematic', got {self.model!r}")
         if self.horizon < 1 or self.ts_s <= 0 or self.control_dt_s <= 0:
