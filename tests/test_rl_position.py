@@ -114,10 +114,12 @@ def test_the_pregrasp_goal_is_reachable_and_clear_of_every_object():
 
 
 def test_bad_standoff_raises():
-    with pytest.raises(ValueError, match="standoff_m must be a finite distance"):
+    with pytest.raises(ValueError, match="standoff_m must be a finite number"):
         make(standoff_m=-0.1)
-    with pytest.raises(ValueError, match="standoff_m must be a finite distance"):
+    with pytest.raises(ValueError, match="standoff_m must be a finite number"):
         make(standoff_m=float("nan"))
+    with pytest.raises(ValueError, match=r"standoff_m must be a finite number in \[0, 0.5\]"):
+        make(standoff_m=100)  # the target would leave the observation's bounds
     with pytest.raises(ValueError, match="goal='position' only"):
         gym.make("JacoReach-v0", standoff_m=0.1)
 

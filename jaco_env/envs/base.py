@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -45,6 +44,7 @@ from gymnasium.error import ResetNeeded
 from jaco_env import HOME_QPOS
 from jaco_env.checks import finite_number, integer
 from jaco_env.envs.goals import ObservedGoals, make_goal_source
+from jaco_env.envs.rendering import Rendering, check_render_mode, offered_render_modes
 from jaco_env.envs.scene import OBJECT_NAMES, TableScene, Workspace
 from jaco_env.kinematics import pose_error, pose_errors_to_goals, quat_angle
 from jaco_env.obstacles import MAX_OBSTACLES, OBSTACLE_DIM, ObjectCapsules
@@ -61,15 +61,13 @@ from jaco_env.robot import (
 
 # Entries of the robot-state vector the safety flags read.
 _QPOS = STATE_LAYOUT["qpos"]
-#: ``MUJOCO_GL`` values of MuJoCo's headless OpenGL back ends: no ``human`` window.
-HEADLESS_GL = ("egl", "osmesa")
 #: Largest ``home_noise_rad`` (rad): a wider draw leaves the joints' ranges.
 MAX_HOME_NOISE_RAD = 0.5
 _EE_HEIGHT = STATE_LAYOUT["ee_pos"].start + 2
 _EE_LINEAR_VEL = slice(STATE_LAYOUT["ee_twist"].start, STATE_LAYOUT["ee_twist"].start + 3)
 
 
-class JacoBaseEnv(gym.Env):
+class JacoBaseEnv(Rendering, gym.Env):
     """Shared machinery of the Jaco environments; ``reset`` and ``step`` call the task
     hooks (module docstring). A subclass sets ``observation_space`` and overrides at
     least ``_reset_task``, ``_evaluate`` and ``_reward_terms``.
@@ -129,26 +127,7 @@ class JacoBaseEnv(gym.Env):
         perception_method: str = "refined",
         camera_noise: bool = True,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        if render_mode == "human" and os.environ.get("MUJOCO_GL", "").lower() in HEADLESS_GL:
-            raise RuntimeError(
-                f"render_mode='human' opens a GLFW window, which cannot share a process with "
-                f"MUJOCO_GL={os.environ['MUJOCO_GL']} (MuJoCo's headless OpenGL): unset "
-                "MUJOCO_GL (or set it to glfw) for the window, or use 'rgb_array'"
-            )
-        if (
-            render_mode == "human"
-            and sys.platform.startswith("linux")
-            and not os.environ.get("DISPLAY")
-            and not os.environ.get("WAYLAND_DISPLAY")
-        ):
-            raise RuntimeError(
-                "render_mode='human' needs a display (DISPLAY is not set); use "
-                "'rgb_array' or 'depth_array' for headless rendering"
-            )
+        check_render_mode(render_mode, self.metadata["render_modes"])
         control_dt = finite_number("control_dt", control_dt, 0.0, low_inclusive=False)
         width, height = integer("width", width, 1, 8192), integer("height", height, 1, 8192)
         home_noise_rad = finite_number("home_noise_rad", home_noise_rad, 0.0, MAX_HOME_NOISE_RAD)
@@ -169,13 +148,10 @@ class JacoBaseEnv(gym.Env):
             )
         self.frame_skip = frame_skip
         self._dt = frame_skip * timestep
-        modes = self.metadata["render_modes"]
-        if os.environ.get("MUJOCO_GL", "").lower() in HEADLESS_GL:
-            modes = [m for m in modes if m != "human"]  # no window with a headless GL
         self.metadata = {
             **self.metadata,
             "render_fps": round(1.0 / self._dt),
-            "render_modes": modes,
+            "render_modes": offered_render_modes(self.metadata["render_modes"]),
         }
         self.render_mode = render_mode
         self.width, self.height, self.camera_name = int(width), int(height), camera_name
@@ -478,41 +454,6 @@ class JacoBaseEnv(gym.Env):
             "violation_joint_limits": self.robot.joint_limit_violation(state[_QPOS]),
             "violation_speed": speed > self.max_ee_speed_mps,
         }
-
-    # -- rendering -----------------------------------------------------------------
-    def render(self):
-        """Render per ``render_mode``: ``rgb_array`` (H, W, 3) uint8 and ``depth_array``
-        (H, W) float32 in metres from ``camera_name`` (MuJoCo's ``Renderer``), ``human``
-        in a MuJoCo window (Gymnasium's ``MujocoRenderer``)."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; nothing to render")
-            return None
-        if self.render_mode == "human":
-            if self._renderer is None:
-                from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
-
-                self._renderer = MujocoRenderer(self.model, self.data)
-            return self._renderer.render("human")
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
-            if self.render_mode == "depth_array":
-                self._renderer.enable_depth_rendering()
-        self._renderer.update_scene(self.data, camera=self.camera_name)
-        return self._renderer.render()
-
-    def close(self):
-        if self._renderer is not None:
-            if self.render_mode == "human":
-                # Gymnasium's WindowViewer.close ends with glfw.terminate(), which kills
-                # every GLFW context of the process, the offscreen ones of other envs
-                # included (their Renderer then segfaults when freed): free the window,
-                # leave GLFW running.
-                for viewer in getattr(self._renderer, "_viewers", {}).values():
-                    viewer.free()
-            else:
-                self._renderer.close()
-            self._renderer = None
-        self.goal_source.close()
 
     def __getstate__(self):
         state = self.__dict__.copy()
