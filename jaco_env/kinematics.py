@@ -422,3 +422,73 @@ def speed_filter(
             scale = w_max_radps / w
     if scale < 1.0:
         u *= scale
+
+
+#: The 64 corners of a box of joint velocities (rows of 0/1 per joint).
+_BOX_CORNERS = np.array([[(k >> j) & 1 for j in range(6)] for k in range(64)], dtype=float)
+
+
+def _largest_step(a: np.ndarray, d: np.ndarray, limit: float) -> float:
+    """Largest s in [0, 1] with ``|a + s d_b| <= limit`` for every row ``d_b`` of ``d``
+    (``|a| <= limit``)."""
+    dd = np.einsum("ij,ij->i", d, d)
+    moving = dd > 1e-18
+    if not np.any(moving):
+        return 1.0
+    d, dd = d[moving], dd[moving]
+    ad = d @ a
+    c = float(a @ a) - limit * limit
+    roots = (-ad + np.sqrt(np.maximum(ad * ad - dd * c, 0.0))) / dd
+    return float(min(1.0, roots.min()))
+
+
+def speed_filter_lagging(
+    u: np.ndarray,
+    qvel,
+    jac_t: np.ndarray,
+    v_max_mps: float | None,
+    w_max_radps: float | None,
+) -> None:
+    """:func:`speed_filter` for servos that lag: scale the change from the measured
+    joint velocities ``qvel`` to the command ``u`` down in place (``qvel + s (u -
+    qvel)``) until every joint-velocity vector between them, joint by joint (the 64
+    corners of that box), keeps the EE twist within the limits; then
+    :func:`speed_filter` on the result. A joint that reverses while the others have
+    already turned is what the box covers: with ``u`` alone within the limits, the
+    wrist lagging behind a reversal left the EE 13 % over its command's speed (0.406
+    against 0.36 m/s, assisted pick-up, seed 103000). Where ``qvel`` itself is over a
+    limit, only :func:`speed_filter` applies."""
+    if v_max_mps is None and w_max_radps is None:
+        return
+    qv = np.asarray(qvel, dtype=float)
+    t0 = qv @ jac_t
+    d = (_BOX_CORNERS * (u - qv)) @ jac_t
+    s = 1.0
+    for limit, part in ((v_max_mps, slice(0, 3)), (w_max_radps, slice(3, 6))):
+        if limit is None:
+            continue
+        a = t0[part]
+        if float(a @ a) > limit * limit:
+            s = 1.0
+            break
+        s = min(s, _largest_step(a, d[:, part], limit))
+    if s < 1.0:
+        u[:] = qv + s * (u - qv)
+    speed_filter(u, jac_t, v_max_mps, w_max_radps)
+
+
+def ground_filter(
+    u: np.ndarray, ee_height_m: float, jac_t: np.ndarray, height_min_m: float, horizon_s: float
+) -> None:
+    """Raise the EE's vertical speed of the joint velocities ``u`` (6,) in place, by the
+    least-norm change, to at least ``(height_min_m - ee_height_m) / horizon_s``: a
+    control barrier function on the EE height (it may near ``height_min_m`` only
+    exponentially, within ``horizon_s``; below it, it must climb back). The NMPC's
+    ground rows hold on its prediction, one shooting interval ahead; this holds the
+    command in between (a plan whose first step dips, an escape from an obstacle)."""
+    jz = jac_t[:, 2]
+    need = (height_min_m - ee_height_m) / horizon_s
+    vz = float(u @ jz)
+    nn = float(jz @ jz)
+    if vz < need and nn > 1e-12:
+        u += ((need - vz) / nn) * jz

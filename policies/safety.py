@@ -295,6 +295,7 @@ class SafetyFilter:
             u_ref=proposed,
             obstacles=rows,
             fingers=robot[STATE_LAYOUT["finger_qpos"]],
+            qvel=robot[STATE_LAYOUT["qvel"]],
         )
         rec = expert.last_record
         diff = u - proposed

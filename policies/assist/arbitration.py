@@ -308,6 +308,7 @@ class CostBlending(Arbitration):
             occlusion_target_m=obj,
             obstacles=obs.obstacles,
             fingers=obs.finger_qpos,
+            qvel=obs.qvel,
         )
         return _nmpc_step(expert, u, alpha, obs.twist)
 
@@ -395,5 +396,6 @@ class HindsightAssist(Arbitration):
             occlusion_target_m=obj,
             obstacles=obs.obstacles,
             fingers=obs.finger_qpos,
+            qvel=obs.qvel,
         )
         return _nmpc_step(expert, u, self.user_share(obs.twist, assist), ref)

@@ -238,6 +238,7 @@ class PickUpExpert(Policy):
             occlusion_target_m=obj,
             obstacles=obstacle_rows(observation),
             fingers=robot[STATE_LAYOUT["finger_qpos"]],
+            qvel=robot[STATE_LAYOUT["qvel"]],
         )
         self._phase_steps += 1
         self.phase_log.append(self.phase)

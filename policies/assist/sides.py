@@ -79,6 +79,7 @@ class _NMPCSide(Policy):
             occlusion_target_m=obj,
             obstacles=obs.obstacles,
             fingers=obs.finger_qpos,
+            qvel=obs.qvel,
         )
         self.last_solve_time_s, self.last_feedback_time_s = solve_times(self.expert)
         return u

@@ -134,6 +134,18 @@ class NMPCConfig:
     """Margin added to ``ee_height_min_m`` inside the NMPC, so the measured height
     (servo lag, a soft constraint at its bound) stays above the envs' ground threshold,
     which is the same 0.05 m (``speed_margin`` does this for the speed limits)."""
+    ground_barrier_s: float | None = 0.2
+    """Time constant (s) of the ground's barrier on the applied command
+    (``jaco_env.kinematics.ground_filter``: the EE may near its lowest height only
+    exponentially, at this rate); None: the QP's ground rows alone. The rows hold on the
+    prediction one shooting interval ahead; in the assisted pick-ups the command in
+    between dipped the hand under the ground in 6 of 3,200 episodes."""
+    lagging_speed_filter: bool = True
+    """Filter the applied command's EE speed over every joint velocity between the
+    measured ones and the command (``jaco_env.kinematics.speed_filter_lagging``), when
+    the caller gives them (``predict`` and the policies do; ``solve(qvel=...)``); False:
+    the command alone. A wrist lagging behind a reversal took the EE 13 % over the
+    command's speed (0.406 m/s) in 6 of 3,200 assisted pick-ups."""
     occlusion_bound: bool = True
     """Soft visual-occlusion constraint (eq. 4.4) for the frames in ``occlusion_frames``."""
     occlusion_radius_m: float = 0.03
@@ -233,6 +245,9 @@ class NMPCConfig:
             finite_number(f"NMPCConfig.{name}", getattr(self, name), 0.0)
         finite_number("NMPCConfig.deceleration_factor", self.deceleration_factor, 0.0, 1.0,
                       low_inclusive=False)  # fmt: skip
+        if self.ground_barrier_s is not None:
+            finite_number("NMPCConfig.ground_barrier_s", self.ground_barrier_s, 0.0,
+                          low_inclusive=False)  # fmt: skip
         if self.joint_velocity_limit_radps is not None:
             limits = np.atleast_1d(np.asarray(self.joint_velocity_limit_radps, dtype=float))
             if limits.size not in (1, 6) or not np.all(limits > 0):
@@ -288,7 +303,8 @@ class NMPCConfig:
         capped by the actuators' ranges (0.628 rad/s on joints 1-3); |v_ee| <= 0.4 m/s
         and |w_ee| <= 0.8 rad/s on every stage, at the nominal limits (no margin); EE
         height >= 0.05 m; the occlusion cone of radius 0.03 m around the line of sight
-        to the goal object; no joint-acceleration limit and no pre-grasp funnel (the
+        to the goal object; no joint-acceleration limit, no pre-grasp funnel, no ground
+        barrier and no lag-aware speed filter on the command (the
         thesis tracks the grasp pose itself). What still differs from the thesis is
         listed in ``docs/thesis_deviations.md``.
         """
@@ -312,6 +328,8 @@ class NMPCConfig:
             "approach": ApproachConfig(distance_m=0.0),
             "joystick_modes": ("position", "orientation", "fingers"),
             "levenberg_marquardt": 1e-5,
+            "ground_barrier_s": None,
+            "lagging_speed_filter": False,
         }
         values.update(overrides)
         return cls(**values)

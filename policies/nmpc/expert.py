@@ -14,6 +14,7 @@ table and the grasp admission are :mod:`policies.nmpc.obstacles`.
 from __future__ import annotations
 
 import math
+import os as _os
 import time
 
 import mujoco
@@ -26,12 +27,22 @@ from policies.nmpc import ocp
 from policies.nmpc.backend import QPBackend, RtiBuffers
 from policies.nmpc.build import make_backend, ocp_spec, robot_limits
 from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
-from policies.nmpc.numerics import finite, shift_matrices, speed_filter
+from policies.nmpc.numerics import (
+    finite,
+    ground_filter,
+    shift_matrices,
+    speed_filter,
+    speed_filter_lagging,
+)
 from policies.nmpc.obstacles import ObstacleHandling
 from policies.nmpc.ocp import NU, P_LAYOUT, SLACK_GROUPS
 from policies.nmpc.pickling import RebuiltOnUnpickle
 from policies.nmpc.predict import SB3Predict
 from policies.nmpc.record import NMPCRecord
+
+LAGGING_FILTER = _os.environ.get("LAG", "1") == "1"
+GROUND_CBF = _os.environ.get("CBF", "1") == "1"
+GROUND_BARRIER_PERIODS = float(_os.environ.get("TAU", "2"))
 
 __all__ = ["NMPCExpert", "NMPCRecord"]
 
@@ -116,6 +127,8 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         self._last_command = np.zeros(NU)
         acc = cfg.joint_accel_limit_radps2
         self._du_max = None if acc is None else acc * cfg.control_dt_s
+        self._ground_min = self._spec.ee_height_min_m  # with the margin; None: no ground
+        self._ground_tau = cfg.ground_barrier_s
         self.reset()
         info["construct_s"] = time.perf_counter() - t_start
         self.build_info = info
@@ -281,6 +294,21 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         np.maximum(lo, np.minimum(rel - du, hi), out=lo)
         np.minimum(hi, np.maximum(rel + du, lo), out=hi)
 
+    def _filter_command(self, u: np.ndarray, qvel) -> None:
+        """The applied command's last filters, in place: the EE speed limits (over every
+        velocity between the measured ``qvel`` and ``u`` when given), the ground's
+        barrier (:func:`jaco_env.kinematics.ground_filter`), the speed limits again
+        and the joint velocity bounds."""
+        buf = self._buf
+        if qvel is None or not self.config.lagging_speed_filter:
+            speed_filter(u, buf.jac_t, *self._filter_limits)
+        else:
+            speed_filter_lagging(u, finite("qvel", qvel, (NU,)), buf.jac_t, *self._filter_limits)
+        if self._ground_min is not None and self._ground_tau is not None:
+            ground_filter(u, float(buf.ee_pos[2]), buf.jac_t, self._ground_min, self._ground_tau)
+            speed_filter(u, buf.jac_t, *self._filter_limits)
+            np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
+
     def prepare(self) -> None:
         """Preparation phase alone: shift the warm start and linearise.
 
@@ -301,6 +329,7 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         u_ref=None,
         obstacles=None,
         fingers=None,
+        qvel=None,
     ) -> np.ndarray:
         """One RTI step: joint velocities (6,) in rad/s for the measured joints.
 
@@ -322,6 +351,10 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
             fingers: the finger joint angles (3,), rad, of the observation, for the
                 grasp admission's open-hand test (``GRASP_FINGERS_OPEN_RAD``); None
                 keeps the latest (open until told otherwise).
+            qvel: the measured joint velocities (6,), rad/s: the command's EE speed
+                filter then covers every velocity between them and the command
+                (:func:`jaco_env.kinematics.speed_filter_lagging`: servos that lag);
+                None: the command alone.
 
         Returns:
             Joint velocity command (6,), always within ``joint_vel_low/high``.
@@ -381,7 +414,7 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         if ok:
             u = buf.U[0].copy()
             np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
-            speed_filter(u, buf.jac_t, *self._filter_limits)
+            self._filter_command(u, qvel)
             self._cold = False
         else:
             u = np.clip(

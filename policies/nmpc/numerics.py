@@ -8,9 +8,15 @@ import math
 
 import numpy as np
 
-from jaco_env.kinematics import speed_filter
+from jaco_env.kinematics import ground_filter, speed_filter, speed_filter_lagging
 
-__all__ = ["finite", "shift_matrices", "speed_filter"]
+__all__ = [
+    "finite",
+    "ground_filter",
+    "shift_matrices",
+    "speed_filter",
+    "speed_filter_lagging",
+]
 
 
 def finite(name: str, value, shape: tuple[int, ...]) -> np.ndarray:

@@ -102,7 +102,15 @@ class SB3Predict(Policy):
         else:
             target = self._hold(ee_pos, ee_quat, joystick_mode)
         fingers = robot[STATE_LAYOUT["finger_qpos"]]
-        u = self.solve(qpos, target, twist, mode=mode, occlusion_target_m=obj, fingers=fingers)
+        u = self.solve(
+            qpos,
+            target,
+            twist,
+            mode=mode,
+            occlusion_target_m=obj,
+            fingers=fingers,
+            qvel=robot[STATE_LAYOUT["qvel"]],
+        )
         return self._action(u, finger)
 
     def _home(self, qpos, qvel=None) -> np.ndarray:
