@@ -1,0 +1,90 @@
+"""The NMPC's last filters on the applied command (``jaco_env.kinematics``): the EE
+speed limits over every velocity between the measured joint velocities and the
+command, and the barrier on the EE height."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaco_env import HOME_QPOS
+from jaco_env.kinematics import (
+    _BOX_CORNERS,
+    ground_filter,
+    jacobian,
+    speed_filter,
+    speed_filter_lagging,
+)
+
+V, W = 0.36, 0.72
+
+
+def _corner_speeds(u, qvel, jac_t):
+    corners = qvel + _BOX_CORNERS * (u - qvel)
+    tw = corners @ jac_t
+    return np.linalg.norm(tw[:, :3], axis=1), np.linalg.norm(tw[:, 3:], axis=1)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_every_velocity_between_measured_and_command_keeps_the_limits(seed):
+    rng = np.random.default_rng(seed)
+    q = np.array(HOME_QPOS) + rng.normal(0, 0.5, 6)
+    jac_t = np.asarray(jacobian(q)).T
+    qvel = rng.uniform(-0.3, 0.3, 6)
+    speed_filter(qvel, jac_t, V, W)  # the measured motion within the limits
+    u = rng.uniform(-0.8, 0.8, 6)
+    speed_filter(u, jac_t, V, W)  # a command that alone keeps them
+    out = u.copy()
+    speed_filter_lagging(out, qvel, jac_t, V, W)
+    v, w = _corner_speeds(out, qvel, jac_t)
+    assert v.max() <= V + 1e-9 and w.max() <= W + 1e-9
+    # the change is only shortened, along its own direction
+    change, kept = u - qvel, out - qvel
+    s = float(kept @ change / (change @ change))
+    assert 0.0 <= s <= 1.0 + 1e-12
+    np.testing.assert_allclose(kept, s * change, atol=1e-12)
+
+
+def test_a_command_whose_corners_keep_the_limits_passes_unchanged():
+    jac_t = np.asarray(jacobian(np.array(HOME_QPOS))).T
+    qvel = np.full(6, 0.01)
+    u = np.full(6, 0.02)
+    out = u.copy()
+    speed_filter_lagging(out, qvel, jac_t, V, W)
+    np.testing.assert_array_equal(out, u)
+
+
+def test_a_reversing_wrist_is_what_the_box_catches():
+    """A command within the limits whose mix with the measured velocities is not: the
+    plain filter passes it, the lag-aware one shortens the change."""
+    rng = np.random.default_rng(3)
+    jac_t = np.asarray(jacobian(np.array(HOME_QPOS))).T
+    for _ in range(200):
+        qvel, u = rng.uniform(-0.6, 0.6, 6), rng.uniform(-0.6, 0.6, 6)
+        speed_filter(qvel, jac_t, V, W)
+        speed_filter(u, jac_t, V, W)
+        if _corner_speeds(u, qvel, jac_t)[0].max() > V * 1.05:
+            break
+    plain = u.copy()
+    speed_filter(plain, jac_t, V, W)
+    np.testing.assert_array_equal(plain, u)
+    lagging = u.copy()
+    speed_filter_lagging(lagging, qvel, jac_t, V, W)
+    assert not np.array_equal(lagging, u)
+    assert _corner_speeds(lagging, qvel, jac_t)[0].max() <= V + 1e-9
+
+
+@pytest.mark.parametrize("height", [0.2, 0.07, 0.056, 0.05])
+def test_the_ground_barrier_bounds_the_descent_by_the_least_change(height):
+    jac_t = np.asarray(jacobian(np.array(HOME_QPOS))).T
+    jz = jac_t[:, 2]
+    u = -0.5 * jz / np.linalg.norm(jz)  # straight down
+    out = u.copy()
+    ground_filter(out, height, jac_t, 0.055, 0.2)
+    need = (0.055 - height) / 0.2
+    if u @ jz >= need:
+        np.testing.assert_array_equal(out, u)
+    else:
+        assert out @ jz == pytest.approx(need)
+        change = out - u  # along the height's gradient: the least-norm change
+        np.testing.assert_allclose(change, (change @ jz) / (jz @ jz) * jz, atol=1e-12)
