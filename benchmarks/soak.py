@@ -14,6 +14,9 @@ envs in a loop. It reports every anomaly:
 - NMPC fallbacks: the ``NMPCRecord.status`` of every solve, per policy;
 - episodes whose trajectory (hash of every observation and action) differs when the
   same seed is run again later on the same env and policy;
+- bad-input probes (``benchmarks.soak_probes``: a NaN or misshapen action, NaN
+  observations to the policy, a NaN joint state) in one episode in four, each of
+  which must raise an error naming the input and leave the simulation untouched;
 - RSS (``/proc/self/status``) over the campaign's environment steps, and open file
   descriptors and live renderers across the env creations.
 
@@ -47,6 +50,7 @@ import numpy as np
 
 import jaco_env
 from benchmarks import _args
+from benchmarks.soak_probes import PROBE_STEP, probe_kind, run_probe
 from benchmarks.soak_report import print_report, summarise
 from benchmarks.soak_users import ADVERSARIES, RandomActions
 from jaco_env.users import COMMAND_LAYOUT
@@ -210,6 +214,8 @@ class Tally:
     """(policy, anomaly) -> the first scenario that showed it."""
     exceptions: dict = field(default_factory=dict)
     nondeterministic: list = field(default_factory=list)
+    probes: Counter = field(default_factory=Counter)
+    """(probe kind, outcome) -> count of the bad-input probes (``benchmarks.soak_probes``)."""
 
 
 def run_episode(env, policy, seed: int, max_steps: int, tally: Tally, scenario: dict) -> str:
@@ -222,7 +228,15 @@ def run_episode(env, policy, seed: int, max_steps: int, tally: Tally, scenario: 
     obs, info = env.reset(seed=seed)
     last = [e.last_record for e in experts]
     seen: set[str] = set()
-    for _ in range(max_steps):
+    probe = probe_kind(seed, obs, name)
+    for step in range(max_steps):
+        if probe is not None and step == PROBE_STEP:
+            outcome, detail = run_probe(probe, env, policy, obs)
+            tally.probes[(probe, outcome)] += 1
+            if outcome != "clear":
+                tally.examples.setdefault(
+                    (name, f"probe {probe} {outcome}"), {**scenario, "detail": detail}
+                )
         cmd = obs.get("user_command")
         homing = cmd is not None and bool(cmd[COMMAND_LAYOUT["home_request"]][0] > 0.5)
         action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)

@@ -57,6 +57,8 @@ def summarise(tally, memory: list, figures: dict, fd: dict, nmpc: set[str]) -> d
         "exceptions == 0": sum(e["count"] for e in tally.exceptions.values()) == 0,
         "NMPC-policy violation episodes == 0": nmpc_viol == 0,
         "nondeterministic episodes == 0": not tally.nondeterministic,
+        "bad-input probes: every one a clear error, state untouched": bool(tally.probes)
+        and all(outcome == "clear" for _, outcome in tally.probes),
         f"RSS growth after warm-up <= {MEMORY_GROWTH_GOAL:.0%}": (
             mem["growth"] <= MEMORY_GROWTH_GOAL if mem.get("steps", 0) >= MEMORY_MIN_STEPS else None
         ),
@@ -75,6 +77,7 @@ def summarise(tally, memory: list, figures: dict, fd: dict, nmpc: set[str]) -> d
         "exceptions": exceptions,
         "nondeterministic": tally.nondeterministic,
         "policies": per_policy,
+        "probes": {f"{k} {o}": n for (k, o), n in sorted(tally.probes.items())},
         "examples": examples,
     }
 
@@ -89,6 +92,9 @@ def print_report(doc: dict) -> None:
             f"RSS {m['rss_warm_mb']:.0f} MiB after {m['warmup_steps']} steps -> "
             f"{m['rss_end_mb']:.0f} MiB ({m['growth']:+.1%}, max {m['max_growth']:+.1%})"
         )
+    probes = doc.get("probes", {})
+    if probes:
+        print("bad-input probes: " + ", ".join(f"{k} {n}" for k, n in probes.items()))
     print(
         f"env creations: {f['created']} in {f['wall_s']:.0f} s, descriptors "
         f"{f.get('fds_warm')} -> {f['fds_end']}, renderers {f.get('renderers_warm')} -> "

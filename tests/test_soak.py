@@ -141,3 +141,24 @@ def test_every_env_ran_with_random_settings():
         assert fits and all(scenario["env_id"] in p.envs for p in fits)
         if not scenario["env_kwargs"].get("reveal_goal", True):
             assert not any(p.oracle for p in fits)
+
+
+def test_the_bad_input_probes_tell_clear_from_silent():
+    from benchmarks.soak_probes import run_probe
+
+    env = gym.make("JacoReach-v0")
+    obs, _ = env.reset(seed=0)
+
+    class Accepts:
+        def predict(self, observation, **_):
+            return np.zeros(7, dtype=np.float32), None
+
+    assert run_probe("nan_state_to_policy", env, Accepts(), obs)[0] == "silent"
+    for kind in ("nan_action", "short_action", "nan_joint_state"):
+        outcome, detail = run_probe(kind, env, Accepts(), obs)
+        assert outcome == "clear", detail
+
+
+def test_quick_soak_probes_are_all_clear(quick):
+    assert quick["probes"] and all(k.endswith(" clear") for k in quick["probes"]), quick["probes"]
+    assert quick["goals"]["bad-input probes: every one a clear error, state untouched"]
