@@ -88,3 +88,34 @@ def test_the_ground_barrier_bounds_the_descent_by_the_least_change(height):
         assert out @ jz == pytest.approx(need)
         change = out - u  # along the height's gradient: the least-norm change
         np.testing.assert_allclose(change, (change @ jz) / (jz @ jz) * jz, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "policy,user,seed",
+    [
+        ("predict_then_act", "laggy", 103000),  # the wrist lagging a reversal: 0.406 m/s
+        ("predict_then_act", "coloured_noise", 103020),  # an escape dipping under the ground
+    ],
+)
+def test_the_assisted_pickups_that_broke_a_limit_keep_them_now(policy, user, seed):
+    """Regressions from the pick-up benchmark (seeds 103000-): with the command filtered
+    on its prediction alone, these episodes had 2 speed and 3 ground violation steps."""
+    from benchmarks.pickup import Job, _env, _policy, nmpc_experts
+
+    job = Job(policy, user, seed, 600)
+    env = _env(job)
+    agent = _policy(job, env.unwrapped.dt)
+    for expert in nmpc_experts(agent):
+        expert.set_camera_position(env.unwrapped.camera_position_m)
+    obs, info = env.reset(seed=seed)
+    start, steps = True, 0
+    while True:
+        action, _ = agent.predict(obs, episode_start=np.array([start]))
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        for flag in ("violation_speed", "violation_ground", "violation_joint_limits"):
+            assert not info[flag], (flag, steps)
+        if terminated or truncated:
+            break
+    assert info["is_success"]
