@@ -428,18 +428,18 @@ def speed_filter(
 _BOX_CORNERS = np.array([[(k >> j) & 1 for j in range(6)] for k in range(64)], dtype=float)
 
 
-def _largest_step(a: np.ndarray, d: np.ndarray, limit: float) -> float:
-    """Largest s in [0, 1] with ``|a + s d_b| <= limit`` for every row ``d_b`` of ``d``
-    (``|a| <= limit``)."""
+def _largest_scale(a: np.ndarray, d: np.ndarray, limit: float) -> float:
+    """Largest s in [0, 1] with ``|a_b + s d_b| <= limit`` for every row b whose
+    ``|a_b| <= limit`` (the others cannot be helped by s)."""
+    aa = np.einsum("ij,ij->i", a, a)
     dd = np.einsum("ij,ij->i", d, d)
-    moving = dd > 1e-18
-    if not np.any(moving):
+    keep = (aa <= limit * limit) & (dd > 1e-18)
+    if not np.any(keep):
         return 1.0
-    d, dd = d[moving], dd[moving]
-    ad = d @ a
-    c = float(a @ a) - limit * limit
-    roots = (-ad + np.sqrt(np.maximum(ad * ad - dd * c, 0.0))) / dd
-    return float(min(1.0, roots.min()))
+    a, d, aa, dd = a[keep], d[keep], aa[keep], dd[keep]
+    ad = np.einsum("ij,ij->i", a, d)
+    roots = (-ad + np.sqrt(np.maximum(ad * ad - dd * (aa - limit * limit), 0.0))) / dd
+    return float(min(1.0, max(0.0, roots.min())))
 
 
 def speed_filter_lagging(
@@ -449,31 +449,27 @@ def speed_filter_lagging(
     v_max_mps: float | None,
     w_max_radps: float | None,
 ) -> None:
-    """:func:`speed_filter` for servos that lag: scale the change from the measured
-    joint velocities ``qvel`` to the command ``u`` down in place (``qvel + s (u -
-    qvel)``) until every joint-velocity vector between them, joint by joint (the 64
-    corners of that box), keeps the EE twist within the limits; then
-    :func:`speed_filter` on the result. A joint that reverses while the others have
-    already turned is what the box covers: with ``u`` alone within the limits, the
-    wrist lagging behind a reversal left the EE 13 % over its command's speed (0.406
-    against 0.36 m/s, assisted pick-up, seed 103000). Where ``qvel`` itself is over a
-    limit, only :func:`speed_filter` applies."""
+    """:func:`speed_filter` for servos that lag: scale the command ``u`` down in place,
+    direction kept, until every joint-velocity vector between the measured ``qvel``
+    and it, joint by joint (the 64 corners of that box: some joints already at the
+    command, the others still at their measured velocity), keeps the EE twist within
+    the limits (corners of the measured velocities alone that exceed a limit cannot be
+    helped and are left out); then :func:`speed_filter` on the result. With ``u``
+    alone within the limits, a wrist lagging behind a reversal left the EE 13 % over
+    its command's speed (0.406 against 0.36 m/s, assisted pick-up, seed 103000).
+    Scaling ``u`` (not the change from ``qvel``) never pushes a joint further toward a
+    limit than the command does."""
     if v_max_mps is None and w_max_radps is None:
         return
     qv = np.asarray(qvel, dtype=float)
-    t0 = qv @ jac_t
-    d = (_BOX_CORNERS * (u - qv)) @ jac_t
+    a = ((1.0 - _BOX_CORNERS) * qv) @ jac_t
+    d = (_BOX_CORNERS * u) @ jac_t
     s = 1.0
     for limit, part in ((v_max_mps, slice(0, 3)), (w_max_radps, slice(3, 6))):
-        if limit is None:
-            continue
-        a = t0[part]
-        if float(a @ a) > limit * limit:
-            s = 1.0
-            break
-        s = min(s, _largest_step(a, d[:, part], limit))
+        if limit is not None:
+            s = min(s, _largest_scale(a[:, part], d[:, part], limit))
     if s < 1.0:
-        u[:] = qv + s * (u - qv)
+        u *= s
     speed_filter(u, jac_t, v_max_mps, w_max_radps)
 
 

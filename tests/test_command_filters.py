@@ -20,9 +20,15 @@ V, W = 0.36, 0.72
 
 
 def _corner_speeds(u, qvel, jac_t):
+    """EE linear and angular speeds at the 64 corners of the box between ``qvel`` and
+    ``u``, and whether each corner's measured part alone keeps the limits."""
     corners = qvel + _BOX_CORNERS * (u - qvel)
     tw = corners @ jac_t
-    return np.linalg.norm(tw[:, :3], axis=1), np.linalg.norm(tw[:, 3:], axis=1)
+    measured = ((1.0 - _BOX_CORNERS) * qvel) @ jac_t
+    fine = (np.linalg.norm(measured[:, :3], axis=1) <= V) & (
+        np.linalg.norm(measured[:, 3:], axis=1) <= W
+    )
+    return np.linalg.norm(tw[:, :3], axis=1), np.linalg.norm(tw[:, 3:], axis=1), fine
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -36,13 +42,13 @@ def test_every_velocity_between_measured_and_command_keeps_the_limits(seed):
     speed_filter(u, jac_t, V, W)  # a command that alone keeps them
     out = u.copy()
     speed_filter_lagging(out, qvel, jac_t, V, W)
-    v, w = _corner_speeds(out, qvel, jac_t)
-    assert v.max() <= V + 1e-9 and w.max() <= W + 1e-9
-    # the change is only shortened, along its own direction
-    change, kept = u - qvel, out - qvel
-    s = float(kept @ change / (change @ change))
+    v, w, fine = _corner_speeds(out, qvel, jac_t)
+    assert v[fine].max() <= V + 1e-9 and w[fine].max() <= W + 1e-9
+    # the command is only scaled down, its direction kept: no joint is pushed further
+    # toward a limit than the command pushes it
+    s = float(out @ u / (u @ u))
     assert 0.0 <= s <= 1.0 + 1e-12
-    np.testing.assert_allclose(kept, s * change, atol=1e-12)
+    np.testing.assert_allclose(out, s * u, atol=1e-12)
 
 
 def test_a_command_whose_corners_keep_the_limits_passes_unchanged():
@@ -56,14 +62,15 @@ def test_a_command_whose_corners_keep_the_limits_passes_unchanged():
 
 def test_a_reversing_wrist_is_what_the_box_catches():
     """A command within the limits whose mix with the measured velocities is not: the
-    plain filter passes it, the lag-aware one shortens the change."""
+    plain filter passes it, the lag-aware one scales it down."""
     rng = np.random.default_rng(3)
     jac_t = np.asarray(jacobian(np.array(HOME_QPOS))).T
     for _ in range(200):
         qvel, u = rng.uniform(-0.6, 0.6, 6), rng.uniform(-0.6, 0.6, 6)
         speed_filter(qvel, jac_t, V, W)
         speed_filter(u, jac_t, V, W)
-        if _corner_speeds(u, qvel, jac_t)[0].max() > V * 1.05:
+        v, _, fine = _corner_speeds(u, qvel, jac_t)
+        if fine.all() and v.max() > V * 1.05:
             break
     plain = u.copy()
     speed_filter(plain, jac_t, V, W)
@@ -72,6 +79,7 @@ def test_a_reversing_wrist_is_what_the_box_catches():
     speed_filter_lagging(lagging, qvel, jac_t, V, W)
     assert not np.array_equal(lagging, u)
     assert _corner_speeds(lagging, qvel, jac_t)[0].max() <= V + 1e-9
+    assert np.all(np.abs(lagging) <= np.abs(u))  # slower on every joint
 
 
 @pytest.mark.parametrize("height", [0.2, 0.07, 0.056, 0.05])

@@ -141,9 +141,10 @@ class NMPCConfig:
     prediction one shooting interval ahead; in the assisted pick-ups the command in
     between dipped the hand under the ground in 6 of 3,200 episodes."""
     lagging_speed_filter: bool = True
-    """Filter the applied command's EE speed over every joint velocity between the
-    measured ones and the command (``jaco_env.kinematics.speed_filter_lagging``), when
-    the caller gives them (``predict`` and the policies do; ``solve(qvel=...)``); False:
+    """Scale the applied command down until its EE speed keeps the limits over every
+    joint velocity between the measured ones and it
+    (``jaco_env.kinematics.speed_filter_lagging``), when the caller gives them
+    (``predict`` and the policies do; ``solve(qvel=...)``); False:
     the command alone. A wrist lagging behind a reversal took the EE 13 % over the
     command's speed (0.406 m/s) in 6 of 3,200 assisted pick-ups."""
     occlusion_bound: bool = True
