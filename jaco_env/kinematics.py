@@ -428,20 +428,6 @@ def speed_filter(
 _BOX_CORNERS = np.array([[(k >> j) & 1 for j in range(6)] for k in range(64)], dtype=float)
 
 
-def _largest_scale(a: np.ndarray, d: np.ndarray, limit: float) -> float:
-    """Largest s in [0, 1] with ``|a_b + s d_b| <= limit`` for every row b whose
-    ``|a_b| <= limit`` (the others cannot be helped by s)."""
-    aa = np.einsum("ij,ij->i", a, a)
-    dd = np.einsum("ij,ij->i", d, d)
-    keep = (aa <= limit * limit) & (dd > 1e-18)
-    if not np.any(keep):
-        return 1.0
-    a, d, aa, dd = a[keep], d[keep], aa[keep], dd[keep]
-    ad = np.einsum("ij,ij->i", a, d)
-    roots = (-ad + np.sqrt(np.maximum(ad * ad - dd * (aa - limit * limit), 0.0))) / dd
-    return float(min(1.0, max(0.0, roots.min())))
-
-
 def speed_filter_lagging(
     u: np.ndarray,
     qvel,
@@ -458,18 +444,34 @@ def speed_filter_lagging(
     alone within the limits, a wrist lagging behind a reversal left the EE 13 % over
     its command's speed (0.406 against 0.36 m/s, assisted pick-up, seed 103000).
     Scaling ``u`` (not the change from ``qvel``) never pushes a joint further toward a
-    limit than the command does."""
+    limit than the command does. A cheap bound (each joint's largest speed times its
+    Jacobian column's norm, summed) skips the corners when it already keeps the limits."""
     if v_max_mps is None and w_max_radps is None:
         return
+    inf = math.inf
+    limits = np.array([inf if v_max_mps is None else v_max_mps,
+                       inf if w_max_radps is None else w_max_radps])  # fmt: skip
     qv = np.asarray(qvel, dtype=float)
-    a = ((1.0 - _BOX_CORNERS) * qv) @ jac_t
-    d = (_BOX_CORNERS * u) @ jac_t
-    s = 1.0
-    for limit, part in ((v_max_mps, slice(0, 3)), (w_max_radps, slice(3, 6))):
-        if limit is not None:
-            s = min(s, _largest_scale(a[:, part], d[:, part], limit))
-    if s < 1.0:
-        u *= s
+    cols = np.sqrt((jac_t * jac_t).reshape(6, 2, 3).sum(axis=2))  # (joint, lin/ang)
+    if np.all(np.maximum(np.abs(qv), np.abs(u)) @ cols <= limits):
+        speed_filter(u, jac_t, v_max_mps, w_max_radps)
+        return
+    # corner b: a_b = J'((1 - b) qv), d_b = J'(b u); one product for both
+    m = np.concatenate((qv[:, None] * jac_t, u[:, None] * jac_t), axis=1)  # (6, 12)
+    bm = _BOX_CORNERS @ m
+    a = ((qv @ jac_t) - bm[:, :6]).reshape(64, 2, 3)
+    d = bm[:, 6:].reshape(64, 2, 3)
+    aa = np.einsum("bki,bki->bk", a, a)
+    dd = np.einsum("bki,bki->bk", d, d)
+    ad = np.einsum("bki,bki->bk", a, d)
+    lim2 = limits * limits
+    keep = (aa <= lim2) & (dd > 1e-18)
+    if keep.any():
+        disc = np.maximum(ad * ad - dd * (aa - lim2), 0.0)
+        roots = (np.sqrt(disc) - ad) / np.where(keep, dd, 1.0)
+        s = float(roots[keep].min())
+        if s < 1.0:
+            u *= max(0.0, s)
     speed_filter(u, jac_t, v_max_mps, w_max_radps)
 
 
