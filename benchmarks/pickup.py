@@ -57,6 +57,7 @@ from benchmarks.pickup_report import (
     VIOLATIONS,
     auto_targets,
     baseline,
+    count_met,
     knock_targets,
     plot,
     report_markdown,
@@ -98,8 +99,9 @@ class Args:
 
     quick: bool = False
     """Two episodes per cell, two users, 4 autonomous episodes per object kind."""
-    episodes: int = 20
-    """Episodes per policy x user (seeds ``seed`` .. ``seed + episodes - 1``)."""
+    episodes: int = 50
+    """Episodes per policy x user (seeds ``seed`` .. ``seed + episodes - 1``; 50 as in
+    the reaching benchmark: a 20-episode cell is +-20 points)."""
     seed: int = 0
     """First seed of the joystick part."""
     auto_per_kind: int = 50
@@ -341,10 +343,10 @@ def main(argv: list[str] | None = None) -> dict:
     (out / "report.md").write_text(report_markdown(doc))
     if args.plots:
         plot(doc, out / "pickup.png")
-    n_met = sum(c["met"] for c in doc["targets"])
+    n_met, n_judged, n_open = count_met(doc["targets"])
     print(
         f"wrote {out}/episodes.csv, autonomous.csv, summary.json, report.md "
-        f"({n_met}/{len(doc['targets'])} targets met) in {wall:.0f} s"
+        f"({n_met}/{n_judged} targets met, {n_open} not comparable) in {wall:.0f} s"
     )
     return doc
 

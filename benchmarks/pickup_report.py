@@ -44,8 +44,19 @@ SAFETY_COLUMNS = {
 
 
 # -- targets ----------------------------------------------------------------------------
-def _check(target: str, value: float, threshold: float, met: bool) -> dict:
-    return {"target": target, "value": value, "threshold": threshold, "met": bool(met)}
+def _check(target: str, value: float, threshold: float, met: bool | None, why: str = "") -> dict:
+    """A target; ``met`` None: not comparable (``why`` says why), counted apart."""
+    out = {"target": target, "value": value, "threshold": threshold}
+    out["met"] = None if met is None else bool(met)
+    if why:
+        out["why"] = why
+    return out
+
+
+def count_met(checks: list[dict]) -> tuple[int, int, int]:
+    """``(met, judged, not comparable)`` of a list of targets."""
+    judged = [c for c in checks if c["met"] is not None]
+    return sum(c["met"] for c in judged), len(judged), len(checks) - len(judged)
 
 
 def auto_targets(rows: list[dict]) -> tuple[dict, list[dict]]:
@@ -129,7 +140,13 @@ def user_targets(summary: dict, users, policies) -> tuple[dict, list[dict]]:
         ec = 1 - _mean(summary, p, user, "user_effort_s") / b_eff
         checks += [
             _check(f"{user} {p}: success >= 90 %", s, 0.9, s >= 0.9),
-            _check(f"{user} {p}: time to success >= 40 % shorter than {base}", tc, 0.4, tc >= 0.4),
+            _check(
+                f"{user} {p}: time to success >= 40 % shorter than {base}",
+                tc,
+                0.4,
+                None if math.isnan(b_time) else tc >= 0.4,
+                f"not comparable: {base} has no successful episode" if math.isnan(b_time) else "",
+            ),
             _check(f"{user} {p}: user effort >= 50 % lower than {base}", ec, 0.5, ec >= 0.5),
             _check(f"{user} {p}: wrong object lifted <= 5 %", w, 0.05, w <= 0.05),
         ]
@@ -183,11 +200,14 @@ def report_markdown(doc: dict) -> str:
         "",
     ]
     checks = doc["targets"]
-    n_met = sum(c["met"] for c in checks)
-    lines += [f"**{n_met} of {len(checks)} targets met.**", "", "## Targets", ""]
+    n_met, n_judged, n_open = count_met(checks)
+    tail = f" ({n_open} not comparable, below)" if n_open else ""
+    lines += [f"**{n_met} of {n_judged} targets met**{tail}.", "", "## Targets", ""]
     lines += ["| target | value | threshold | met |", "|---|---|---|---|"]
     for c in checks:
         met = "yes" if c["met"] else "**no**"
+        if c["met"] is None:
+            met = c.get("why", "not comparable")
         lines.append(f"| {c['target']} | {c['value']:.3f} | {c['threshold']} | {met} |")
     lines += ["", "## Autonomous (NMPC pick-up expert)", ""]
     lines += ["| goal | episodes | success | nothing knocked over | median time to lift (s) |"]
@@ -274,6 +294,7 @@ __all__ = [
     "VIOLATIONS",
     "auto_targets",
     "baseline",
+    "count_met",
     "knock_targets",
     "plot",
     "report_markdown",

@@ -359,3 +359,25 @@ def test_the_registry_gives_the_assistance_the_envs_control_period():
         assist = POLICIES["fixed"].make(dt, task="pickup").task_assist
         assert assist._confirm_steps == round(0.3 / dt)
         assert assist._hold_steps == round(2.5 / dt)
+
+
+def test_a_baseline_without_success_makes_the_time_target_not_comparable():
+    from benchmarks.pickup_report import count_met, user_targets
+
+    def cell(success, time, effort):
+        return {
+            "success": {"mean": success},
+            "wrong_goal": {"mean": 0.0},
+            "time_to_success_s": {"mean": time},
+            "user_effort_s": {"mean": effort},
+        }
+
+    summary = {
+        "teleop": {"laggy": cell(0.0, float("nan"), 10.0)},
+        "thesis_teleop": {"laggy": cell(0.0, float("nan"), 11.0)},
+        "hindsight": {"laggy": cell(1.0, 8.0, 3.0)},
+    }
+    _, checks = user_targets(summary, ["laggy"], ["hindsight"])
+    time = [c for c in checks if "time to success" in c["target"]]
+    assert time[0]["met"] is None and "no successful episode" in time[0]["why"]
+    assert count_met(checks) == (3, 3, 1)
