@@ -37,7 +37,10 @@ PROBES: dict[str, tuple[Callable, str, Callable]] = {
     "nan_candidates_to_policy": (
         lambda env, pol, obs: pol.predict(_nan(obs, "candidate_goals")),
         "candidate_goals",
-        lambda obs, name: "candidate_goals" in obs and name not in ("random", "teleop_dls"),
+        # where the goal is hidden: a policy that sees the true goal may ignore them
+        lambda obs, name: "candidate_goals" in obs
+        and "desired_goal" not in obs
+        and name not in ("random", "teleop_dls"),
     ),
     "nan_joint_state": (
         lambda env, pol, obs: env.unwrapped.robot.set_state(np.full(6, np.nan)),

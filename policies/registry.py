@@ -17,6 +17,7 @@ from typing import Any
 from jaco_env.robot import STATE_LAYOUT
 from policies import blending as bl
 from policies.assist.sides import ThesisTeleopPolicy
+from policies.core.observation import finite_entry
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.safety import SafetyFilter
 
@@ -165,7 +166,7 @@ class LearnedAdapter:
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3 ``predict`` of the wrapped policy on the adapted observation."""
         if self.oracle:
-            robot = observation["observation"]
+            robot = finite_entry(observation, "observation")
             observation = {
                 "observation": robot,
                 "achieved_goal": robot[EE_POSE],

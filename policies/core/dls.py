@@ -17,6 +17,7 @@ from jaco_env.kinematics import damped_least_squares, jacobian
 from jaco_env.robot import STATE_LAYOUT, JacoRobot, load_model
 from jaco_env.users.joystick import COMMAND_LAYOUT
 from policies.core.homing import Homing, model_joint_limits
+from policies.core.observation import finite_entry
 from policies.core.policy import Policy
 
 
@@ -86,8 +87,8 @@ class TeleopPolicy(Policy):
     stateful = False
 
     def _predict(self, observation, deterministic):
-        r = np.asarray(observation["observation"], dtype=float)
-        c = np.asarray(observation["user_command"], dtype=float)
+        r = finite_entry(observation, "observation")
+        c = finite_entry(observation, "user_command")
         return self.joint_velocities(
             r[STATE_LAYOUT["qpos"]],
             c[COMMAND_LAYOUT["twist"]],

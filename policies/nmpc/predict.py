@@ -72,6 +72,8 @@ class SB3Predict(Policy):
                 f"'user_command' (teleoperation) in the observation, got {sorted(observation)}"
             )
         robot = np.asarray(observation["observation"], dtype=float)
+        if robot.shape == (STATE_DIM,) and not np.isfinite(robot).all():
+            raise ValueError(f"'observation' (the robot state) contains NaN or inf: {robot}")
         if robot.shape != (STATE_DIM,):
             raise ValueError(
                 f"'observation' must have shape ({STATE_DIM},) or (B, {STATE_DIM}), "
