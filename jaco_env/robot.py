@@ -261,8 +261,8 @@ class JacoRobot:
                 )
             if np.any(np.abs(arr) > _BOUND_JOINT_RAD):
                 raise ValueError(
-                    f"{name} must lie within +-{_BOUND_JOINT_RAD:.4g} (the state's bounds), "
-                    f"got {value!r}"
+                    f"{name} must lie within +-{_BOUND_JOINT_RAD:.4g} "
+                    f"({'rad' if name == 'qpos' else 'rad/s'}), got {value!r}"
                 )
         if finger_qpos is not None:
             f = np.asarray(finger_qpos, dtype=float)

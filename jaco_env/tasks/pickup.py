@@ -3,13 +3,13 @@ free-object scene with the worm-gear hand (:mod:`jaco_env.tasks.pickup_scene`)."
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from jaco_env.checks import finite_number
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import STATE_EE_POSE
 from jaco_env.tasks.base import Task
@@ -56,14 +56,7 @@ class PickUpTask(Task):
         if reward_type not in ("dense", "sparse"):
             raise ValueError(f"reward_type must be 'dense' or 'sparse', got {reward_type!r}")
         check_pickup_keywords(lift_height_m, hold_time_s, drop_height_m, settle_steps)
-        if not (
-            isinstance(orientation_weight, (int, float))
-            and math.isfinite(orientation_weight)
-            and orientation_weight >= 0
-        ):
-            raise ValueError(
-                f"orientation_weight must be a finite number >= 0, got {orientation_weight!r}"
-            )
+        finite_number("orientation_weight", orientation_weight, 0.0)
         self.reward_type = reward_type
         self.orientation_weight = float(orientation_weight)
         self.lift_height_m = float(lift_height_m)

@@ -36,7 +36,7 @@ from policies.core.observation import check_observation
 from policies.learning.mlp import MLPPolicy
 from policies.learning.obs_features import flatten_dict_obs, is_batch
 from policies.learning.residual import ResidualAction, plain_action_map, read_sidecar, sidecar_path
-from policies.learning.sb3_safe import check_archive, load_sb3_safely
+from policies.learning.sb3_safe import check_archive, load_sb3_safely, read_archive
 
 #: Directory of the checkpoints shipped with the package.
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
@@ -148,13 +148,16 @@ class SB3Policy:
                 f"{path}: not a stable-baselines3 model: not a zip archive (truncated, or "
                 f"another format){no_sidecar}"
             )
-        check_archive(path)
         with zipfile.ZipFile(path) as archive:
             if "data" not in archive.namelist():
                 raise ValueError(
                     f"{path}: not a stable-baselines3 model: the zip archive has no 'data' "
                     f"entry{no_sidecar}"
                 )
+        # the CRCs checked and the entries read once, for every algorithm tried
+        contents = None if trusted else read_archive(path)
+        if trusted:
+            check_archive(path)
         names = [spec["algo"]] if spec is not None else list(_SB3_ALGOS)
         errors = []
         for name in names:
@@ -173,7 +176,7 @@ class SB3Policy:
                 if trusted:
                     model = algo.load(str(path), device=device, custom_objects=_NO_REPLAY)
                 else:
-                    model = load_sb3_safely(algo, path, device=device)
+                    model = load_sb3_safely(algo, path, device=device, archive=contents)
                 break
             except Exception as exc:
                 errors.append(f"{name}: {type(exc).__name__}: {exc}")

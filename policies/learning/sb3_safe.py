@@ -207,14 +207,13 @@ def _schedule_value(entry: Any, default: float) -> Any:
     return float(m.group(1)) if m else default
 
 
-def load_sb3_safely(algo, path: str | Path, device: str = "cpu"):
-    """An ``algo`` (SB3 class) model built from the readable fields of the archive at
-    ``path`` and the weights of its ``policy.pth``, unpickling nothing (module
-    docstring).
+def read_archive(path: str | Path) -> tuple[dict, bytes]:
+    """The JSON of an SB3 archive's ``data`` entry and the bytes of its ``policy.pth``,
+    its CRCs checked first; read once, whichever algorithms are then tried on it.
 
     Raises:
-        ValueError: a damaged archive, a field that cannot be rebuilt, or weights that
-            do not fit the rebuilt policy; the message names the file.
+        ValueError: a damaged archive, a missing entry or a ``data`` that is not a JSON
+            object; the message names the file.
     """
     path = Path(path)
     check_archive(path)
@@ -230,6 +229,20 @@ def load_sb3_safely(algo, path: str | Path, device: str = "cpu"):
         weights = archive.read("policy.pth")
     if not isinstance(data, dict):
         raise ValueError(f"{path}: its 'data' entry is not a JSON object")
+    return data, weights
+
+
+def load_sb3_safely(algo, path: str | Path, device: str = "cpu", archive=None):
+    """An ``algo`` (SB3 class) model built from the readable fields of the archive at
+    ``path`` and the weights of its ``policy.pth``, unpickling nothing (module
+    docstring); ``archive``: :func:`read_archive`'s result, if the caller read it.
+
+    Raises:
+        ValueError: a damaged archive, a field that cannot be rebuilt, or weights that
+            do not fit the rebuilt policy; the message names the file.
+    """
+    path = Path(path)
+    data, weights = read_archive(path) if archive is None else archive
     rebuilt = dict(data)
     rebuilt.update(_TRAINING_STATE)
     rebuilt["buffer_size"] = 1  # no replay memory for inference
@@ -276,4 +289,4 @@ def load_sb3_safely(algo, path: str | Path, device: str = "cpu"):
     return model
 
 
-__all__ = ["ACTIVATIONS", "check_archive", "load_sb3_safely"]
+__all__ = ["ACTIVATIONS", "check_archive", "load_sb3_safely", "read_archive"]

@@ -261,8 +261,8 @@ class NMPCConfig:
         self._check_numbers()
         if self.model not in ("jacobian", "kinematic"):
             raise ValueError(f"model must be 'jacobian' or 'kinematic', got {self.model!r}")
-        if self.horizon < 1 or self.ts_s <= 0 or self.control_dt_s <= 0:
-            raise ValueError("horizon, ts_s and control_dt_s must be positive")
+        if self.horizon < 1:  # ts_s and control_dt_s: _POSITIVE
+            raise ValueError(f"NMPCConfig.horizon must be >= 1, got {self.horizon}")
         if len(self.joint_low_rad) != 6 or len(self.joint_high_rad) != 6:
             raise ValueError("joint boxes need six entries")
         if not (self.ground_margin_m >= 0.0 and self.joint_margin_rad >= 0.0):
