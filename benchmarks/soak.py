@@ -17,8 +17,11 @@ envs in a loop. It reports every anomaly:
 - bad-input probes (``benchmarks.soak_probes``: a NaN or misshapen action, NaN
   observations to the policy, a NaN joint state) in one episode in four, each of
   which must raise an error naming the input and leave the simulation untouched;
-- RSS (``/proc/self/status``) over the campaign's environment steps, and open file
-  descriptors and live renderers across the env creations.
+- RSS (``/proc/self/status``) over the campaign's environment steps, after a garbage
+  collection and glibc's ``malloc_trim`` (memory the allocator keeps after ``free``
+  is not a leak; the raw RSS is reported beside it), with every policy built before
+  the campaign (``--warm-cache``); open file descriptors and live renderers across
+  the env creations.
 
     python -m benchmarks.soak --quick                  # under a minute
     taskset -c 1 python -m benchmarks.soak --out results/soak   # <= 40 minutes
@@ -31,6 +34,8 @@ printed report in ``benchmarks.soak_report``.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import hashlib
 import json
@@ -98,6 +103,9 @@ class Args:
     """Episodes per env instance (a new env, user and scenario per batch)."""
     repeat_every: int = 10
     """Every n-th episode of a batch is run again at the batch's end (same seed)."""
+    warm_cache: bool = True
+    """Build every policy of every (policy, control period, task) before the campaign
+    (the memory figure's warm-up then holds them: the cache filling is not a leak)."""
     env_creations: int = 1000
     """rgb_array env creations (reset, render, close) of the descriptor check."""
     creation_minutes: float = 10.0
@@ -114,7 +122,8 @@ class Args:
         if not self.quick:
             return self
         quick = {"episodes": 120, "minutes": 2.0, "min_steps": 10, "max_steps": 30, "batch": 6}
-        return Args(**{**asdict(self), **quick, "repeat_every": 2, "env_creations": 50})
+        quick |= {"repeat_every": 2, "env_creations": 50, "warm_cache": False}
+        return Args(**{**asdict(self), **quick})
 
 
 # -- policies ------------------------------------------------------------------------------
@@ -297,6 +306,9 @@ def make_env(scenario: dict, **extra) -> gym.Env:
     return gym.make(scenario["env_id"], **kwargs, **extra)
 
 
+#: The envs with objects and no user (``n_objects``); the others take a user, goals and
+#: a task.
+TASK_FREE_ENVS = ("JacoReach-v0", "JacoReachPosition-v0", "JacoPickUp-v0")
 #: Share of the joystick-env batches that run the pick-up task.
 PICKUP_SHARE = 0.3
 
@@ -306,7 +318,7 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
     env_id = str(rng.choice(jaco_env.ENV_IDS))
     kwargs: dict[str, Any] = {"control_dt": float(rng.choice(CONTROL_DTS_S))}
     n = int(rng.integers(1, 6))
-    if env_id in ("JacoReach-v0", "JacoReachPosition-v0", "JacoPickUp-v0"):
+    if env_id in TASK_FREE_ENVS:
         kwargs["n_objects"] = n
     else:
         kwargs.update(n_goals=n, user=str(rng.choice(list(ADVERSARIES))))
@@ -333,11 +345,53 @@ def rss_mb() -> float:
     return math.nan
 
 
+def _malloc_trim() -> bool:
+    """Hand the memory the C allocator keeps after ``free`` back to the system (glibc's
+    ``malloc_trim(0)``); False where there is none."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.malloc_trim(0)
+        return True
+    except (OSError, AttributeError):
+        return False
+
+
+def memory_sample() -> tuple[float, float]:
+    """(RSS, RSS after a garbage collection and ``malloc_trim``) in MiB: the second is
+    the memory in use (glibc keeps freed blocks of the envs' models and the solvers'
+    work arrays, and its RSS drifts up by fragmentation; that is not a leak)."""
+    raw = rss_mb()
+    gc.collect()
+    _malloc_trim()
+    return raw, rss_mb()
+
+
+def warm_policy_cache(policies: list[SoakPolicy], cache: dict) -> int:
+    """Build every policy the campaign can draw: each (policy, control period, task)
+    key of ``cache``, on one env per id and task for its action space. Returns the
+    number of keys."""
+    for env_id in jaco_env.ENV_IDS:
+        for task in (None,) if env_id in TASK_FREE_ENVS else (None, "pickup"):
+            env = gym.make(env_id, **({} if task is None else {"task": task}))
+            name = env.unwrapped.task.name
+            pickup = env_id == "JacoPickUp-v0" or task == "pickup"
+            for dt in CONTROL_DTS_S:
+                for p in policies:
+                    key = (p.name, dt, name)
+                    if env_id in p.envs and (pickup or not p.pickup_only) and key not in cache:
+                        cache[key] = p.build(dt, env.action_space, name)
+            env.close()
+    return len(cache)
+
+
 def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
     """Batches of episodes until ``args.episodes`` or ``args.minutes``; returns the tally,
     the (steps, RSS MiB) samples after each batch and the run's figures."""
     rng = np.random.default_rng(args.seed)
     policies, cache = soak_policies(), {}
+    t_warm = time.perf_counter()
+    warmed = warm_policy_cache(policies, cache) if args.warm_cache else 0
+    t_warm = time.perf_counter() - t_warm
     tally, memory, runs, reruns, t0 = Tally(), [], 0, 0, time.perf_counter()
     while runs < args.episodes and time.perf_counter() - t0 < 60.0 * args.minutes:
         base, fits = draw_batch(rng, policies)
@@ -379,13 +433,15 @@ def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
             if again != digest:
                 tally.nondeterministic.append(scenario)
         env.close()
-        memory.append((sum(tally.steps.values()), rss_mb()))
+        memory.append((sum(tally.steps.values()), *memory_sample()))
     wall = time.perf_counter() - t0
     figures = {
         "episodes": runs,
         "reruns": reruns,
         "steps": sum(tally.steps.values()),
         "wall_s": wall,
+        "policies_prebuilt": warmed,
+        "prebuild_s": t_warm,
     }
     return tally, memory, figures
 

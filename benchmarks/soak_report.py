@@ -13,23 +13,30 @@ WARMUP_FRACTION = 0.1
 MEMORY_MIN_STEPS = 100_000
 
 
-def memory_figures(samples: list[tuple[int, float]]) -> dict:
-    """RSS at the end of the warm-up (the first sample past :data:`WARMUP_FRACTION` of
-    the steps), at the end and at most after it, and the growth (fraction)."""
+def memory_figures(samples: list[tuple[int, float, float]]) -> dict:
+    """The memory in use (RSS after a garbage collection and ``malloc_trim``, the
+    samples' third entry) at the end of the warm-up (the first sample past
+    :data:`WARMUP_FRACTION` of the steps), at the end and at most after it, and its
+    growth (fraction; the goal's figure); the raw RSS (second entry) beside it."""
     if len(samples) < 2:
         return {"samples": len(samples)}
     total = samples[-1][0]
-    base = next(s for s in samples if s[0] >= WARMUP_FRACTION * total)
-    after = [r for s, r in samples if s >= base[0]]
+    i = next(k for k, s in enumerate(samples) if s[0] >= WARMUP_FRACTION * total)
+    base, after = samples[i], samples[i:]
+    in_use = [s[2] for s in after]
+    raw = [s[1] for s in after]
     return {
         "samples": len(samples),
         "warmup_steps": base[0],
         "steps": total,
-        "rss_warm_mb": base[1],
-        "rss_end_mb": samples[-1][1],
-        "rss_max_after_warmup_mb": max(after),
-        "growth": (samples[-1][1] - base[1]) / base[1],
-        "max_growth": (max(after) - base[1]) / base[1],
+        "rss_warm_mb": base[2],
+        "rss_end_mb": in_use[-1],
+        "rss_max_after_warmup_mb": max(in_use),
+        "growth": (in_use[-1] - base[2]) / base[2],
+        "max_growth": (max(in_use) - base[2]) / base[2],
+        "raw_rss_warm_mb": base[1],
+        "raw_rss_end_mb": raw[-1],
+        "raw_growth": (raw[-1] - base[1]) / base[1],
     }
 
 
@@ -89,8 +96,10 @@ def print_report(doc: dict) -> None:
     print(f"campaign: {c['episodes']} episodes, {c['steps']} steps in {c['wall_s']:.0f} s")
     if "growth" in m:
         print(
-            f"RSS {m['rss_warm_mb']:.0f} MiB after {m['warmup_steps']} steps -> "
-            f"{m['rss_end_mb']:.0f} MiB ({m['growth']:+.1%}, max {m['max_growth']:+.1%})"
+            f"RSS in use (after gc + malloc_trim) {m['rss_warm_mb']:.0f} MiB after "
+            f"{m['warmup_steps']} steps -> {m['rss_end_mb']:.0f} MiB ({m['growth']:+.1%}, "
+            f"max {m['max_growth']:+.1%}); raw RSS {m['raw_rss_warm_mb']:.0f} -> "
+            f"{m['raw_rss_end_mb']:.0f} MiB ({m['raw_growth']:+.1%})"
         )
     probes = doc.get("probes", {})
     if probes:

@@ -127,3 +127,49 @@ def test_the_assisted_pickups_that_broke_a_limit_keep_them_now(policy, user, see
         if terminated or truncated:
             break
     assert info["is_success"]
+
+
+@pytest.fixture(scope="module")
+def compiled_and_python_experts():
+    from policies.nmpc_expert import NMPCConfig, NMPCExpert
+
+    compiled = NMPCExpert(NMPCConfig())
+    if compiled._c_filter is None:
+        pytest.skip("no compiler: the compiled command filter is not built")
+    python = NMPCExpert(NMPCConfig())
+    python._c_filter = None  # the Python chain, on the same limits
+    return compiled, python
+
+
+_CASES = ["lagging", "slow", "command_alone", "near_ground", "below_ground"]
+
+
+@pytest.mark.parametrize("case", _CASES)
+def test_the_compiled_command_filter_is_the_python_one(compiled_and_python_experts, case):
+    """Bitwise-close on random joints and commands: the box corners (lagging), the cheap
+    bound (slow), the command alone, the ground barrier near and below its height."""
+    compiled, python = compiled_and_python_experts
+    rng = np.random.default_rng(_CASES.index(case))
+    scale = 0.05 if case == "slow" else 1.0
+    worst = 0.0
+    for _ in range(200):
+        q = np.array(HOME_QPOS) + rng.normal(0, 0.6, 6)
+        jac_t = np.asarray(jacobian(q)).T
+        z = {"near_ground": 0.06, "below_ground": 0.01}.get(case, rng.uniform(0.1, 0.6))
+        u = rng.uniform(-1.2, 1.2, 6) * rng.uniform(0.0, 1.0) * scale
+        qvel = None if case == "command_alone" else rng.uniform(-0.8, 0.8, 6) * scale
+        out = []
+        for e in (compiled, python):
+            e._buf.jac_t[:] = jac_t
+            e._buf.ee_pos[:] = (0.3, 0.0, z)
+            v = u.copy()
+            e._filter_command(v, qvel)
+            out.append(v)
+        worst = max(worst, float(np.max(np.abs(out[0] - out[1]))))
+    assert worst < 1e-12, f"compiled and Python filters differ by {worst:.3g} rad/s"
+
+
+def test_the_compiled_command_filter_checks_qvel(compiled_and_python_experts):
+    compiled, _ = compiled_and_python_experts
+    with pytest.raises(ValueError, match="qvel"):
+        compiled._filter_command(np.zeros(6), np.full(6, np.nan))

@@ -4,6 +4,8 @@ exception, no NMPC-policy violation, no nondeterministic episode and no leak."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -100,10 +102,35 @@ def test_the_counters_see_violations_exceptions_and_nondeterminism():
 
 
 def test_memory_figure():
-    samples = [(s, 100.0 + (20.0 if s < 100 else 0.0) + s / 1000) for s in range(0, 1001, 50)]
+    """Judged on the memory in use (the third entry); the raw RSS beside it."""
+    samples = [
+        (s, 150.0 + s / 100, 100.0 + (20.0 if s < 100 else 0.0) + s / 1000)
+        for s in range(0, 1001, 50)
+    ]
     m = memory_figures(samples)
     assert m["warmup_steps"] == 100 and m["rss_warm_mb"] == pytest.approx(100.1)
     assert m["growth"] == pytest.approx((101.0 - 100.1) / 100.1)
+    assert m["raw_growth"] == pytest.approx((160.0 - 151.0) / 151.0)
+
+
+def test_the_warm_cache_holds_every_key_the_campaign_draws():
+    """Every (policy, control period, task) a drawn batch can ask for is prebuilt."""
+    policies = soak.soak_policies()
+    built = []
+    fake = [
+        dataclasses.replace(p, build=lambda dt, space, task, n=p.name: built.append(n) or n)
+        for p in policies
+    ]
+    cache: dict = {}
+    soak.warm_policy_cache(fake, cache)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        base, fits = soak.draw_batch(rng, fake)
+        env = soak.make_env(base)
+        task = env.unwrapped.task.name
+        env.close()
+        for p in fits:
+            assert (p.name, base["env_kwargs"]["control_dt"], task) in cache
 
 
 @pytest.fixture(scope="module")

@@ -77,6 +77,8 @@ class JointPController(Policy):
     def _action(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray:
         key = np.asarray(goal, dtype=np.float64).tobytes()
         if key not in self._cache:
+            if len(self._cache) >= 1024:  # one entry per goal: bounded over long runs
+                self._cache.clear()
             self._cache[key] = self.solve_ik(np.asarray(goal, dtype=np.float64))
         q_goal = self._cache[key]
         q = state[:6]

@@ -131,5 +131,8 @@ def make_backend(cfg: NMPCConfig, built: Ocp, buffers: RtiBuffers) -> tuple[QPBa
         want = "condensed"
     info["qp_solver"] = want
     if want == "riccati":
-        return RiccatiBackend(buffers, built, lib, meas), info
-    return CondensedBackend(buffers, built, lib, meas, cfg.qp_max_iterations), info
+        backend = RiccatiBackend(buffers, built, lib, meas)
+    else:
+        backend = CondensedBackend(buffers, built, lib, meas, cfg.qp_max_iterations)
+    backend.library = lib
+    return backend, info

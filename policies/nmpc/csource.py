@@ -2,7 +2,8 @@
 
 The C lives in template files shipped with the package (``c/condensing.c``: GEMM
 helpers, the stage evaluations both back ends share and the condensing;
-``c/riccati.c``: the Riccati / active-set QP). Their ``string.Template`` placeholders
+``c/riccati.c``: the Riccati / active-set QP; ``c/filters.c``: the applied command's
+speed and ground filters, no placeholders). Their ``string.Template`` placeholders
 take what depends on the problem: ``${problem}`` the dimensions (``#define``) and the
 row bounds, control bounds and slack layout (constant arrays), ``${a_products}`` the
 products with the dynamics Jacobian unrolled over its structural nonzeros, and
@@ -158,9 +159,11 @@ def _row_tables(built: Ocp) -> str:
 
 
 def source(built: Ocp) -> str:
-    """The C of both QP back ends for one formulation (condensing, then Riccati)."""
+    """The C of both QP back ends for one formulation (condensing, then Riccati), and
+    the applied command's filters (``c/filters.c``)."""
     condensing = _template("condensing.c").substitute(
         problem=_problem(built), a_products=_a_products(built.a_range)
     )
     riccati = _template("riccati.c").substitute(row_tables=_row_tables(built))
-    return condensing + riccati
+    filters = resources.files(__package__).joinpath("c", "filters.c").read_text("utf-8")
+    return condensing + riccati + filters

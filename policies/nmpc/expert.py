@@ -13,6 +13,8 @@ table and the grasp admission are :mod:`policies.nmpc.obstacles`.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import math
 import os as _os
 import time
@@ -24,7 +26,7 @@ from jaco_env import kinematics as kin
 from policies.core.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS, Homing
 from policies.core.references import HoldReference
 from policies.nmpc import ocp
-from policies.nmpc.backend import QPBackend, RtiBuffers
+from policies.nmpc.backend import QPBackend, RtiBuffers, ptrs
 from policies.nmpc.build import make_backend, ocp_spec, robot_limits
 from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
 from policies.nmpc.numerics import (
@@ -56,6 +58,11 @@ def homing_velocity_change(cfg: NMPCConfig) -> float | None:
     acceleration limit over one control period (None without a limit)."""
     a = cfg.joint_accel_limit_radps2
     return None if a is None else a * cfg.control_dt_s
+
+
+#: Scaled weight vectors an expert memorises (its presets; an arbitration that
+#: interpolates the weights by a continuous alpha makes a new one every step).
+_WEIGHT_CACHE_SIZE = 32
 
 
 class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
@@ -129,6 +136,7 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         self._du_max = None if acc is None else acc * cfg.control_dt_s
         self._ground_min = self._spec.ee_height_min_m  # with the margin; None: no ground
         self._ground_tau = cfg.ground_barrier_s
+        self._c_filter = self._bind_command_filter()
         self.reset()
         info["construct_s"] = time.perf_counter() - t_start
         self.build_info = info
@@ -269,6 +277,8 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         if cached is None:
             w = np.array(weights.stage + weights.terminal + (self.config.levenberg_marquardt,))
             cached = w / max(max(weights.stage), max(weights.terminal))
+            if len(self._weight_cache) >= _WEIGHT_CACHE_SIZE:  # e.g. a blend's every alpha
+                self._weight_cache.clear()
             self._weight_cache[weights] = cached
         return cached
 
@@ -294,12 +304,45 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         np.maximum(lo, np.minimum(rel - du, hi), out=lo)
         np.minimum(hi, np.maximum(rel + du, lo), out=hi)
 
+    def _bind_command_filter(self):
+        """The compiled :meth:`_filter_command` (``c/filters.c``) bound to its arrays,
+        or None without the compiled library (the Python filters then run)."""
+        lib = self._backend.library
+        if lib is None:
+            return None
+        vp = ctypes.c_void_p
+        lib.nmpc_command_filter.restype = None
+        lib.nmpc_command_filter.argtypes = [vp] * 7
+        v_max, w_max = (math.inf if x is None else x for x in self._filter_limits)
+        ground = self._ground_min is not None and self._ground_tau is not None
+        self._filter_u, self._filter_qvel = np.zeros(NU), np.zeros(NU)
+        self._filter_cfg = np.array(
+            [v_max, w_max, 0.0, float(ground), self._ground_min or 0.0, self._ground_tau or 1.0]
+        )
+        self._filter_bounds = (
+            np.array(self.joint_vel_low, dtype=float),
+            np.array(self.joint_vel_high, dtype=float),
+        )
+        b = self._buf
+        arrays = (self._filter_u, self._filter_qvel, b.jac_t, b.ee_pos, self._filter_cfg)
+        return functools.partial(lib.nmpc_command_filter, *ptrs(*arrays, *self._filter_bounds))
+
     def _filter_command(self, u: np.ndarray, qvel) -> None:
         """The applied command's last filters, in place: the EE speed limits (over every
         velocity between the measured ``qvel`` and ``u`` when given), the ground's
         barrier (:func:`jaco_env.kinematics.ground_filter`), the speed limits again
-        and the joint velocity bounds."""
+        and the joint velocity bounds. Compiled (``c/filters.c``) when the solver is;
+        the Python functions otherwise."""
         buf = self._buf
+        if self._c_filter is not None:
+            lagging = qvel is not None and self.config.lagging_speed_filter
+            if lagging:
+                self._filter_qvel[:] = finite("qvel", qvel, (NU,))
+            self._filter_cfg[2] = float(lagging)
+            self._filter_u[:] = u
+            self._c_filter()
+            u[:] = self._filter_u
+            return
         if qvel is None or not self.config.lagging_speed_filter:
             speed_filter(u, buf.jac_t, *self._filter_limits)
         else:
