@@ -34,13 +34,8 @@ printed report in ``benchmarks.soak_report``.
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import gc
 import hashlib
 import json
-import math
-import os
 import sys
 import time
 import traceback
@@ -57,6 +52,7 @@ import jaco_env
 from benchmarks import _args
 from benchmarks.soak_probes import PROBE_STEP, probe_kind, run_probe
 from benchmarks.soak_report import print_report, summarise
+from benchmarks.soak_resources import creations, memory_sample
 from benchmarks.soak_users import ADVERSARIES, RandomActions
 from jaco_env.users import COMMAND_LAYOUT
 from policies import registry as reaching_policies
@@ -336,36 +332,6 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
     return {"env_id": env_id, "env_kwargs": kwargs}, fits
 
 
-def rss_mb() -> float:
-    """Resident set size of this process (MiB), from /proc/self/status."""
-    with open("/proc/self/status", encoding="ascii") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return math.nan
-
-
-def _malloc_trim() -> bool:
-    """Hand the memory the C allocator keeps after ``free`` back to the system (glibc's
-    ``malloc_trim(0)``); False where there is none."""
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        libc.malloc_trim(0)
-        return True
-    except (OSError, AttributeError):
-        return False
-
-
-def memory_sample() -> tuple[float, float]:
-    """(RSS, RSS after a garbage collection and ``malloc_trim``) in MiB: the second is
-    the memory in use (glibc keeps freed blocks of the envs' models and the solvers'
-    work arrays, and its RSS drifts up by fragmentation; that is not a leak)."""
-    raw = rss_mb()
-    gc.collect()
-    _malloc_trim()
-    return raw, rss_mb()
-
-
 def warm_policy_cache(policies: list[SoakPolicy], cache: dict) -> int:
     """Build every policy the campaign can draw: each (policy, control period, task)
     key of ``cache``, on one env per id and task for its action space. Returns the
@@ -384,9 +350,9 @@ def warm_policy_cache(policies: list[SoakPolicy], cache: dict) -> int:
     return len(cache)
 
 
-def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
+def campaign(args: Args) -> tuple[Tally, list[tuple[int, float, float]], dict]:
     """Batches of episodes until ``args.episodes`` or ``args.minutes``; returns the tally,
-    the (steps, RSS MiB) samples after each batch and the run's figures."""
+    the (steps, RSS MiB, RSS in use MiB) samples after each batch and the run's figures."""
     rng = np.random.default_rng(args.seed)
     policies, cache = soak_policies(), {}
     t_warm = time.perf_counter()
@@ -444,48 +410,6 @@ def campaign(args: Args) -> tuple[Tally, list[tuple[int, float]], dict]:
         "prebuild_s": t_warm,
     }
     return tally, memory, figures
-
-
-def _live_renderers() -> int:
-    """Live ``mujoco.Renderer`` objects and GL contexts in this process."""
-    import mujoco
-
-    kinds = {mujoco.Renderer}
-    if hasattr(mujoco, "egl"):
-        kinds.add(mujoco.egl.GLContext)
-    return sum(type(o) in kinds for o in gc.get_objects())
-
-
-def creations(args: Args) -> dict:
-    """``args.env_creations`` rgb_array envs, each reset, rendered once and closed (the
-    ids in turn); open descriptors and live renderers after a warm-up of 10, and at
-    the end."""
-    fds = lambda: len(os.listdir("/proc/self/fd"))  # noqa: E731
-    warm = min(10, args.env_creations // 5)
-    t0, done, figures = time.perf_counter(), 0, {}
-    try:
-        while done < args.env_creations and time.perf_counter() - t0 < 60.0 * args.creation_minutes:
-            env = gym.make(
-                jaco_env.ENV_IDS[done % 3], render_mode="rgb_array", width=160, height=120
-            )
-            env.reset(seed=done)
-            frame = env.render()
-            env.close()
-            done += 1
-            if done == warm:
-                gc.collect()
-                figures.update(
-                    fds_warm=fds(), renderers_warm=_live_renderers(), rss_warm_mb=rss_mb()
-                )
-            if frame is None or frame.shape != (120, 160, 3):
-                raise RuntimeError(f"render gave {None if frame is None else frame.shape}")
-    except Exception as exc:  # e.g. no EGL on this machine
-        figures["error"] = f"{type(exc).__name__}: {exc}"
-    gc.collect()
-    figures.update(created=done, wall_s=time.perf_counter() - t0, fds_end=fds())
-    figures.update(renderers_end=_live_renderers(), rss_end_mb=rss_mb())
-    figures["fd_leak"] = figures["fds_end"] - figures.get("fds_warm", figures["fds_end"])
-    return figures
 
 
 def replay(scenario: dict) -> None:

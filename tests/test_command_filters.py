@@ -130,25 +130,23 @@ def test_the_assisted_pickups_that_broke_a_limit_keep_them_now(policy, user, see
 
 
 @pytest.fixture(scope="module")
-def compiled_and_python_experts():
+def compiled_expert():
     from policies.nmpc_expert import NMPCConfig, NMPCExpert
 
-    compiled = NMPCExpert(NMPCConfig())
-    if compiled._c_filter is None:
+    expert = NMPCExpert(NMPCConfig())
+    if not expert._command_filter.compiled:
         pytest.skip("no compiler: the compiled command filter is not built")
-    python = NMPCExpert(NMPCConfig())
-    python._c_filter = None  # the Python chain, on the same limits
-    return compiled, python
+    return expert
 
 
 _CASES = ["lagging", "slow", "command_alone", "near_ground", "below_ground"]
 
 
 @pytest.mark.parametrize("case", _CASES)
-def test_the_compiled_command_filter_is_the_python_one(compiled_and_python_experts, case):
+def test_the_compiled_command_filter_is_the_python_one(compiled_expert, case):
     """Bitwise-close on random joints and commands: the box corners (lagging), the cheap
     bound (slow), the command alone, the ground barrier near and below its height."""
-    compiled, python = compiled_and_python_experts
+    expert = compiled_expert
     rng = np.random.default_rng(_CASES.index(case))
     scale = 0.05 if case == "slow" else 1.0
     worst = 0.0
@@ -158,18 +156,18 @@ def test_the_compiled_command_filter_is_the_python_one(compiled_and_python_exper
         z = {"near_ground": 0.06, "below_ground": 0.01}.get(case, rng.uniform(0.1, 0.6))
         u = rng.uniform(-1.2, 1.2, 6) * rng.uniform(0.0, 1.0) * scale
         qvel = None if case == "command_alone" else rng.uniform(-0.8, 0.8, 6) * scale
+        expert._buf.jac_t[:] = jac_t
+        expert._buf.ee_pos[:] = (0.3, 0.0, z)
         out = []
-        for e in (compiled, python):
-            e._buf.jac_t[:] = jac_t
-            e._buf.ee_pos[:] = (0.3, 0.0, z)
+        for python in (False, True):
             v = u.copy()
-            e._filter_command(v, qvel)
+            expert._command_filter.apply(v, qvel, python=python)
             out.append(v)
         worst = max(worst, float(np.max(np.abs(out[0] - out[1]))))
     assert worst < 1e-12, f"compiled and Python filters differ by {worst:.3g} rad/s"
 
 
-def test_the_compiled_command_filter_checks_qvel(compiled_and_python_experts):
-    compiled, _ = compiled_and_python_experts
+def test_the_compiled_command_filter_checks_qvel(compiled_expert):
+    expert = compiled_expert
     with pytest.raises(ValueError, match="qvel"):
-        compiled._filter_command(np.zeros(6), np.full(6, np.nan))
+        expert._command_filter.apply(np.zeros(6), np.full(6, np.nan))

@@ -13,8 +13,6 @@ table and the grasp admission are :mod:`policies.nmpc.obstacles`.
 
 from __future__ import annotations
 
-import ctypes
-import functools
 import math
 import os as _os
 import time
@@ -26,15 +24,13 @@ from jaco_env import kinematics as kin
 from policies.core.homing import HOMING_EE_ANGULAR_SPEED_RADPS, HOMING_EE_SPEED_MPS, Homing
 from policies.core.references import HoldReference
 from policies.nmpc import ocp
-from policies.nmpc.backend import QPBackend, RtiBuffers, ptrs
+from policies.nmpc.backend import QPBackend, RtiBuffers
 from policies.nmpc.build import make_backend, ocp_spec, robot_limits
+from policies.nmpc.command_filter import CommandFilter
 from policies.nmpc.config import MODE_PRESETS, ModeWeights, NMPCConfig
 from policies.nmpc.numerics import (
     finite,
-    ground_filter,
     shift_matrices,
-    speed_filter,
-    speed_filter_lagging,
 )
 from policies.nmpc.obstacles import ObstacleHandling
 from policies.nmpc.ocp import NU, P_LAYOUT, SLACK_GROUPS
@@ -134,9 +130,19 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         self._last_command = np.zeros(NU)
         acc = cfg.joint_accel_limit_radps2
         self._du_max = None if acc is None else acc * cfg.control_dt_s
-        self._ground_min = self._spec.ee_height_min_m  # with the margin; None: no ground
-        self._ground_tau = cfg.ground_barrier_s
-        self._c_filter = self._bind_command_filter()
+        ground_min = self._spec.ee_height_min_m  # with the margin; None: no ground
+        ground = None
+        if ground_min is not None and cfg.ground_barrier_s is not None:
+            ground = (ground_min, cfg.ground_barrier_s)
+        self._command_filter = CommandFilter(
+            self._buf,
+            self._filter_limits,
+            ground,
+            self.joint_vel_low,
+            self.joint_vel_high,
+            cfg.lagging_speed_filter,
+            self._backend.library,
+        )
         self.reset()
         info["construct_s"] = time.perf_counter() - t_start
         self.build_info = info
@@ -304,54 +310,6 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         np.maximum(lo, np.minimum(rel - du, hi), out=lo)
         np.minimum(hi, np.maximum(rel + du, lo), out=hi)
 
-    def _bind_command_filter(self):
-        """The compiled :meth:`_filter_command` (``c/filters.c``) bound to its arrays,
-        or None without the compiled library (the Python filters then run)."""
-        lib = self._backend.library
-        if lib is None:
-            return None
-        vp = ctypes.c_void_p
-        lib.nmpc_command_filter.restype = None
-        lib.nmpc_command_filter.argtypes = [vp] * 7
-        v_max, w_max = (math.inf if x is None else x for x in self._filter_limits)
-        ground = self._ground_min is not None and self._ground_tau is not None
-        self._filter_u, self._filter_qvel = np.zeros(NU), np.zeros(NU)
-        self._filter_cfg = np.array(
-            [v_max, w_max, 0.0, float(ground), self._ground_min or 0.0, self._ground_tau or 1.0]
-        )
-        self._filter_bounds = (
-            np.array(self.joint_vel_low, dtype=float),
-            np.array(self.joint_vel_high, dtype=float),
-        )
-        b = self._buf
-        arrays = (self._filter_u, self._filter_qvel, b.jac_t, b.ee_pos, self._filter_cfg)
-        return functools.partial(lib.nmpc_command_filter, *ptrs(*arrays, *self._filter_bounds))
-
-    def _filter_command(self, u: np.ndarray, qvel) -> None:
-        """The applied command's last filters, in place: the EE speed limits (over every
-        velocity between the measured ``qvel`` and ``u`` when given), the ground's
-        barrier (:func:`jaco_env.kinematics.ground_filter`), the speed limits again
-        and the joint velocity bounds. Compiled (``c/filters.c``) when the solver is;
-        the Python functions otherwise."""
-        buf = self._buf
-        if self._c_filter is not None:
-            lagging = qvel is not None and self.config.lagging_speed_filter
-            if lagging:
-                self._filter_qvel[:] = finite("qvel", qvel, (NU,))
-            self._filter_cfg[2] = float(lagging)
-            self._filter_u[:] = u
-            self._c_filter()
-            u[:] = self._filter_u
-            return
-        if qvel is None or not self.config.lagging_speed_filter:
-            speed_filter(u, buf.jac_t, *self._filter_limits)
-        else:
-            speed_filter_lagging(u, finite("qvel", qvel, (NU,)), buf.jac_t, *self._filter_limits)
-        if self._ground_min is not None and self._ground_tau is not None:
-            ground_filter(u, float(buf.ee_pos[2]), buf.jac_t, self._ground_min, self._ground_tau)
-            speed_filter(u, buf.jac_t, *self._filter_limits)
-            np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
-
     def prepare(self) -> None:
         """Preparation phase alone: shift the warm start and linearise.
 
@@ -457,7 +415,7 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         if ok:
             u = buf.U[0].copy()
             np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
-            self._filter_command(u, qvel)
+            self._command_filter.apply(u, qvel)
             self._cold = False
         else:
             u = np.clip(

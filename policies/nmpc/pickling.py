@@ -20,16 +20,15 @@ class RebuiltOnUnpickle:
     implements ``_build_from_config(config)``."""
 
     #: Attributes rebuilt from the config, not pickled: the back end and the buffers
-    #: (their state is carried over in place), the compiled command filter bound to
-    #: them, and its joint bounds (constants of the config).
-    _UNPICKLED = ("_backend", "_buf", "_c_filter", "_filter_bounds")
+    #: (their state is carried over in place) and the command filter bound to them
+    #: (no state between calls).
+    _UNPICKLED = ("_backend", "_buf", "_command_filter")
 
     def _build_from_config(self, config) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def __getstate__(self) -> dict[str, Any]:
         state = {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
-        state.pop("_filter_qvel", None)  # scratch of the compiled filter
         buf = self._buf
         state["_buf"] = {f.name: getattr(buf, f.name).copy() for f in dataclasses.fields(buf)}
         b = self._backend
