@@ -9,11 +9,10 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env.kinematics import damped_least_squares, jacobian, rotation_error
-from jaco_env.robot import STATE_LAYOUT
 from jaco_env.users.core import clip_norm
-from jaco_env.users.joystick import COMMAND_LAYOUT
 from policies.assist.intent import BeliefDriver, GoalPredictor, PredictorConfig
 from policies.core.dls import scale_to_limits
+from policies.core.observation import parse_observation
 from policies.core.policy import batch_row
 from policies.learning.obs_features import goal_features
 
@@ -98,15 +97,13 @@ class IntentFeatures:
 
     def _one(self, obs: dict[str, np.ndarray], row: int, start: bool) -> dict[str, np.ndarray]:
         cfg = self.config
+        parsed = parse_observation(obs)  # the package's one parser (checks every part)
+        goals, ee_pos, ee_quat = parsed.goals, parsed.ee_pos, parsed.ee_quat
         state = np.asarray(obs["observation"], dtype=np.float64)
-        cmd = np.asarray(obs["user_command"], dtype=np.float64)
-        goals = np.asarray(obs["candidate_goals"], dtype=np.float64).reshape(-1, 7)
-        ee_pos, ee_quat = state[STATE_LAYOUT["ee_pos"]], state[STATE_LAYOUT["ee_quat"]]
         driver = self._drivers[row]
         if start:
             driver.start()
-        twist = cmd[COMMAND_LAYOUT["twist"]]
-        belief = driver.update(ee_pos, ee_quat, twist, goals)
+        belief = driver.update(ee_pos, ee_quat, parsed.twist, goals)
         errors = goal_features(
             {"observation": state, "candidate_goals": goals.ravel()},
             batch=False,
@@ -114,13 +111,13 @@ class IntentFeatures:
             scales=(float(cfg["position_scale_m"]), float(cfg["quat_scale"])),
         )
         assist = np.zeros(7)
-        if cmd[COMMAND_LAYOUT["home_request"]][0] <= 0.5:
+        if not parsed.home:
             goal = goals[driver.predicted_goal]
             v = clip_norm(cfg["gain_per_s"] * (goal[:3] - ee_pos), cfg["max_linear_mps"])
             w = clip_norm(
                 cfg["gain_per_s"] * rotation_error(goal[3:7], ee_quat), cfg["max_angular_radps"]
             )
-            jac = jacobian(state[STATE_LAYOUT["qpos"]])
+            jac = jacobian(parsed.qpos)
             qdot = damped_least_squares(jac, np.r_[v, w], 0.05)
             assist[:6] = np.clip(scale_to_limits(qdot, self._unit) / self._unit, -1.0, 1.0)
         return {

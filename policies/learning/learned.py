@@ -32,10 +32,18 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from policies.core.observation import check_observation
+from policies.core.observation import check_observation, require_keys
+from policies.core.policy import Policy
+from policies.learning.intent_features import INTENT_KEYS
 from policies.learning.mlp import MLPPolicy
 from policies.learning.obs_features import flatten_dict_obs, is_batch
-from policies.learning.residual import ResidualAction, plain_action_map, read_sidecar, sidecar_path
+from policies.learning.residual import (
+    BASE_ACTION_KEY,
+    ResidualAction,
+    plain_action_map,
+    read_sidecar,
+    sidecar_path,
+)
 from policies.learning.sb3_safe import check_archive, load_sb3_safely, read_archive
 
 #: Directory of the checkpoints shipped with the package.
@@ -74,7 +82,7 @@ def shipped_checkpoint(name: str = "dagger_reach") -> Path:
     return CHECKPOINT_DIR / _BY_NAME[name]
 
 
-class SB3Policy:
+class SB3Policy(Policy):
     """A stable-baselines3 model acting on raw env observations.
 
     Args:
@@ -90,6 +98,7 @@ class SB3Policy:
         self.path = None if path is None else Path(path)
         self.meta: dict[str, Any] = dict(spec or {})
         self._residual: ResidualAction | None = None
+        self.stateful = False  # the intent features' belief makes it stateful (below)
         if spec is None:
             warnings.warn(
                 f"{path or 'this SB3 model'}: no sidecar (.json): observations and actions "
@@ -113,10 +122,14 @@ class SB3Policy:
         if not (np.all(np.isfinite(high)) and np.all(low < high)):
             raise ValueError(f"{where}: action_low must lie below action_high, got {low}, {high}")
         self._dict_obs = spec.get("observation", "flat") == "dict"
+        # the env's entries the model reads (the residual adds its own to them)
+        added = {BASE_ACTION_KEY, *INTENT_KEYS} if spec["wrapper"] == "residual" else set()
+        self._raw_keys = tuple(k for k in self._shapes if k not in added)
         if spec["wrapper"] == "residual":
             self._residual = ResidualAction(
                 low, high, spec["residual_scale"], intent=spec.get("intent")
             )
+            self.stateful = self._residual.intent is not None
         elif spec["wrapper"] == "plain":
             self._to_env = plain_action_map(low, high)
         else:
@@ -186,41 +199,70 @@ class SB3Policy:
             )
         return cls(model, spec, path)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3 protocol on one raw env observation or a batch.
+    # -- the Policy protocol: one observation (_predict) or a batch (_predict_batch) ----
+    def reset(self) -> None:
+        """A new episode: the intent features' belief starts again (nothing otherwise)."""
+        intent = self._intent()
+        if intent is not None:
+            intent.reset(1)
 
-        Returns:
-            ``(action, state)``: (7,) or (B, 7) float32 actions in env units; the
-            model's recurrent state if it has one, else ``state`` unchanged.
-        """
-        if self.spec is None:
-            if isinstance(observation, dict) and not isinstance(
-                self.model.observation_space, spaces.Dict
-            ):
-                where = "this model" if self.path is None else str(self.path)
-                raise ValueError(
-                    f"{where} acts on flat observations, not on the env's Dict ones: its "
-                    "sidecar (.json, which says how to flatten them) is missing"
-                )
-            return self.model.predict(observation, state, episode_start, deterministic)
-        obs = observation
-        base = None
+    def _intent(self):
+        return None if self._residual is None else self._residual.intent
+
+    def _save_memory(self):
+        """The belief driver of the episode (intent features; one per batch row)."""
+        intent = self._intent()
+        return None if intent is None else intent._drivers
+
+    def _load_memory(self, memory) -> None:
+        self._intent()._drivers = memory
+
+    def _act(self, observation, deterministic: bool) -> np.ndarray:
+        """The model's action(s) in env units on one observation (7,) or a batch (B, 7)."""
+        obs, base = observation, None
         if self._residual is not None:
-            obs, base = self._residual.augment(observation, episode_start)
+            obs, base = self._residual.augment(observation)
         check_observation(obs, self._shapes, f"SB3Policy({self.path or 'model'})")
         if self._dict_obs:  # a MultiInputPolicy (e.g. SAC + HER): the Dict as it is
             model_obs = {k: np.asarray(obs[k], dtype=np.float32) for k in self._shapes}
         else:
             model_obs = flatten_dict_obs(obs, self._shapes).astype(np.float32)
-        agent, state = self.model.predict(model_obs, state, episode_start, deterministic)
+        agent, _ = self.model.predict(model_obs, deterministic=deterministic)
         if self._residual is not None:
             action = self._residual.env_action(agent, base)
         else:
             action = self._to_env(np.asarray(agent, dtype=np.float32))
         action = np.asarray(action, dtype=np.float32)
-        if not is_batch(obs, self._shapes):
-            action = action.reshape(-1)
-        return action, state
+        return action if is_batch(obs, self._shapes) else action.reshape(-1)
+
+    def _predict(self, observation, deterministic: bool) -> np.ndarray:
+        return self._act(observation, deterministic)
+
+    def _predict_batch(self, observation, deterministic: bool) -> np.ndarray:
+        return self._act(observation, deterministic)  # SB3's model takes the batch at once
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3 protocol on one raw env observation or a batch (:class:`Policy`: a true
+        ``episode_start`` restarts the intent features' belief, one per row of a
+        batch). Without a sidecar the model acts on its own spaces, as SB3's
+        ``predict``.
+
+        Returns:
+            ``(action, state)``: (7,) or (B, 7) float32 actions in env units, ``state``
+            unchanged (no recurrent model loads).
+        """
+        if self.spec is not None:
+            require_keys(observation, self._raw_keys, f"SB3Policy({self.path or 'model'})")
+            return super().predict(observation, state, episode_start, deterministic)
+        if isinstance(observation, dict) and not isinstance(
+            self.model.observation_space, spaces.Dict
+        ):
+            where = "this model" if self.path is None else str(self.path)
+            raise ValueError(
+                f"{where} acts on flat observations, not on the env's Dict ones: its "
+                "sidecar (.json, which says how to flatten them) is missing"
+            )
+        return self.model.predict(observation, state, episode_start, deterministic)
 
 
 def load_policy(
