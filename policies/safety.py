@@ -275,7 +275,7 @@ class SafetyFilter:
                 a = a.reshape(7)
             else:
                 raise ValueError(f"action must have shape (7,), got {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
+        if not all(map(math.isfinite, a.tolist())):
             raise ValueError(f"action contains NaN or infinite values: {a}")
         expert = self._expert(row)
         qpos = robot[STATE_LAYOUT["qpos"]]
@@ -298,14 +298,14 @@ class SafetyFilter:
             qvel=robot[STATE_LAYOUT["qvel"]],
         )
         rec = expert.last_record
-        diff = u - proposed
-        change = float(np.max(np.abs(diff)))
+        diff = (u - proposed).tolist()  # scalar arithmetic: six entries, every step
+        change = max(map(abs, diff))
         if change <= self.config.pass_tolerance_radps:
             u = proposed.copy()
             expert.set_last_command(u)
             intervened, change, norm, active = False, 0.0, 0.0, ()
         else:
-            intervened, norm = True, float(np.linalg.norm(diff))
+            intervened, norm = True, math.sqrt(math.fsum(d * d for d in diff))
             active = self._active(expert, a[:NU], proposed, last, qpos)
         status = rec.status if rec is not None else "ok"
         self.last_record = FilterRecord(
@@ -328,22 +328,28 @@ class SafetyFilter:
         with qpOASES, which keeps none, the proposal's prediction is checked instead)."""
         cfg = expert.config
         out = []
-        if np.any(np.abs(raw - proposed) > 1e-6) or np.any(  # not float32 rounding
-            np.abs(expert.last_record.controls) >= expert.joint_vel_high - 1e-9
+        clipped = any(
+            abs(r - p) > 1e-6 for r, p in zip(raw.tolist(), proposed.tolist(), strict=True)
+        )
+        if clipped or bool(  # (the 1e-6: not float32 rounding)
+            (np.abs(expert.last_record.controls) >= expert.joint_vel_high - 1e-9).any()
         ):
             out.append("joint_speed")
         acc = cfg.joint_accel_limit_radps2
-        if acc is not None and np.max(np.abs(proposed - last)) > acc * cfg.control_dt_s + 1e-9:
+        step = max(abs(p - q) for p, q in zip(proposed.tolist(), last.tolist(), strict=True))
+        if acc is not None and step > acc * cfg.control_dt_s + 1e-9:
             out.append("joint_acceleration")
         groups = expert.binding_groups()
         if groups is None:
             return tuple(out) + self._active_along_prediction(expert, proposed, qpos)
-        twist = expert.ee_twist(proposed)
+        vx, vy, vz, wx, wy, wz = expert.ee_twist(proposed).tolist()
         f = cfg.speed_filter_margin
         hit = {_GROUP_NAMES.get(g, g) for g in groups}
-        if cfg.ee_speed_bound and np.linalg.norm(twist[:3]) > f * cfg.ee_speed_max_mps:
+        if cfg.ee_speed_bound and math.sqrt(vx * vx + vy * vy + vz * vz) > (
+            f * cfg.ee_speed_max_mps
+        ):
             hit.add("ee_speed")
-        if cfg.ee_angular_speed_bound and np.linalg.norm(twist[3:]) > (
+        if cfg.ee_angular_speed_bound and math.sqrt(wx * wx + wy * wy + wz * wz) > (
             f * cfg.ee_angular_speed_max_radps
         ):
             hit.add("ee_angular_speed")

@@ -6,9 +6,9 @@ speed limits (over every velocity between the measured joint velocities and the
 command when they are given: servos that lag,
 :func:`jaco_env.kinematics.speed_filter_lagging`), the ground's barrier
 (:func:`jaco_env.kinematics.ground_filter`), the speed limits again and the joint
-speed bounds. The chain runs compiled (``c/filters.c``, part of the solver library)
-when the solver is, and as the Python functions otherwise; the two agree to rounding
-(``tests/test_command_filters.py``).
+speed bounds (which also clip the command first). The chain runs compiled
+(``c/filters.c``, part of the solver library) when the solver is, and as the Python
+functions otherwise; the two agree to rounding (``tests/test_command_filters.py``).
 """
 
 from __future__ import annotations
@@ -71,9 +71,9 @@ class CommandFilter:
         return self._compiled is not None
 
     def apply(self, u: np.ndarray, qvel=None, *, python: bool = False) -> None:
-        """Filter the command ``u`` (6,) in place; ``qvel`` (6,): the measured joint
-        velocities (None: the command alone); ``python``: the Python chain even when
-        compiled (the tests' reference).
+        """Filter the command ``u`` (6,) in place, first clipped to the joint speed
+        bounds; ``qvel`` (6,): the measured joint velocities (None: the command alone);
+        ``python``: the Python chain even when compiled (the tests' reference).
 
         Raises:
             ValueError: ``qvel`` not 6 finite values.
@@ -90,6 +90,7 @@ class CommandFilter:
             u[:] = self._u
             return
         jac_t = self._buf.jac_t
+        np.clip(u, self._low, self._high, out=u)
         if lagging:
             speed_filter_lagging(u, qvel, jac_t, *self.limits)
         else:

@@ -378,7 +378,7 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
             self.observe_obstacles(obstacles)
         if fingers is not None:
             f = finite("fingers", fingers, (3,))
-            self._fingers_max = float(np.max(f))
+            self._fingers_max = max(f.tolist())
         self._set_parameters(target_pose, twist_ref, weights, occlusion_target_m)
         u_slot = self._buf.P[P_LAYOUT["u_ref"]]
         if u_ref is None:
@@ -414,8 +414,7 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
             backend.apply()
         if ok:
             u = buf.U[0].copy()
-            np.clip(u, self.joint_vel_low, self.joint_vel_high, out=u)
-            self._command_filter.apply(u, qvel)
+            self._command_filter.apply(u, qvel)  # first clipped to the joint speed bounds
             self._cold = False
         else:
             u = np.clip(

@@ -168,9 +168,10 @@ class ObstacleHandling:
                     INACTIVE_OBSTACLE
                 )
             return
-        d = np.hypot(rows[:, 0] - target_xyz[0], rows[:, 1] - target_xyz[1])
-        i = int(np.argmin(d))
-        hand = np.ones(rows.shape[0], dtype=bool)
+        tx, ty = float(target_xyz[0]), float(target_xyz[1])  # scalar: a few rows, every step
+        d = [math.hypot(x - tx, y - ty) for x, y in rows[:, :2].tolist()]
+        i = d.index(min(d))
+        hand = [True] * rows.shape[0]
         admitted = None
         if d[i] < rows[i, 4] + GOAL_CAPTURE_M:
             self._backend.measure()

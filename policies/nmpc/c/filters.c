@@ -1,6 +1,6 @@
 /* ---- the applied command's filters: policies/nmpc/c/filters.c ----
    The C of jaco_env.kinematics.speed_filter, speed_filter_lagging and ground_filter,
-   chained as NMPCExpert._filter_command chains them (the same arithmetic, in C: the
+   chained as policies/nmpc/command_filter.py chains them (the same arithmetic, in C: the
    Python versions stay the uncompiled path and the reference of the tests).
    jt is the transposed EE Jacobian (6 x 6, row-major: row j is joint j's twist). */
 
@@ -102,15 +102,17 @@ static void fl_ground(double *u, double ee_z, const double *jt, double zmin, dou
     }
 }
 
-/* NMPCExpert._filter_command on u (6,), in place. cfg (6,): the linear and angular
+/* CommandFilter.apply on u (6,), in place: clipped to [lo, hi], then the filters.
+   cfg (6,): the linear and angular
    speed limits (INFINITY: none), lagging (1: qvel given, 0: u alone), ground (1: the
    barrier on), its height (m) and time constant (s); lo, hi: the joint speed bounds,
-   applied after the barrier (as the Python chain does). */
+   applied first and again after the barrier (as the Python chain does). */
 void nmpc_command_filter(double *u, const double *qvel, const double *jt, const double *ee_pos,
                          const double *cfg, const double *lo, const double *hi)
 {
     const double vmax = cfg[0], wmax = cfg[1];
     const int limited = !(isinf(vmax) && isinf(wmax));
+    for (int j = 0; j < 6; ++j) u[j] = fmin(fmax(u[j], lo[j]), hi[j]);
     if (limited) {
         if (cfg[2] != 0.0)
             fl_lagging(u, qvel, jt, vmax, wmax);
