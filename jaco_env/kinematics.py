@@ -204,6 +204,9 @@ def quat_z_axis(quat) -> np.ndarray:
     """Third column (the hand's approach axis z) of the rotation of unit quaternion(s)
     (..., 4), w first; returns (..., 3)."""
     quat = np.asarray(quat, dtype=float)
+    if quat.shape == (4,):  # one quaternion (every env step): the same arithmetic on floats
+        w, x, y, z = quat.tolist()
+        return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
     w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
     return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
 
