@@ -277,8 +277,8 @@ def pose_error(achieved, desired) -> tuple[float, float]:
     that the environments' figures were made with; they differ in the last bit for
     about 1 input in 1000 (``x ** 2`` is not always ``x * x``), so merging them would
     move every recorded episode by an ulp and is left to a change allowed to."""
-    ax, ay, az, aw, a1, a2, a3 = (float(v) for v in achieved)
-    dx, dy, dz, dw, d1, d2, d3 = (float(v) for v in desired)
+    ax, ay, az, aw, a1, a2, a3 = np.asarray(achieved, dtype=float).tolist()
+    dx, dy, dz, dw, d1, d2, d3 = np.asarray(desired, dtype=float).tolist()
     pos = math.sqrt((ax - dx) ** 2 + (ay - dy) ** 2 + (az - dz) ** 2)
     if aw * dw + a1 * d1 + a2 * d2 + a3 * d3 < 0.0:
         aw, a1, a2, a3 = -aw, -a1, -a2, -a3
