@@ -7,7 +7,7 @@ frame skip on the same model; the environment's overhead is the difference. ``vs
 is each environment's steps/s over ``JacoReach-v0``'s in the same run (the cost of the
 simulated user and the joystick on top of the reaching task).
 
-    python -m benchmarks.env_speed [--steps 20000] [--ids JacoReach-v0 ...] [--out DIR]
+    python -m benchmarks.env_speed [--steps 20000] [--repeats 3] [--ids ID ...] [--out DIR]
 """
 
 from __future__ import annotations
@@ -73,11 +73,21 @@ def measure_env(env_id: str, steps: int, seed: int = 0, repeats: int = 3) -> dic
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=20000, help="timed steps per env")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="timed runs per env; the best counts (on a machine with noisy neighbours, "
+        "many short runs: --steps 300 --repeats 30)",
+    )
     parser.add_argument("--ids", nargs="*", default=list(jaco_env.ENV_IDS), help="env ids")
     parser.add_argument("--out", type=Path, default=None, help="directory for env_speed.json")
     args = parser.parse_args(argv)
+    for name in ("steps", "repeats"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
 
-    results = {env_id: measure_env(env_id, args.steps) for env_id in args.ids}
+    results = {env_id: measure_env(env_id, args.steps, repeats=args.repeats) for env_id in args.ids}
     reach = results.get(REFERENCE_ID)
     for r in results.values():
         r["ratio_to_reach"] = r["steps_per_s"] / reach["steps_per_s"] if reach else None
@@ -94,7 +104,12 @@ def main(argv: list[str] | None = None) -> dict:
             f"{r['physics_steps_per_s']:10.0f} {100 * r['overhead_fraction_of_physics']:8.1f}% "
             f"{ratio:>9s}"
         )
-    report = {"machine": machine_info(), "steps": args.steps, "results": results}
+    report = {
+        "machine": machine_info(),
+        "steps": args.steps,
+        "repeats": args.repeats,
+        "results": results,
+    }
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "env_speed.json").write_text(json.dumps(report, indent=2))
