@@ -324,12 +324,14 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
             kwargs["task"] = "pickup"
     revealed = kwargs.get("reveal_goal", True)
     pickup = env_id == "JacoPickUp-v0" or kwargs.get("task") == "pickup"
-    fits = [
-        p
-        for p in policies
-        if env_id in p.envs and (revealed or not p.oracle) and (pickup or not p.pickup_only)
-    ]
+    fits = [p for p in policies if _runs_on(p, env_id, pickup) and (revealed or not p.oracle)]
     return {"env_id": env_id, "env_kwargs": kwargs}, fits
+
+
+def _runs_on(policy: SoakPolicy, env_id: str, pickup: bool) -> bool:
+    """Whether ``policy`` runs on ``env_id`` with (or without) the pick-up task (a goal
+    revealed, for the oracles)."""
+    return env_id in policy.envs and (pickup or not policy.pickup_only)
 
 
 def warm_policy_cache(policies: list[SoakPolicy], cache: dict) -> int:
@@ -344,7 +346,7 @@ def warm_policy_cache(policies: list[SoakPolicy], cache: dict) -> int:
             for dt in CONTROL_DTS_S:
                 for p in policies:
                     key = (p.name, dt, name)
-                    if env_id in p.envs and (pickup or not p.pickup_only) and key not in cache:
+                    if _runs_on(p, env_id, pickup) and key not in cache:
                         cache[key] = p.build(dt, env.action_space, name)
             env.close()
     return len(cache)

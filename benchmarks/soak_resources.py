@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import gc
 import math
 import os
@@ -25,15 +26,24 @@ def rss_mb() -> float:
     return math.nan
 
 
+@functools.cache
+def _libc_malloc_trim():
+    """glibc's ``malloc_trim``, looked up once (``find_library`` runs ``ldconfig``), or
+    None where there is none."""
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
 def _malloc_trim() -> bool:
     """Hand the memory the C allocator keeps after ``free`` back to the system (glibc's
     ``malloc_trim(0)``); False where there is none."""
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        libc.malloc_trim(0)
-        return True
-    except (OSError, AttributeError):
+    trim = _libc_malloc_trim()
+    if trim is None:
         return False
+    trim(0)
+    return True
 
 
 def memory_sample() -> tuple[float, float]:

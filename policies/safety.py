@@ -336,8 +336,11 @@ class SafetyFilter:
         ):
             out.append("joint_speed")
         acc = cfg.joint_accel_limit_radps2
-        step = max(abs(p - q) for p, q in zip(proposed.tolist(), last.tolist(), strict=True))
-        if acc is not None and step > acc * cfg.control_dt_s + 1e-9:
+        if (
+            acc is not None
+            and max(abs(p - q) for p, q in zip(proposed.tolist(), last.tolist(), strict=True))
+            > acc * cfg.control_dt_s + 1e-9
+        ):
             out.append("joint_acceleration")
         groups = expert.binding_groups()
         if groups is None:

@@ -111,8 +111,8 @@ class QPBackend(ABC):
     """
 
     name: ClassVar[str]
-    #: The compiled solver library the back end calls (None: uncompiled CasADi);
-    #: ``make_backend`` sets it, and the core calls its command filter.
+    #: The compiled solver library the back end calls (None: uncompiled CasADi); the
+    #: core calls its command filter.
     library: ctypes.CDLL | None = None
 
     def __init__(

@@ -131,8 +131,5 @@ def make_backend(cfg: NMPCConfig, built: Ocp, buffers: RtiBuffers) -> tuple[QPBa
         want = "condensed"
     info["qp_solver"] = want
     if want == "riccati":
-        backend = RiccatiBackend(buffers, built, lib, meas)
-    else:
-        backend = CondensedBackend(buffers, built, lib, meas, cfg.qp_max_iterations)
-    backend.library = lib
-    return backend, info
+        return RiccatiBackend(buffers, built, lib, meas), info
+    return CondensedBackend(buffers, built, lib, meas, cfg.qp_max_iterations), info

@@ -34,8 +34,8 @@ class CommandFilter:
         limits: EE linear (m/s) and angular (rad/s) speed limits (None: none), with
             the expert's margin.
         ground: (lowest EE height m, barrier time constant s), or None: no barrier.
-        joint_vel_low, joint_vel_high: the joint speed bounds (6,), rad/s, applied
-            after the barrier.
+        joint_vel_low, joint_vel_high: the joint speed bounds (6,), rad/s: the
+            command is clipped to them first, and again after the barrier.
         lagging: cover the velocities between the measured ones and the command when
             :meth:`apply` is given them (``NMPCConfig.lagging_speed_filter``).
         library: the compiled solver library (None: the Python chain).

@@ -108,6 +108,7 @@ class CondensedBackend(QPBackend):
         embed_in = [b.X, q["g0"], q["Ge"], q["lbA0"], q["ubA0"], q["Ae"]]
         embed_out = [q["g"], q["lbA"], q["ubA"], q["e0"]]
         self._w = np.zeros(nw)
+        self.library = library
         if library is not None:
             lib = library
             lib.nmpc_work_size.restype = ctypes.c_long

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from jaco_env import kinematics as kin
 from jaco_env.obstacles import obstacle_array
 from policies.nmpc.ocp import INACTIVE_OBSTACLE, OBSTACLE_WIDTH, P_LAYOUT
 
@@ -55,11 +56,10 @@ def funnel_offsets(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray):
     """Lateral distance (m) of obstacle ``row``'s axis (at the EE's height, clamped to
     its z range) from the approach line (the EE z axis through the tool point), and how
     far (m) it lies behind the tool point along that axis. Scalar arithmetic: it runs
-    in every NMPC step next to an object (the axis is :func:`kinematics.quat_z_axis`)."""
+    in every NMPC step next to an object."""
     ox, oy, z_lo, z_hi = np.asarray(row, dtype=float)[:4].tolist()
     px, py, pz = np.asarray(ee_pos, dtype=float).tolist()
-    w, x, y, z = np.asarray(ee_quat, dtype=float).tolist()
-    hx, hy, hz = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
+    hx, hy, hz = kin.quat_z_axis(ee_quat).tolist()
     dx, dy, dz = ox - px, oy - py, min(max(pz, z_lo), z_hi) - pz
     ahead = dx * hx + dy * hy + dz * hz
     lx, ly, lz = dx - ahead * hx, dy - ahead * hy, dz - ahead * hz

@@ -81,7 +81,7 @@ class RiccatiBackend(QPBackend):
         lib.nmpc_sp_apply.argtypes = [vp] * 4
         lib.nmpc_sp_invalidate.restype = None
         lib.nmpc_sp_invalidate.argtypes = [vp]
-        self._lib = lib
+        self._lib = self.library = lib
         self._work = np.zeros(int(lib.nmpc_sp_work_size()))
         #: Active set: per control component 0 free, 1 at its lower, 2 at its upper
         #: bound; per constraint row 0 off, 1/2 held at its lower/upper bound, 3/4
