@@ -2,10 +2,11 @@
 
 Times the RTI step (preparation, feedback, total as called from Python) for
 N in {10, 20, 40}, both model variants, constraints on and off and both QP back ends
-(``riccati``, the default, and ``condensed``), then runs the
-autonomous reaching experiment in ``JacoReach-v0`` (thesis and tuned weights) and the
-position-mode pushes (latency and orientation hold; thesis and tuned weights). Pin it
-to one core for timings (``taskset -c 0``); the load average is printed with the table.
+(``riccati``, the default, and ``condensed``), times it with the objects of
+``JacoReach-v0`` as obstacles, then runs the autonomous reaching experiment in
+``JacoReach-v0`` (thesis and tuned weights) and the position-mode pushes (latency and
+orientation hold; thesis and tuned weights). Pin it to one core for timings
+(``taskset -c 0``); the load average is printed with the table.
 
     python -m benchmarks.nmpc_timing            # full run
     python -m benchmarks.nmpc_timing --quick    # N = 10 only, 10 reaching seeds
@@ -126,6 +127,53 @@ def time_config(
         "compiled": expert.build_info["compiled"],
         "construct_s": construct_s,
         "first_build_s": expert.build_info["build_s"],
+        "preparation": _stats(prep),
+        "feedback": _stats(fb),
+        "total": _stats(total),
+    }
+
+
+def time_scene(seeds: range = range(8), qp_solver: str = "riccati") -> dict:
+    """The expert's step with the objects in: ``solve`` as ``predict`` calls it in
+    closed-loop ``JacoReach-v0`` episodes (the observation's objects as obstacles,
+    the goal object admitted through the grasp funnel; default settings, N = 10),
+    cold starts left out as in :func:`time_config`."""
+    import gymnasium as gym
+
+    import jaco_env  # noqa: F401 - registers the environments
+
+    expert = NMPCExpert(NMPCConfig(qp_solver=qp_solver))
+    env = gym.make("JacoReach-v0")
+    prep, fb, total, obstacles = [], [], [], []
+    solve = expert.solve
+
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        u = solve(*args, **kwargs)
+        total.append(time.perf_counter() - t)
+        rec = expert.last_record
+        prep.append(rec.preparation_s)
+        fb.append(rec.feedback_s)
+        obstacles.append(int((expert.obstacles[:, 4] > 0.0).sum()))
+        return u
+
+    expert.solve = timed
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        expert.reset()
+        start, done = len(total), False
+        while not done:
+            action, _ = expert.predict(obs)
+            obs, _, term, trunc, _ = env.step(action)
+            done = term or trunc
+        del prep[start], fb[start], total[start], obstacles[start]  # the cold start
+    env.close()
+    return {
+        "env_id": "JacoReach-v0",
+        "seeds": [seeds.start, seeds.stop - 1],
+        "qp_solver": expert.qp_solver,
+        "steps": len(total),
+        "obstacles_mean": float(np.mean(obstacles)),
         "preparation": _stats(prep),
         "feedback": _stats(fb),
         "total": _stats(total),
@@ -300,6 +348,13 @@ def main(argv: list[str] | None = None) -> dict:
                         f"{solver:<10}{model:<10} constraints {'on' if cons else 'off':<3}: "
                         f"total median {ratios}"
                     )
+    scene = time_scene(range(4) if ns.quick else range(8))
+    print(
+        f"\nwith the objects in (JacoReach-v0 seeds {scene['seeds'][0]}-{scene['seeds'][1]}, "
+        f"{scene['steps']} steps, {scene['obstacles_mean']:.1f} obstacles on average): "
+        f"riccati jacobian N=10 prep {f(scene['preparation'])} feedback "
+        f"{f(scene['feedback'])} total {f(scene['total'])} ms (goal: median < 0.3 ms)"
+    )
     reaching = []
     print(f"\nreaching in JacoReach-v0, {seeds} seeds, 15 s limit")
     for model, mode, solver in (
@@ -333,6 +388,7 @@ def main(argv: list[str] | None = None) -> dict:
         "machine": machine_info(),
         "load_average": {"start": list(load0), "end": list(load1)},
         "timing": rows,
+        "with_objects": scene,
         "reaching": reaching,
         "position_pushes": pushes,
     }

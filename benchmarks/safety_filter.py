@@ -95,7 +95,7 @@ def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int
         obs, info = env.reset(seed=seed + ep)
         start = True
         flags = dict.fromkeys(_FLAGS, 0)
-        steps = interventions = 0
+        steps = interventions = touch_steps = 0
         done = False
         while not done:
             agent = sf if sf is not None else policy
@@ -112,6 +112,8 @@ def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int
             steps += 1
             for k in _FLAGS:
                 flags[k] += bool(info[k])
+            goal = info.get("goal_object")
+            touch_steps += any(o != goal for o in info.get("objects_touched", ()))
             done = terminated or truncated
         rows.append(
             {
@@ -119,6 +121,7 @@ def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int
                 "success": bool(info.get("is_success", False)),
                 "steps": steps,
                 "interventions": interventions,
+                "other_object_touch_steps": touch_steps,
                 **{f"{k}_steps": v for k, v in flags.items()},
             }
         )
@@ -135,6 +138,8 @@ def run_policy(name: str, episodes: int, seed: int, filtered: bool, horizon: int
         **{f"{k}_steps": int(sum(r[f"{k}_steps"] for r in rows)) for k in _FLAGS},
         "steps": steps,
         "episodes_with_violation": int(sum(any(r[f"{k}_steps"] for k in _FLAGS) for r in rows)),
+        "other_object_touch_steps": int(sum(r["other_object_touch_steps"] for r in rows)),
+        "episodes_touching_other_object": int(sum(r["other_object_touch_steps"] > 0 for r in rows)),
     }
     if filtered:
         out |= {
@@ -222,9 +227,9 @@ def report(results: list[dict], args, expert_ms: float) -> str:
         f"NMPC expert step (predict, median): {expert_ms:.3f} ms.",
         "",
         "| policy | env | filter | success | violation steps (speed/ground/joint) | "
-        "episodes with one | intervention rate | change median rad/s | step median ms | "
-        "constraints named |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "episodes with one | steps touching another object (episodes) | intervention rate | "
+        "change median rad/s | step median ms | constraints named |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         viol = (
@@ -241,7 +246,8 @@ def report(results: list[dict], args, expert_ms: float) -> str:
             extra = "- | - | - | -"
         lines.append(
             f"| {r['policy']} | {r['env_id']} | {'on' if r['filtered'] else 'off'} | "
-            f"{r['success']:.2f} | {viol} | {r['episodes_with_violation']} | {extra} |"
+            f"{r['success']:.2f} | {viol} | {r['episodes_with_violation']} | "
+            f"{r['other_object_touch_steps']} ({r['episodes_touching_other_object']}) | {extra} |"
         )
     tg = targets(results)
     lines += [

@@ -36,6 +36,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -63,8 +64,13 @@ class Args:
     the user of --env-kwargs)."""
     seed: int = 0
     """Seed of the rollouts, the weights and the minibatches."""
+    expert: Literal["nmpc", "hindsight"] = "nmpc"
+    """Who labels: ``nmpc``, the NMPC toward the true goal (privileged: it sees the goal
+    the learner must infer), or ``hindsight``, the reaching benchmark's hindsight
+    arbitration (user twist + belief-weighted twist; it sees what the learner sees, so
+    its labels are ones the user can correct)."""
     expert_mode: str = "autonomous_fast"
-    """NMPC weight mode of the expert."""
+    """NMPC weight mode of the ``nmpc`` expert."""
     expert_rti_iterations: int = 1
     """RTI iterations of the expert per label, from a reset guess (stateless expert)."""
     initial_steps: int = 20_000
@@ -116,6 +122,14 @@ class Args:
     """Torch CPU threads (the machine is shared)."""
     progress: bool = True
     """Show progress bars."""
+
+
+def hindsight_expert(control_dt_s: float):
+    """The hindsight arbitration of the reaching benchmark (``policies.registry``), a
+    stateful expert on the learner's own (hidden-goal) observations."""
+    from policies.registry import POLICIES
+
+    return POLICIES["hindsight"].make(control_dt_s)
 
 
 def teleop(control_dt_s: float) -> NMPCTeleopPolicy:
@@ -214,7 +228,16 @@ def main(argv: list[str] | None = None) -> dict:
     else:
         env = IntentObservation(raw_env, features)
     curve_envs = {u: gym.make(args.env_id, **{**env_kwargs, "user": u}) for u in train_users}
-    expert = Recipe(stateless_nmpc, (args.expert_mode, args.expert_rti_iterations, True))
+    if args.expert == "hindsight":
+        expert = Recipe(hindsight_expert, (float(raw_env.unwrapped.control_dt),))
+        expert_name, expert_obs_fn = "hindsight arbitration (policies.registry), hidden goal", None
+    else:
+        expert = Recipe(stateless_nmpc, (args.expert_mode, args.expert_rti_iterations, True))
+        expert_name = (
+            f"StatelessExpert(NMPCExpert(default_mode={args.expert_mode!r}, "
+            f"cold_start_iterations={args.expert_rti_iterations}), soft_reset=True), true goal"
+        )
+        expert_obs_fn = reveal_true_goal
     config = DAggerConfig(
         initial_steps=args.initial_steps,
         iterations=args.iterations,
@@ -237,11 +260,8 @@ def main(argv: list[str] | None = None) -> dict:
         "env_id": args.env_id,
         "env_kwargs": env_kwargs,
         "algorithm": "BC" if args.iterations == 0 else "DAgger",
-        "expert": (
-            f"StatelessExpert(NMPCExpert(default_mode={args.expert_mode!r}, "
-            f"cold_start_iterations={args.expert_rti_iterations}), soft_reset=True), true goal"
-        ),
-        "privileged_expert": True,
+        "expert": expert_name,
+        "privileged_expert": args.expert == "nmpc",
         "intent": features.meta(),
         "train_users": list(train_users),
         "seed": args.seed,
@@ -296,7 +316,7 @@ def main(argv: list[str] | None = None) -> dict:
         config,
         train,
         policy=policy,
-        expert_obs_fn=reveal_true_goal,
+        expert_obs_fn=expert_obs_fn,
         seed=args.seed,
         progress=args.progress,
         on_iteration=log,

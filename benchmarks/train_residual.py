@@ -28,14 +28,20 @@ budgets, 20 held-out episodes): with the env's reward plus whole-step progress, 
 drifted from teleoperation's 0.35 down to 0.05-0.20; with the correction reward it
 rose (7-D correction 0.40 at 40k steps, with the assist gain 0.55).
 
-The defaults are the shipped checkpoint's recipe (``residual_laggy_noisy``: 401,408
-steps, 772 s of CPU on one core, 340 steps/s; 200 held-out seeds 10,000-10,199:
-success 0.700, wrong goal 0.010, against teleoperation's 0.375 on the same seeds,
-+32.5 pp, paired bootstrap 95 % CI 24-41 pp). The same recipe with
-``--lr-schedule linear`` gave 0.615 (+24.0 pp): the result is not far above the goal.
-A fixed assist (correction = ``assist`` whenever the largest belief exceeds 0.5, no
-learning) reaches 0.78 on the same seeds (0.85 with the assist always on), so the
-agent has not yet learnt all that its input offers.
+The defaults are the shipped checkpoint's recipe (``residual_laggy_noisy``): the agent
+starts as the fixed rule (:class:`policies.learning.residual.AssistRule`, the assist
+twist always added: ``--assist-gain-init 1``), trains and is evaluated behind the
+predictive safety filter (``--safety-filter``), explores little (``--log-std-init
+-2``) and ships the weights of its best evaluation on the validation seeds 10,000-10,049
+(``--keep-best``, 50 episodes); the final evaluation runs on seeds 11,000-11,199. The
+shipped run: 401,408 steps, 1,382 s on one core (1,367 s CPU, 365 steps/s with the
+filter); best validation point 0.94 at 50k steps; on the 200 report seeds 0.850
+success, 0.015 wrong goal, against teleoperation's 0.325 (+52.5 pp) and the fixed
+rule's 0.845 (+0.5 pp): it keeps the rule's level and does not beat it (issue 22 asks
+for +5 pp). A second run (``--learning-rate 1e-4 --clip-range 0.1``) never beat its
+start on the validation seeds, so it shipped the rule itself (0.845). The earlier
+recipe (from teleoperation, unfiltered, the last weights) gave 0.700 on seeds
+10,000-10,199 and lost 26-34 points behind the filter.
 
     taskset -c 0 python -m benchmarks.train_residual              # the shipped recipe
     taskset -c 0 python -m benchmarks.train_residual --export \\
@@ -56,7 +62,6 @@ the final model through ``load_policy`` beside teleoperation on
 
 from __future__ import annotations
 
-import csv
 import functools
 import json
 import time
@@ -65,17 +70,23 @@ from pathlib import Path
 from typing import Any, Literal
 
 import gymnasium as gym
-import numpy as np
 import torch
 from stable_baselines3 import PPO
 
 import jaco_env  # noqa: F401  (registers the environments)
 from benchmarks._args import make_run_dir, parse_args, run_name
-from benchmarks._goal_eval import PeriodicEvalCallback, export_small, read_curve
+from benchmarks._goal_eval import export_small
 from benchmarks._machine import machine_line
+from benchmarks._residual_eval import CurveCallback, held_out, plot_curve
 from benchmarks._sb3 import configure_logger, zero_init_residual
-from policies.learning.learned import SB3Policy, load_policy
-from policies.learning.residual import INTENT_DEFAULTS, make_sb3_env, sb3_spec, write_sidecar
+from policies.learning.learned import load_policy
+from policies.learning.residual import (
+    INTENT_DEFAULTS,
+    AssistRule,
+    make_sb3_env,
+    sb3_spec,
+    write_sidecar,
+)
 from policies.safety import SafetyFilterWrapper
 from policies.teleop import TeleopPolicy
 
@@ -108,7 +119,11 @@ class Args:
     """Give the agent the goal predictor's belief, the goal errors and the assist twist."""
     assist_action: bool = True
     """An 8th action entry: a gain on the assist joint velocities, added to the 7-D
-    correction (zero-initialised too; needs --intent)."""
+    correction (needs --intent)."""
+    assist_gain_init: float = 1.0
+    """Initial mean of the assist gain (the 8th action entry): 0 starts the agent as
+    teleoperation, 1 as the fixed rule (:class:`policies.learning.residual.AssistRule`:
+    the assist twist always added)."""
     learning_rate: float = 3e-4
     """Adam learning rate (the initial one with --lr-schedule linear)."""
     lr_schedule: Literal["constant", "linear"] = "constant"
@@ -127,23 +142,31 @@ class Args:
     """PPO clipping parameter."""
     ent_coef: float = 0.0
     """Entropy bonus coefficient."""
-    log_std_init: float = -1.0
+    log_std_init: float = -2.0
     """Initial log-std of the Gaussian correction (unit action scale)."""
     net_arch: tuple[int, ...] = (128, 128)
     """Hidden layer widths of the policy and value networks."""
     eval_freq: int = 50_000
     """Evaluate on the held-out seeds every this many env steps (0: only at the end)."""
-    eval_episodes: int = 30
+    eval_episodes: int = 50
     """Held-out episodes per evaluation during training."""
     eval_seed: int = 10_000
-    """First held-out reset seed (episode i: eval_seed + i)."""
+    """First held-out reset seed of the evaluations during training (episode i:
+    eval_seed + i), the validation range of --keep-best."""
+    keep_best: bool = True
+    """Ship the weights of the best evaluation during training (on the validation
+    seeds) instead of the last."""
     final_eval_episodes: int = 200
-    """Held-out episodes of the final evaluation (agent and teleoperation, same seeds)."""
+    """Held-out episodes of the final evaluation (agent, teleoperation and the fixed
+    rule, same seeds)."""
+    final_eval_seed: int = 11_000
+    """First reset seed of the final evaluation (with --keep-best, give one outside the
+    validation range)."""
     export: str = ""
     """Also save the final model (without optimiser state) and its sidecar here."""
     torch_threads: int = 1
     """Torch CPU threads (the machine is shared)."""
-    safety_filter: bool = False
+    safety_filter: bool = True
     """Train and evaluate behind the predictive safety filter
     (``policies.safety.SafetyFilterWrapper`` right on the env, inside the residual
     action map); the teleoperation baseline of the evaluations runs behind it too."""
@@ -183,171 +206,6 @@ def make_train_envs(args: Args, env_kwargs: dict[str, Any]):
         vec_env_cls=DummyVecEnv,
         monitor_kwargs={"info_keywords": ("is_success", "is_wrong_goal")},
     )
-
-
-def held_out(env: gym.Env, policy, episodes: int, seed: int) -> dict[str, Any]:
-    """Deterministic episodes on reset seeds ``seed ... seed + episodes - 1`` of the raw
-    env: success and wrong-goal rates, mean env return and length, per-episode outcome."""
-    outcomes, returns, lengths = [], [], []
-    for i in range(episodes):
-        obs, info = env.reset(seed=seed + i)
-        start, done, ret, k = True, False, 0.0, 0
-        while not done:
-            action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
-            start = False
-            obs, reward, terminated, truncated, info = env.step(action)
-            ret += float(reward)
-            k += 1
-            done = terminated or truncated
-        outcomes.append(
-            "success" if info["is_success"] else "wrong" if info["is_wrong_goal"] else "timeout"
-        )
-        returns.append(ret)
-        lengths.append(k)
-    out = np.array(outcomes)
-    return {
-        "episodes": episodes,
-        "first_seed": seed,
-        "success_rate": float(np.mean(out == "success")),
-        "wrong_goal_rate": float(np.mean(out == "wrong")),
-        "timeout_rate": float(np.mean(out == "timeout")),
-        "mean_return": float(np.mean(returns)),
-        "mean_length": float(np.mean(lengths)),
-        "steps": int(np.sum(lengths)),
-        "outcomes": outcomes,
-    }
-
-
-class CurveCallback(PeriodicEvalCallback):
-    """Logs every training episode to ``train_episodes.csv`` and evaluates the current
-    policy (through :class:`policies.learning.learned.SB3Policy`, as it will be loaded) on the
-    held-out seeds into ``eval.csv`` (the schedule of
-    :class:`benchmarks._goal_eval.PeriodicEvalCallback`)."""
-
-    EVAL_FIELDS = (
-        "env_steps",
-        "success_rate",
-        "wrong_goal_rate",
-        "mean_return",
-        "mean_length",
-        "wall_s",
-    )
-    EPISODE_FIELDS = ("env_steps", "return", "length", "is_success", "is_wrong_goal")
-
-    def __init__(self, spec, env, run_dir: Path, freq: int, episodes: int, seed: int):
-        super().__init__(freq)
-        self.spec, self.env = spec, env
-        self.episodes, self.seed = int(episodes), int(seed)
-        self.eval_path = run_dir / "eval.csv"
-        self.episodes_path = run_dir / "train_episodes.csv"
-        for path, fields in (
-            (self.eval_path, self.EVAL_FIELDS),
-            (self.episodes_path, self.EPISODE_FIELDS),
-        ):
-            with path.open("w", newline="") as fh:
-                csv.writer(fh).writerow(fields)
-
-    def evaluate(self) -> dict[str, Any]:
-        t0 = time.perf_counter()
-        res = held_out(self.env, SB3Policy(self.model, self.spec), self.episodes, self.seed)
-        row = {
-            "env_steps": int(self.num_timesteps),
-            **{k: res[k] for k in self.EVAL_FIELDS[1:-1]},
-            "wall_s": time.perf_counter() - self.t0,
-        }
-        with self.eval_path.open("a", newline="") as fh:
-            csv.writer(fh).writerow([row[k] for k in self.EVAL_FIELDS])
-        self.logger.record("eval/success_rate", row["success_rate"])
-        self.logger.record("eval/wrong_goal_rate", row["wrong_goal_rate"])
-        self.eval_s += time.perf_counter() - t0
-        self.last_at = row["env_steps"]
-        print(
-            f"eval @ {row['env_steps']} steps: success {row['success_rate']:.2f}, wrong goal "
-            f"{row['wrong_goal_rate']:.2f}, return {row['mean_return']:.2f}, "
-            f"{row['mean_length']:.0f} steps/episode ({row['wall_s']:.0f} s)",
-            flush=True,
-        )
-        return row
-
-    def _on_step(self) -> bool:
-        rows = []
-        for info in self.locals.get("infos", []):
-            ep = info.get("episode")
-            if ep is not None:
-                rows.append(
-                    [
-                        int(self.num_timesteps),
-                        float(ep["r"]),
-                        int(ep["l"]),
-                        int(bool(info.get("is_success", False))),
-                        int(bool(info.get("is_wrong_goal", False))),
-                    ]
-                )
-        if rows:
-            with self.episodes_path.open("a", newline="") as fh:
-                csv.writer(fh).writerows(rows)
-        return super()._on_step()
-
-
-def plot_curve(run_dir: Path, out: Path, teleop: dict[str, Any], title: str) -> Path:
-    """Held-out success rate and mean env return vs env steps, teleoperation's on the
-    same seeds as a dashed line; the training episodes' rolling means (stochastic
-    policy; their return is the training reward, on its own axis) in orange."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter
-
-    ev = read_curve(run_dir / "eval.csv")
-    tr = read_curve(run_dir / "train_episodes.csv")
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    window = 100
-    kilo = FuncFormatter(lambda x, _: f"{x / 1000:.0f}k")
-    for ax, key, tkey, tele, label in (
-        (axes[0], "success_rate", "is_success", teleop["success_rate"], "success rate"),
-        (axes[1], "mean_return", "return", teleop["mean_return"], "return (env reward)"),
-    ):
-        train_ax = ax if key == "success_rate" else ax.twinx()
-        if tr and len(tr["env_steps"]) >= window:
-            roll = np.convolve(tr[tkey], np.ones(window) / window, mode="valid")
-            train_ax.plot(
-                tr["env_steps"][window - 1 :],
-                roll,
-                color="tab:orange",
-                alpha=0.7,
-                lw=1,
-                label=f"training episodes (mean of {window})",
-            )
-            if train_ax is not ax:
-                train_ax.set_ylabel("training return (training reward)", color="tab:orange")
-        if ev:
-            ax.plot(
-                ev["env_steps"],
-                ev[key],
-                "o-",
-                color="tab:blue",
-                lw=2,
-                label=f"agent, held-out seeds (n={teleop.get('eval_episodes', '?')})",
-            )
-        ax.axhline(
-            tele,
-            color="grey",
-            ls="--",
-            lw=1,
-            label=f"teleoperation (n={teleop.get('episodes', '?')})",
-        )
-        ax.set_xlabel("environment steps")
-        ax.xaxis.set_major_formatter(kilo)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="lower right", fontsize=7)
-    axes[0].set_ylim(-0.02, 1.02)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
 
 
 def _linear(start: float, progress_remaining: float) -> float:
@@ -404,12 +262,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         device="cpu",
     )
     zero_init_residual(model)
+    if args.assist_gain_init:
+        if not args.assist_action:
+            raise ValueError("--assist-gain-init needs --assist-action")
+        with torch.no_grad():
+            model.policy.action_net.bias[7] = float(args.assist_gain_init)
     configure_logger(model, run_dir)
     eval_env = gym.make(args.env_id, **env_kwargs)
     if args.safety_filter:
         eval_env = SafetyFilterWrapper(eval_env)
     callback = CurveCallback(
-        spec, eval_env, run_dir, args.eval_freq, args.eval_episodes, args.eval_seed
+        spec,
+        eval_env,
+        run_dir,
+        args.eval_freq,
+        args.eval_episodes,
+        args.eval_seed,
+        keep_best=args.keep_best,
     )
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -421,26 +290,39 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     train_s = wall - callback.eval_s
     steps = int(model.num_timesteps)
 
-    # Final evaluation: the saved model through load_policy, teleoperation, same seeds.
+    # Final evaluation: the saved model through load_policy, teleoperation and the
+    # fixed rule, on the same seeds.
     t1 = time.perf_counter()
+    if callback.best_state is not None:
+        model.policy.load_state_dict(callback.best_state)
     spec = {
         **spec,
+        "validation": {
+            "reset_seeds": [args.eval_seed, args.eval_seed + args.eval_episodes - 1],
+            "kept": "best" if args.keep_best else "last",
+            **({"best": callback.best} if callback.best is not None else {}),
+        },
         "total_timesteps": steps,
         "train_wall_s": wall,
         "train_cpu_s": cpu,
         "train_steps_per_s": steps / max(train_s, 1e-9),
     }
     path = export_small(model, spec, run_dir / "model.zip")
-    teleop = held_out(eval_env, TeleopPolicy(), args.final_eval_episodes, args.eval_seed)
-    agent = held_out(eval_env, load_policy(path), args.final_eval_episodes, args.eval_seed)
+    n, first = args.final_eval_episodes, args.final_eval_seed
+    teleop = held_out(eval_env, TeleopPolicy(), n, first)
+    rule = held_out(eval_env, AssistRule(args.env_id, env_kwargs, args.residual_scale), n, first)
+    agent = held_out(eval_env, load_policy(path), n, first)
     evaluation = {
         "env_id": args.env_id,
         "env_kwargs": env_kwargs,
-        "episodes": args.final_eval_episodes,
-        "reset_seeds": [args.eval_seed, args.eval_seed + args.final_eval_episodes - 1],
+        "safety_filter": args.safety_filter,
+        "episodes": n,
+        "reset_seeds": [first, first + n - 1],
         "agent": {k: v for k, v in agent.items() if k != "outcomes"},
         "teleop": {k: v for k, v in teleop.items() if k != "outcomes"},
+        "assist_rule": {k: v for k, v in rule.items() if k != "outcomes"},
         "success_gain_pp": 100.0 * (agent["success_rate"] - teleop["success_rate"]),
+        "success_over_rule_pp": 100.0 * (agent["success_rate"] - rule["success_rate"]),
     }
     spec = {**spec, "evaluation": evaluation}
     write_sidecar(path, spec)
@@ -457,6 +339,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "evaluation": evaluation,
         "agent_outcomes": agent["outcomes"],
         "teleop_outcomes": teleop["outcomes"],
+        "assist_rule_outcomes": rule["outcomes"],
         "final_eval_wall_s": time.perf_counter() - t1,
     }
     (run_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -473,7 +356,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"{args.final_eval_episodes} held-out episodes: success {agent['success_rate']:.3f} "
         f"(wrong goal {agent['wrong_goal_rate']:.3f}) vs teleoperation "
         f"{teleop['success_rate']:.3f} ({teleop['wrong_goal_rate']:.3f}), "
-        f"{evaluation['success_gain_pp']:+.1f} pp",
+        f"{evaluation['success_gain_pp']:+.1f} pp; the fixed rule {rule['success_rate']:.3f} "
+        f"({rule['wrong_goal_rate']:.3f}), {evaluation['success_over_rule_pp']:+.1f} pp",
         flush=True,
     )
     return results

@@ -45,18 +45,17 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-import casadi as ca
 import gymnasium as gym
 import numpy as np
 
-from jaco_env import kinematics as kin
 from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from policies.core.observation import is_episode_start, require_keys
 from policies.core.policy import batch_row, episode_starts
 from policies.nmpc import ModeWeights, NMPCConfig, NMPCExpert
 from policies.nmpc.numerics import finite
-from policies.nmpc.ocp import ARM_POINTS, NU, P_LAYOUT
+from policies.nmpc.ocp import NU
+from policies.safety_prediction import CONSTRAINTS, active_along_prediction
 
 __all__ = [
     "FILTER_WEIGHTS",
@@ -71,28 +70,42 @@ __all__ = [
 FILTER_WEIGHTS = ModeWeights(stage=(0.0,) * 12 + (1.0,) * 6, terminal=(0.0,) * 6)
 #: The filter's names of the NMPC's slack groups (``ocp.SLACK_GROUPS``) where they differ.
 _GROUP_NAMES = {"joint_low": "joint_box", "joint_high": "joint_box"}
-#: Constraint names a record may list (``FilterRecord.active``).
-CONSTRAINTS = (
-    "joint_speed",
-    "joint_acceleration",
-    "ee_speed",
-    "ee_angular_speed",
-    "ground",
-    "joint_box",
-    "occlusion",
-    "obstacle",
-)
+#: Constraint names a record may list (``FilterRecord.active``): ``CONSTRAINTS``.
 
 
 def filter_nmpc_config(**overrides) -> NMPCConfig:
-    """The NMPC settings of the filter: the expert's constraints and margins, no
+    """The NMPC settings of the filter: the expert's constraints, no
     Levenberg-Marquardt term (the solution is the proposal when nothing binds), and a
     0.25 s horizon (N = 5, 0.05 s intervals). The model stops at once, so the horizon
     needs only to see a constraint coming; since the proposal is held over it, a longer
     one bends safe motions early: over the expert's own reaching episodes (seeds 3-8)
     N = 10 at 0.05 s changed 4.0 % of the commands, N = 5 0.2 %, and behind both the
-    shipped RL policies raised no safety flag (``benchmarks.safety_filter``)."""
-    values = {"levenberg_marquardt": 0.0, "ts_s": 0.05, "horizon": 5}
+    shipped RL policies raised no safety flag (``benchmarks.safety_filter``).
+
+    Three settings differ from the expert's, since the filter cannot plan a way around
+    what it blocks (measured on seeds 81000-82029 and 76012, which the reports do not
+    use):
+
+    - ``grasp_side_entry``: an object may slide into the open hand's slot from the side
+      or from above (``policies.nmpc.obstacles.GRASP_SIDE_*``). The shared-autonomy
+      agents drop the open hand over a cup; held off it, the residual agent stalled
+      7-9 cm from its goal.
+    - ``obstacle_margin_m`` 0: the hand's spheres already cover each finger's two
+      capsules with 1-2 cm to spare; with the expert's extra 1 cm a hand that passes
+      just in front of an object's side was held off it for the episode.
+    - ``ground_margin_m`` 0.015 (the expert's 0.005): a hand pressed against an object
+      near the table sank 7 mm against upward commands (the contact beats the
+      joint-velocity servos, which no command filter sees) and broke the 5 cm ground
+      limit for 26 steps; every grasp pose is at least 7 cm up.
+    """
+    values = {
+        "levenberg_marquardt": 0.0,
+        "ts_s": 0.05,
+        "horizon": 5,
+        "grasp_side_entry": True,
+        "obstacle_margin_m": 0.0,
+        "ground_margin_m": 0.015,
+    }
     values.update(overrides)
     return NMPCConfig(**values)
 
@@ -157,46 +170,39 @@ class FilterRecord:
         return d
 
 
-_CHAIN_FUNCTIONS: dict[int, ca.Function] = {}
-
-
-def _chain(thetas: np.ndarray, qdot: np.ndarray):
-    """Origins of DH frames 0..6 (``kinematics.frame_chain``) for a batch of joint
-    vectors (K, 6), the EE twist ``J(theta) qdot`` (``kinematics.jacobian``) and the EE
-    rotation at each: (K, 7, 3), (K, 6) and (K, 3, 3), from one call of a CasADi
-    function of those mapped over the batch (about 5 times faster than the numpy forms
-    on 6 rows)."""
-    th = np.asarray(thetas, dtype=float)
-    k = th.shape[0]
-    fn = _CHAIN_FUNCTIONS.get(k)
-    if fn is None:
-        theta, u = ca.SX.sym("theta", 6), ca.SX.sym("qdot", 6)
-        frames = kin.frame_chain(theta)
-        origins = ca.horzcat(*[f[0:3, 3] for f in frames])
-        twist = ca.mtimes(kin.jacobian(theta), u)
-        rot = ca.vec(frames[-1][0:3, 0:3].T)  # row-major
-        out = ca.vertcat(ca.vec(origins), twist, rot)
-        fn = _CHAIN_FUNCTIONS[k] = ca.Function("dh_chain", [theta, u], [out]).map(k)
-    out = np.asarray(fn(th.T, np.asarray(qdot, dtype=float))).T  # (K, 36)
-    return out[:, :21].reshape(k, 7, 3), out[:, 21:27], out[:, 27:].reshape(k, 3, 3)
-
-
-def _arm_points(frames: np.ndarray, ee: np.ndarray, name: str, rot: np.ndarray) -> np.ndarray:
-    """:func:`policies.nmpc.ocp.arm_point` over a batch: ``frames`` (K, 6, 3) are
-    frames 1..6, ``ee`` (K, 3), ``rot`` the EE rotations (K, 3, 3)."""
-    pt = ARM_POINTS[name]
-    pa = ee if pt.a == 6 else frames[:, pt.a - 1]
-    pb = ee if pt.b == 6 else frames[:, pt.b - 1]
-    p = pa if pt.t == 0.0 else (1.0 - pt.t) * pa + pt.t * pb
-    return p if pt.offset is None else p + rot @ np.asarray(pt.offset, dtype=float)
-
-
 def _goal_point(observation: Mapping[str, Any]) -> np.ndarray | None:
     goal = observation.get("desired_goal")
     if goal is None:
         return None
     g = np.asarray(goal, dtype=float).reshape(-1)
     return finite("desired_goal", g[:3], (3,)) if g.size in (3, 7) else None
+
+
+def _wrist_ground_guard(expert: NMPCExpert, u: np.ndarray, ee_height_m: float) -> bool:
+    """Hold the ground's barrier (``jaco_env.kinematics.ground_filter``) on the wrist's
+    share of the command ``u`` (6,) too, in place, by the least-norm change of the wrist
+    joints (4-6): the EE may near its lowest height only exponentially even if the
+    shoulder and elbow stall. A hand jammed against an object stops joints 1-3 while
+    the wrist turns as commanded; in one episode (``dagger_assist`` on ``laggy+noisy``,
+    seed 86019) the filter commanded 0.3 m/s upward while the wrist alone turned the
+    EE down from 5.5 to 4.0 cm. Returns whether it changed ``u``."""
+    cfg = expert.config
+    if not cfg.ground_bound or cfg.ground_barrier_s is None:
+        return False
+    jz = expert.ee_twist(_WRIST)[:, 2].tolist()  # d z / d theta_4..6 at the measured joints
+    need = (cfg.ee_height_min_m + cfg.ground_margin_m - ee_height_m) / cfg.ground_barrier_s
+    w4, w5, w6 = jz
+    vz = float(u[3]) * w4 + float(u[4]) * w5 + float(u[5]) * w6
+    nn = w4 * w4 + w5 * w5 + w6 * w6
+    if vz >= need or nn <= 1e-12:
+        return False
+    u[3:] += ((need - vz) / nn) * np.array(jz)
+    np.clip(u, expert.joint_vel_low, expert.joint_vel_high, out=u)
+    return True
+
+
+#: Unit joint velocities of the wrist joints (rows: joints 4-6).
+_WRIST = np.eye(NU)[3:]
 
 
 class SafetyFilter:
@@ -298,6 +304,9 @@ class SafetyFilter:
             qvel=robot[STATE_LAYOUT["qvel"]],
         )
         rec = expert.last_record
+        guarded = _wrist_ground_guard(expert, u, float(ee_pose[2]))
+        if guarded:
+            expert.set_last_command(u)
         diff = (u - proposed).tolist()  # scalar arithmetic: six entries, every step
         change = max(map(abs, diff))
         if change <= self.config.pass_tolerance_radps:
@@ -307,6 +316,8 @@ class SafetyFilter:
         else:
             intervened, norm = True, math.sqrt(math.fsum(d * d for d in diff))
             active = self._active(expert, a[:NU], proposed, last, qpos)
+            if guarded and "ground" not in active:
+                active = tuple(c for c in CONSTRAINTS if c in active or c == "ground")
         status = rec.status if rec is not None else "ok"
         self.last_record = FilterRecord(
             intervened=intervened,
@@ -344,7 +355,9 @@ class SafetyFilter:
             out.append("joint_acceleration")
         groups = expert.binding_groups()
         if groups is None:
-            return tuple(out) + self._active_along_prediction(expert, proposed, qpos)
+            return tuple(out) + active_along_prediction(
+                expert, proposed, qpos, self.config.margin_tolerance
+            )
         vx, vy, vz, wx, wy, wz = expert.ee_twist(proposed).tolist()
         f = cfg.speed_filter_margin
         hit = {_GROUP_NAMES.get(g, g) for g in groups}
@@ -357,58 +370,6 @@ class SafetyFilter:
         ):
             hit.add("ee_angular_speed")
         return tuple(out) + tuple(c for c in CONSTRAINTS[2:] if c in hit)
-
-    def _active_along_prediction(self, expert, proposed, qpos) -> tuple[str, ...]:
-        """The constraints the proposal breaks or touches at its EE speeds now and
-        along its prediction held over the horizon: one batched forward-kinematics pass
-        (:func:`_chain`)."""
-        cfg, tol = expert.config, self.config.margin_tolerance
-        spec = expert.spec
-        out = []
-        steps = np.arange(cfg.horizon + 1, dtype=float)[:, None]
-        origins, twists, rots = _chain(qpos + steps * cfg.ts_s * proposed, proposed)
-        v, w = twists[0, :3], twists[0, 3:]  # the proposal's EE twist now
-        f = cfg.speed_filter_margin
-        if cfg.ee_speed_bound and np.linalg.norm(v) > f * cfg.ee_speed_max_mps:
-            out.append("ee_speed")
-        if cfg.ee_angular_speed_bound and np.linalg.norm(w) > f * cfg.ee_angular_speed_max_radps:
-            out.append("ee_angular_speed")
-        frames, ee = origins[1:, 1:], origins[1:, 6]  # frames 1..6 over k = 1..H
-        q = qpos + steps[1:] * cfg.ts_s * proposed
-        hit = set()
-        if spec.ee_height_min_m is not None and np.any(ee[:, 2] < spec.ee_height_min_m + tol):
-            hit.add("ground")
-        if spec.joint_low is not None and (
-            np.any(q < np.array(spec.joint_low) + tol)
-            or np.any(q > np.array(spec.joint_high) - tol)
-        ):
-            hit.add("joint_box")
-        params = expert.parameters
-        cam, target = params[P_LAYOUT["camera"]], params[P_LAYOUT["p_obj"]]
-        if spec.occlusion_radius_m is not None and spec.occlusion_frames:
-            alpha = target - cam
-            beta = frames[:, [i - 1 for i in spec.occlusion_frames]] - cam  # (H, F, 3)
-            d2 = alpha @ alpha - (beta @ alpha) ** 2 / np.einsum("hfk,hfk->hf", beta, beta)
-            if np.any(d2 < (spec.occlusion_radius_m + tol) ** 2):
-                hit.add("occlusion")
-        rows = expert.obstacles[: spec.obstacles]
-        rows = rows[rows[:, 4] > 0.0]
-        if rows.size and spec.arm_points:
-            fingers_open = params[P_LAYOUT["fingers_open"].start] > 0.0
-            names = [n for n in spec.arm_points if fingers_open or ARM_POINTS[n].offset is None]
-            pts = np.stack([_arm_points(frames, ee, n, rots[1:]) for n in names], axis=1)
-            r_pt = np.array([ARM_POINTS[n][3] for n in names])
-            is_hand = np.array([ARM_POINTS[n][4] for n in names])
-            x, y, z_lo, z_hi, radius, hand = (rows[:, i] for i in range(6))
-            z = pts[..., 2:3]
-            dz = np.maximum(np.maximum(z_lo - z, z - z_hi), 0.0)  # (H, P, M)
-            d2 = (pts[..., 0:1] - x) ** 2 + (pts[..., 1:2] - y) ** 2 + dz**2
-            inside = d2 < (radius + r_pt[:, None] + tol) ** 2
-            counts = ~(is_hand[:, None] & (hand == 0.0)[None, :])  # hand points: flagged rows
-            if np.any(inside & counts):
-                hit.add("obstacle")
-        out += [c for c in CONSTRAINTS if c in hit]
-        return tuple(out)
 
     # -- SB3 protocol --------------------------------------------------------------
     def predict(self, observation, state=None, episode_start=None, deterministic=True):

@@ -147,6 +147,34 @@ def test_training_script_smoke(tmp_path, monkeypatch):
     assert action.shape == (7,) and np.all(np.isfinite(action))
 
 
+def test_the_hindsight_arbitration_labels_what_the_learner_sees(tmp_path, monkeypatch):
+    """``--expert hindsight``: the labels are the hindsight arbitration's commands on the
+    learner's own hidden-goal observations (no goal revealed), and the sidecar says the
+    expert was not privileged."""
+    from benchmarks import train_dagger_intent
+    from policies.learning.dataset import label_episode
+
+    monkeypatch.chdir(tmp_path)
+    argv = [
+        "--expert", "hindsight", "--initial-steps", "120", "--iterations", "0",
+        "--initial-epochs", "1", "--final-epochs", "0", "--curve-episodes", "0",
+        "--final-episodes", "1", "--eval-users", "goal_directed", "--no-teleop-baseline",
+        "--no-progress", "--export", str(tmp_path / "h.pt"),
+    ]  # fmt: skip
+    results = train_dagger_intent.main(argv)
+    assert results["samples"] == 120
+    sidecar = json.loads((tmp_path / "h.json").read_text())
+    assert sidecar["privileged_expert"] is False and "hindsight" in sidecar["expert"]
+    env = gym.make(ENV_ID)
+    expert = train_dagger_intent.hindsight_expert(env.unwrapped.control_dt)
+    episode = label_episode(env, expert, 3, np.random.default_rng(0), max_steps=5)
+    obs, _ = gym.make(ENV_ID).reset(seed=3)
+    assert "desired_goal" not in obs
+    again = train_dagger_intent.hindsight_expert(env.unwrapped.control_dt)
+    first, _ = again.predict(obs, episode_start=np.array([True]))
+    np.testing.assert_allclose(episode.actions[0], first, atol=1e-6)
+
+
 SHIPPED = CHECKPOINT_DIR / "dagger_assist.pt"
 
 

@@ -120,6 +120,30 @@ def test_assist_gain_action_adds_the_assist_to_the_correction():
     np.testing.assert_array_equal(a["observation"], b["observation"])
 
 
+def test_the_assist_rule_is_the_residual_map_at_full_assist_gain():
+    """``AssistRule`` (the fixed rule the residual agent is measured against) commands
+    what the residual wrapper applies for a zero correction and an assist gain of 1,
+    and starts its belief afresh on ``episode_start``."""
+    from policies.learning.residual import AssistRule
+
+    rule = AssistRule("JacoSharedAutonomy-v0", HARD, 0.25)
+    wrapped = ResidualAssistWrapper(gym.make(SHARED, **HARD), 0.25, intent={"assist_action": True})
+    env = gym.make(SHARED, **HARD)
+    w_obs, _ = wrapped.reset(seed=5)
+    obs, _ = env.reset(seed=5)
+    for t in range(15):
+        action, _ = rule.predict(obs, episode_start=np.array([t == 0]))
+        assert action.shape == (7,) and action.dtype == np.float32
+        obs, *_ = env.step(action)
+        w_obs, *_ = wrapped.step(np.r_[np.zeros(7), 1.0])
+        np.testing.assert_allclose(obs["observation"], w_obs["observation"], atol=1e-6)
+    again = AssistRule("JacoSharedAutonomy-v0", HARD, 0.25)
+    o0, _ = env.reset(seed=5)
+    a1, _ = rule.predict(o0, episode_start=np.array([True]))
+    a2, _ = again.predict(o0, episode_start=np.array([True]))
+    np.testing.assert_array_equal(a1, a2)
+
+
 def test_correction_reward_credits_the_correction_toward_the_true_goal():
     env = ResidualAssistWrapper(gym.make(SHARED, **HARD), 0.25, intent={}, correction_weight=1.0)
     obs, info = env.reset(seed=4)
@@ -158,6 +182,11 @@ def test_train_residual_smoke(tmp_path, monkeypatch):
             "2",
             "--final-eval-episodes",
             "2",
+            "--final-eval-seed",
+            "11000",
+            "--assist-gain-init",
+            "1",
+            "--keep-best",
             "--export",
             str(tmp_path / "out.zip"),
         ]
@@ -181,11 +210,17 @@ def test_train_residual_smoke(tmp_path, monkeypatch):
     assert spec["intent"] == {**INTENT_DEFAULTS, "assist_action": True}
     assert spec["wrapper"] == "residual"
     assert spec["evaluation"]["episodes"] == 2
+    assert spec["evaluation"]["reset_seeds"] == [11000, 11001]
+    assert spec["validation"]["reset_seeds"] == [10000, 10001]
+    best = spec["validation"]["best"]
+    evals = [r.split(",") for r in rows[1:]]
+    assert best["success_rate"] == max(float(r[1]) for r in evals)
     assert results["evaluation"]["agent"]["episodes"] == 2
+    assert results["evaluation"]["assist_rule"]["episodes"] == 2
     # The exported copy replays the final evaluation.
     policy = load_policy(tmp_path / "out.zip")
     env = gym.make(SHARED, **HARD, max_episode_steps=40)
-    again = train_residual.held_out(env, policy, 2, 10_000)
+    again = train_residual.held_out(env, policy, 2, 11_000)
     assert again["outcomes"] == results["agent_outcomes"]
 
 

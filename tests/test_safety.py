@@ -310,7 +310,7 @@ def test_the_filters_batched_kinematics_is_the_kinematics_module():
     horizon; its frames and Jacobian are :mod:`jaco_env.kinematics`'s."""
     from jaco_env import kinematics as kin
     from policies.nmpc.ocp import ARM_POINTS, arm_point
-    from policies.safety import _arm_points, _chain
+    from policies.safety_prediction import _arm_points, _chain
 
     rng = np.random.default_rng(3)
     thetas = rng.uniform(-3.0, 3.0, size=(4, 6)) + np.array(kin.THESIS_JOINT_LOW_RAD) * 0.5
@@ -445,6 +445,75 @@ def test_the_grasp_admission_knows_an_object_in_the_hand_and_drops_a_sideways_sw
     assert 0.045 < lateral < 0.06 and -behind > 0.06
     assert admitted(0.2, far)[1] == 0
     assert admitted(0.2, row(0.05))[1] is None
+
+
+def test_the_filter_lets_an_object_into_the_open_slot_from_the_side():
+    """With ``grasp_side_entry`` (the safety filter's setting) an object beside the open
+    hand along its y axis, between the thumb's and the fingers' planes, is admitted (its
+    hand rows off), so a policy that drops the open hand over a cup is not held off
+    it; the expert (off) keeps it out, and an object off the slot along x, where the
+    thumb is, stays out for both, as does any with the fingers closed."""
+    from jaco_env import HOME_QPOS
+    from policies.nmpc.obstacles import GRASP_ADMIT_LATERAL_M, funnel_offsets, slot_offset
+
+    q = np.asarray(HOME_QPOS, float)
+    pos, rot = kin.forward_kinematics(q)
+    pos, rot = np.asarray(pos, float), np.asarray(rot, float)
+    quat = kin.mat_to_quat(rot)
+    pose = np.concatenate([pos, quat])
+
+    def row(d, shift):  # an upright capsule shifted horizontally along d
+        c = pos + shift * d / np.linalg.norm(d)
+        return np.array([[c[0], c[1], pos[2] - 0.05, pos[2] + 0.05, 0.04]])
+
+    assert rot[2, 1] > 0.95  # at home the hand's y axis points up: a cup under the hand
+    beside = np.array([[pos[0], pos[1], 0.0, pos[2] - 0.09, 0.04]])  # its top 9 cm below
+    along = rot[:, 0] * np.array([1.0, 1.0, 0.0])  # toward the thumb
+
+    def admitted(rows, fingers=0.2, **cfg):
+        expert = NMPCExpert(NMPCConfig(**cfg))
+        expert.solve(q, pose, obstacles=rows, fingers=np.full(3, fingers))
+        return expert.grasp_admitted
+
+    lateral, behind = funnel_offsets(beside[0], pos, quat)
+    assert lateral > 0.08 and abs(behind) < 0.03
+    assert slot_offset(beside[0], pos, quat) < GRASP_ADMIT_LATERAL_M
+    assert admitted(beside) is None
+    assert admitted(beside, grasp_side_entry=True) == 0
+    assert filter_nmpc_config().grasp_side_entry
+    assert admitted(beside, fingers=1.3, grasp_side_entry=True) is None
+    thumb_side = row(along, 0.09)
+    assert slot_offset(thumb_side[0], pos, quat) > 0.08
+    assert admitted(thumb_side, grasp_side_entry=True) is None
+
+
+def test_the_wrist_alone_may_not_lower_the_hand_into_the_ground():
+    """A hand jammed against an object stalls the shoulder and elbow while the wrist
+    turns as commanded: the filter holds the ground's barrier on the wrist's share of
+    the command too (least-norm change of joints 4-6), and leaves it alone high up."""
+    from jaco_env import HOME_QPOS
+    from policies.safety import _wrist_ground_guard
+
+    sf = SafetyFilter(control_dt_s=0.05)
+    expert = sf.expert
+    q = np.asarray(HOME_QPOS, float)
+    pos, rot = kin.forward_kinematics(q)
+    pose = np.concatenate([np.asarray(pos, float), kin.mat_to_quat(np.asarray(rot, float))])
+    expert.solve(q, pose)
+    jz = expert.ee_twist(np.eye(6))[:, 2]
+    cfg = expert.config
+    z_min = cfg.ee_height_min_m + cfg.ground_margin_m
+    u = np.zeros(6)
+    u[:3] = 0.3 * jz[:3] / np.linalg.norm(jz[:3])  # the big joints lift the hand ...
+    u[3:] = -0.3 * jz[3:] / np.linalg.norm(jz[3:])  # ... while the wrist lowers it
+    high = u.copy()
+    assert not _wrist_ground_guard(expert, high, 0.5)
+    np.testing.assert_array_equal(high, u)
+    low = u.copy()
+    z = z_min - 0.01
+    assert _wrist_ground_guard(expert, low, z)
+    np.testing.assert_array_equal(low[:3], u[:3])
+    assert low[3:] @ jz[3:] == pytest.approx((z_min - z) / cfg.ground_barrier_s)
 
 
 def test_a_cold_start_between_objects_moves_the_arm_within_its_bounds():

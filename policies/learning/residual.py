@@ -145,6 +145,43 @@ class ResidualAction:
         return np.clip(base + self.residual_scale * self.half * r, self.low, self.high)
 
 
+class AssistRule:
+    """The fixed rule a residual agent is measured against (and, with
+    ``benchmarks.train_residual --assist-gain-init 1``, starts from): the user's
+    command through the reference teleoperation plus the intent features' assist twist
+    toward the most likely candidate at full gain, i.e. the residual map with a zero
+    correction and an assist gain of 1. SB3 ``predict`` signature; ``episode_start``
+    resets the goal predictor's belief.
+
+    Args:
+        env_id, env_kwargs: the env whose action box the map uses.
+        residual_scale: the map's largest correction (fraction of the half range).
+        intent: :class:`IntentFeatures` settings (default :data:`INTENT_DEFAULTS`).
+    """
+
+    def __init__(
+        self,
+        env_id: str = "JacoSharedAutonomy-v0",
+        env_kwargs: dict[str, Any] | None = None,
+        residual_scale: float = 0.25,
+        intent: dict | None = None,
+    ):
+        env = gym.make(env_id, **(env_kwargs or {}))
+        box = env.action_space
+        env.close()
+        settings = {**INTENT_DEFAULTS, **(intent or {}), "assist_action": True}
+        self.map = ResidualAction(box.low, box.high, residual_scale, intent=settings)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        _, base = self.map.augment(observation, episode_start)
+        rule = np.zeros((*base.shape[:-1], 8))
+        rule[..., 7] = 1.0
+        return self.map.env_action(rule, base).astype(np.float32), state
+
+    def __repr__(self) -> str:
+        return "AssistRule()"
+
+
 class ResidualAssistWrapper(gym.Wrapper):
     """Residual shared-autonomy agent: the action is a correction of the user's command
     (see the module docstring).
@@ -391,6 +428,7 @@ __all__ = [
     "INTENT_DEFAULTS",
     "INTENT_KEYS",
     "SB3_SPEC_FORMAT",
+    "AssistRule",
     "IntentFeatures",
     "ResidualAction",
     "ResidualAssistWrapper",

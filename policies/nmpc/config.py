@@ -192,6 +192,14 @@ class NMPCConfig:
     """Obstacle capsules the problem has room for (rows per stage: 5 arm points each)."""
     obstacle_margin_m: float = 0.01
     """Clearance added to each obstacle's radius (m)."""
+    grasp_side_entry: bool = False
+    """Let the grasp admission (``policies.nmpc.obstacles``) also take an object that
+    slides into the open hand's slot from the side or from above: its axis within the
+    front entry's lateral distance of the hand's y-z plane (between the thumb and the
+    fingers) and along the fingers' length, whatever its offset along y. Off for the expert (its
+    funnel brings the hand in from the front); on for the safety filter, so that a
+    policy which drops the open hand over a cup, as the unfiltered shared-autonomy
+    agents do without touching it, is not held off it."""
     approach: ApproachConfig = DEFAULT_APPROACH
     """Pre-grasp funnel of ``predict`` on a ``desired_goal``: the hand approaches the
     grasp along its z axis from up to ``distance_m`` back, so it does not sweep

@@ -50,6 +50,14 @@ GRASP_OPEN_KEEP_LATERAL_M = 0.045
 GRASP_FUNNEL_SLOPE = 0.5
 GRASP_FUNNEL_DEPTH_M = 0.15
 GRASP_FIST_RAD = 1.2
+#: Side entry (``NMPCConfig.grasp_side_entry``): an object whose axis lies within
+#: ``GRASP_ADMIT_LATERAL_M`` of the plane between the thumb (+x) and the fingers (-x),
+#: from ``GRASP_KEEP_BEHIND_M`` behind the tool point (the fingers' length) to
+#: ``GRASP_SIDE_AHEAD_M`` ahead, is admitted at any offset along the hand's y axis
+#: (its hand rows off) while the hand is open, and kept while within
+#: ``GRASP_OPEN_KEEP_LATERAL_M`` of it: the front entry's distances, measured along x
+#: only (the open tips are 13 cm apart, the objects 7-10 cm across).
+GRASP_SIDE_AHEAD_M = 0.03
 
 
 def funnel_offsets(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray):
@@ -64,6 +72,17 @@ def funnel_offsets(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray):
     ahead = dx * hx + dy * hy + dz * hz
     lx, ly, lz = dx - ahead * hx, dy - ahead * hy, dz - ahead * hz
     return math.sqrt(lx * lx + ly * ly + lz * lz), -ahead
+
+
+def slot_offset(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray) -> float:
+    """Distance (m) of obstacle ``row``'s axis point (at the EE's height, clamped to its
+    z range) from the hand's y-z plane through the tool point: its offset along the
+    hand's x axis, from the slot between the thumb and the fingers."""
+    ox, oy, z_lo, z_hi = np.asarray(row, dtype=float)[:4].tolist()
+    px, py, pz = np.asarray(ee_pos, dtype=float).tolist()
+    w, x, y, z = np.asarray(ee_quat, dtype=float).tolist()
+    dx, dy, dz = ox - px, oy - py, min(max(pz, z_lo), z_hi) - pz
+    return abs(dx * (1 - 2 * (y * y + z * z)) + dy * 2 * (x * y + w * z) + dz * 2 * (x * z - w * y))
 
 
 class ObstacleHandling:
@@ -193,6 +212,16 @@ class ObstacleHandling:
                     and lateral <= GRASP_ADMIT_LATERAL_M + cone
                     and behind <= GRASP_ADMIT_BEHIND_M
                 )
+            if (
+                not ok
+                and self.config.grasp_side_entry
+                and self._fingers_max <= (GRASP_FINGERS_OPEN_RAD)
+            ):
+                side = GRASP_OPEN_KEEP_LATERAL_M if self._admitted == i else GRASP_ADMIT_LATERAL_M
+                ok = (
+                    -GRASP_SIDE_AHEAD_M <= behind <= GRASP_KEEP_BEHIND_M
+                    and slot_offset(rows[i], self._buf.ee_pos, self._buf.ee_quat) <= side
+                )
             if ok:
                 admitted, hand[i] = i, False
         self._admitted = admitted
@@ -233,6 +262,8 @@ __all__ = [
     "GRASP_KEEP_BEHIND_M",
     "GRASP_KEEP_LATERAL_M",
     "GRASP_OPEN_KEEP_LATERAL_M",
+    "GRASP_SIDE_AHEAD_M",
     "ObstacleHandling",
     "funnel_offsets",
+    "slot_offset",
 ]
