@@ -1,8 +1,8 @@
 """DAgger with intent: the shared-autonomy learner sees the goal predictor's belief.
 
 On ``JacoSharedAutonomy-v0`` (hidden goal) the NMPC expert labels every visited state
-with the true goal (``info["true_goal_index"]``), and the learner sees the robot
-state, the candidates, the user's command and, through
+with the true goal (``info["true_goal_index"]``; ``--expert nmpc``, the default), and
+the learner sees the robot state, the candidates, the user's command and, through
 ``policies.learning.intent_obs.IntentObservation``, the belief of the arbitration's goal
 predictor with the errors to the most likely goal and the belief-weighted ones. The
 saved learner (``policies.learning.intent_obs.IntentPolicy`` through
@@ -12,6 +12,12 @@ saved learner (``policies.learning.intent_obs.IntentPolicy`` through
     python -m benchmarks.train_dagger_intent --env-kwargs '{"user": "laggy+noisy"}'
     python -m benchmarks.train_dagger_intent --train-users goal_directed laggy+noisy
     python -m benchmarks.train_dagger_intent --export policies/checkpoints/dagger_assist.pt
+    python -m benchmarks.train_dagger_intent --expert hindsight --rationality-per-s 8 \
+        --train-users goal_directed laggy+noisy      # labels the user can correct
+
+With ``--expert hindsight`` the hindsight arbitration labels the learner's own
+observations (no goal revealed); over every user of ``USER_MODELS`` (320k labels, 17 min
+of one core) it reached 0.82-0.98 success, laggy+noisy 0.82 (README, DAgger with intent).
 
 With ``--train-users`` each training episode draws its user from its reset seed
 (:class:`UserMix`). After each iteration the learner (through the loader's path, on
