@@ -48,6 +48,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from jaco_env.kinematics import ground_filter
 from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from policies.core.observation import is_episode_start, require_keys
@@ -189,14 +190,13 @@ def _wrist_ground_guard(expert: NMPCExpert, u: np.ndarray, ee_height_m: float) -
     cfg = expert.config
     if not cfg.ground_bound or cfg.ground_barrier_s is None:
         return False
-    jz = expert.ee_twist(_WRIST)[:, 2].tolist()  # d z / d theta_4..6 at the measured joints
-    need = (cfg.ee_height_min_m + cfg.ground_margin_m - ee_height_m) / cfg.ground_barrier_s
-    w4, w5, w6 = jz
-    vz = float(u[3]) * w4 + float(u[4]) * w5 + float(u[5]) * w6
-    nn = w4 * w4 + w5 * w5 + w6 * w6
-    if vz >= need or nn <= 1e-12:
+    wrist = u[3:]  # a view: ground_filter changes it in place
+    before = wrist.tolist()
+    jac_t = expert.ee_twist(_WRIST)  # rows of J^T for joints 4-6, at the measured joints
+    z_min = cfg.ee_height_min_m + cfg.ground_margin_m
+    ground_filter(wrist, ee_height_m, jac_t, z_min, cfg.ground_barrier_s)
+    if wrist.tolist() == before:
         return False
-    u[3:] += ((need - vz) / nn) * np.array(jz)
     np.clip(u, expert.joint_vel_low, expert.joint_vel_high, out=u)
     return True
 

@@ -60,15 +60,21 @@ GRASP_FIST_RAD = 1.2
 GRASP_SIDE_AHEAD_M = 0.03
 
 
+def _axis_offset(row: np.ndarray, ee_pos: np.ndarray) -> tuple[float, float, float]:
+    """Offset (m, base frame) from the tool point to obstacle ``row``'s axis point at the
+    EE's height, clamped to the axis's z range."""
+    ox, oy, z_lo, z_hi = np.asarray(row, dtype=float)[:4].tolist()
+    px, py, pz = np.asarray(ee_pos, dtype=float).tolist()
+    return ox - px, oy - py, min(max(pz, z_lo), z_hi) - pz
+
+
 def funnel_offsets(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray):
     """Lateral distance (m) of obstacle ``row``'s axis (at the EE's height, clamped to
     its z range) from the approach line (the EE z axis through the tool point), and how
     far (m) it lies behind the tool point along that axis. Scalar arithmetic: it runs
     in every NMPC step next to an object."""
-    ox, oy, z_lo, z_hi = np.asarray(row, dtype=float)[:4].tolist()
-    px, py, pz = np.asarray(ee_pos, dtype=float).tolist()
     hx, hy, hz = kin.quat_z_axis(ee_quat).tolist()
-    dx, dy, dz = ox - px, oy - py, min(max(pz, z_lo), z_hi) - pz
+    dx, dy, dz = _axis_offset(row, ee_pos)
     ahead = dx * hx + dy * hy + dz * hz
     lx, ly, lz = dx - ahead * hx, dy - ahead * hy, dz - ahead * hz
     return math.sqrt(lx * lx + ly * ly + lz * lz), -ahead
@@ -78,10 +84,8 @@ def slot_offset(row: np.ndarray, ee_pos: np.ndarray, ee_quat: np.ndarray) -> flo
     """Distance (m) of obstacle ``row``'s axis point (at the EE's height, clamped to its
     z range) from the hand's y-z plane through the tool point: its offset along the
     hand's x axis, from the slot between the thumb and the fingers."""
-    ox, oy, z_lo, z_hi = np.asarray(row, dtype=float)[:4].tolist()
-    px, py, pz = np.asarray(ee_pos, dtype=float).tolist()
     w, x, y, z = np.asarray(ee_quat, dtype=float).tolist()
-    dx, dy, dz = ox - px, oy - py, min(max(pz, z_lo), z_hi) - pz
+    dx, dy, dz = _axis_offset(row, ee_pos)
     return abs(dx * (1 - 2 * (y * y + z * z)) + dy * 2 * (x * y + w * z) + dz * 2 * (x * z - w * y))
 
 
@@ -215,7 +219,7 @@ class ObstacleHandling:
             if (
                 not ok
                 and self.config.grasp_side_entry
-                and self._fingers_max <= (GRASP_FINGERS_OPEN_RAD)
+                and self._fingers_max <= GRASP_FINGERS_OPEN_RAD
             ):
                 side = GRASP_OPEN_KEEP_LATERAL_M if self._admitted == i else GRASP_ADMIT_LATERAL_M
                 ok = (
