@@ -61,6 +61,7 @@ from benchmarks.pickup_report import (
     knock_targets,
     plot,
     report_markdown,
+    target_intervals,
     user_targets,
 )
 from benchmarks.reaching import write_csv
@@ -339,6 +340,7 @@ def main(argv: list[str] | None = None) -> dict:
         "safety": pooled,
         "targets": auto_checks + user_checks + knock_targets(pooled),
     }
+    target_intervals(auto_rows, rows, doc["targets"], best)
     (out / "summary.json").write_text(json.dumps(doc, indent=1, default=float))
     (out / "report.md").write_text(report_markdown(doc))
     if args.plots:

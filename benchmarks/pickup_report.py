@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.reaching_report import format_stat
+from benchmarks.target_ci import RESAMPLES, SeedResampler, attach, bootstrap_figures, format_ci
 from jaco_env.envs.scene import OBJECT_NAMES
 
 ENV_ID = "JacoSharedAutonomy-v0"
@@ -165,6 +166,59 @@ def knock_targets(pooled: dict[str, dict]) -> list[dict]:
     return checks
 
 
+def target_intervals(
+    auto_rows: list[dict],
+    rows: list[dict],
+    checks: list[dict],
+    best: dict,
+    resamples: int = RESAMPLES,
+) -> None:
+    """Write the 95 % seed-bootstrap interval of every target figure into ``checks``
+    (``ci_lo``, ``ci_hi``; :mod:`benchmarks.target_ci`). The joystick part resamples
+    its seeds (every policy and user ran on them, so cells stay paired), each user's
+    best arbitration and baseline staying the point estimate's; the autonomous part
+    resamples its seeds within each goal kind."""
+    intervals: dict = {}
+    if auto_rows:
+        auto = SeedResampler(auto_rows, ("goal_object",), ("success",), strata="goal_object")
+        seeds = list(dict.fromkeys(r["seed"] for r in auto_rows))
+        by_seed = {s: [r for r in auto_rows if r["seed"] == s] for s in seeds}
+
+        def auto_figures(counts):
+            drawn = [r for s, n in zip(seeds, counts, strict=True) for r in by_seed[s] * n]
+            knock = float(np.mean([r["any_knocked_over"] for r in drawn]))
+            out = {c["target"]: c["value"] for c in auto_targets(drawn)[1]}
+            out[f"autonomous ({AUTO_ENV_ID}): knocked over <= 2 % (all users)"] = knock
+            return out
+
+        intervals.update(bootstrap_figures(auto, auto_figures, resamples))
+    if rows:
+        metrics = ("success", "wrong_goal", "time_to_success_s", "user_effort_s")
+        joy = SeedResampler(rows, ("policy", "user"), (*metrics, "any_knocked_over"))
+        policies = list(dict.fromkeys(r["policy"] for r in rows))
+
+        def figures(counts):
+            out = {}
+            if ("teleop", "goal_directed") in joy.cells:
+                cells = joy.summary(counts, [("teleop", "goal_directed")])
+                out.update({c["target"]: c["value"] for c in user_targets(cells, (), ())[1]})
+            for user, pick in best.items():
+                cells = joy.summary(counts, [(pick["best"], user), (pick["baseline"], user)])
+                _, found = user_targets(cells, [user], [pick["best"]])
+                out.update({c["target"]: c["value"] for c in found})
+            for p in policies:
+                knocked = [
+                    joy.cell_values(cell, counts)["any_knocked_over"]
+                    for cell in joy.cells
+                    if cell[0] == p
+                ]
+                out[f"{p}: knocked over <= 2 % (all users)"] = float(np.concatenate(knocked).mean())
+            return out
+
+        intervals.update(bootstrap_figures(joy, figures, resamples))
+    attach(checks, intervals, lambda c: c["target"])
+
+
 def _safety_section(pooled: dict[str, dict]) -> list[str]:
     lines = ["## Knocked over, violations and the safety filter per policy (all users)", ""]
     lines += ["| policy | episodes | " + " | ".join(SAFETY_COLUMNS.values()) + " |"]
@@ -203,12 +257,21 @@ def report_markdown(doc: dict) -> str:
     n_met, n_judged, n_open = count_met(checks)
     tail = f" ({n_open} not comparable, below)" if n_open else ""
     lines += [f"**{n_met} of {n_judged} targets met**{tail}.", "", "## Targets", ""]
-    lines += ["| target | value | threshold | met |", "|---|---|---|---|"]
+    lines += [
+        "Each target is judged on its point estimate; the 95 % CI resamples the seeds "
+        "(the joystick part's cells stay paired, the policy and baseline stay those "
+        "chosen; the autonomous part within each goal kind).",
+        "",
+        "| target | value | 95 % CI | threshold | met |",
+        "|---|---|---|---|---|",
+    ]
     for c in checks:
         met = "yes" if c["met"] else "**no**"
         if c["met"] is None:
             met = c.get("why", "not comparable")
-        lines.append(f"| {c['target']} | {c['value']:.3f} | {c['threshold']} | {met} |")
+        lines.append(
+            f"| {c['target']} | {c['value']:.3f} | {format_ci(c)} | {c['threshold']} | {met} |"
+        )
     lines += ["", "## Autonomous (NMPC pick-up expert)", ""]
     lines += ["| goal | episodes | success | nothing knocked over | median time to lift (s) |"]
     lines += ["|---|---|---|---|---|"]
@@ -298,5 +361,6 @@ __all__ = [
     "knock_targets",
     "plot",
     "report_markdown",
+    "target_intervals",
     "user_targets",
 ]

@@ -34,7 +34,13 @@ from benchmarks import _args
 from benchmarks._backends import Backend, cli_backend
 from benchmarks._machine import machine_info, machine_line
 from benchmarks.reaching_episode import Job, Result, run_job
-from benchmarks.reaching_report import check_targets, method_text, report_markdown, summarise
+from benchmarks.reaching_report import (
+    check_targets,
+    method_text,
+    report_markdown,
+    summarise,
+    target_intervals,
+)
 from jaco_env.users import USER_MODELS
 from policies.registry import (
     POLICIES,
@@ -243,6 +249,7 @@ def main(argv: list[str] | None = None) -> dict:
     summary = summarise(rows)
     candidates = [n for n in names if specs[n].arbitration]
     checks = check_targets(summary, args.users, candidates, limit_s)
+    target_intervals(rows, checks, args.users, limit_s)
     meta = {
         "command": " ".join(["python -m benchmarks.reaching", *argv]),
         "machine": machine_line(),

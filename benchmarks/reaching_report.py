@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from benchmarks.metrics import mean_ci
+from benchmarks.target_ci import RESAMPLES, SeedResampler, attach, bootstrap_figures, format_ci
 
 #: Columns of the per-user tables: metric -> header; a ``(%)`` column is shown x 100.
 TABLE_COLUMNS = {
@@ -31,6 +32,8 @@ TABLE_COLUMNS = {
     "solver_time_mean_ms": "NMPC RTI (ms)",
     "feedback_time_mean_ms": "NMPC fb (ms)",
 }
+#: The metrics the targets read (resampled for their intervals).
+CI_METRICS = ("success", "wrong_goal", "time_to_goal_s", "user_effort_s")
 #: Row keys that are labels, not metrics.
 LABELS = ("policy", "user", "seed")
 #: The reference every assisted policy is compared with.
@@ -43,13 +46,13 @@ TELEOP_BASELINES = (TELEOP, "thesis_teleop")
 
 #: Targets of each user's best arbitration: least success share, largest wrong-goal
 #: share, least relative cuts of the mean time to goal and of the mean user effort
-#: against teleoperation; and the largest median over users of the autonomous
-#: policy's median time to goal (s).
+#: against teleoperation (55 %, issue 22; 50 % before); and the largest median over
+#: users of the autonomous policy's median time to goal (s).
 TARGETS = {
     "success_min": 0.95,
     "wrong_goal_max": 0.05,
     "time_gain_min": 0.4,
-    "effort_gain_min": 0.5,
+    "effort_gain_min": 0.55,
     "autonomous_time_max_s": 4.0,
 }
 
@@ -178,15 +181,52 @@ def best_arbitration(summary: dict, user: str, candidates, limit_s: float = math
     return max(cands, key=key)
 
 
+def autonomous_median(summary: dict, users) -> float:
+    """The autonomous policy's speed figure: the median over users of its median time
+    to goal (s; NaN when it never reached a goal)."""
+    med = [summary["autonomous"][u]["time_to_goal_s"]["median"] for u in users]
+    med = [m for m in med if m == m]
+    return float(np.median(med)) if med else math.nan
+
+
+def target_intervals(
+    rows: list[dict], checks: list[dict], users, limit_s: float, resamples: int = RESAMPLES
+) -> None:
+    """Write the 95 % seed-bootstrap interval of every target figure into ``checks``
+    (``ci_lo``, ``ci_hi``; :mod:`benchmarks.target_ci`): each user's best arbitration
+    and baseline stay the point estimate's."""
+    resampler = SeedResampler(rows, ("policy", "user"), CI_METRICS)
+    pairs = {c["user"]: (c["policy"], c["baseline"]) for c in checks if c["user"] != "all"}
+    auto_cells = [("autonomous", u) for u in users]
+    auto_check = next((c for c in checks if c["user"] == "all"), None)
+
+    def figures(counts):
+        out = {}
+        if auto_check is not None:
+            auto = resampler.summary(counts, auto_cells)
+            out[_key(auto_check)] = autonomous_median(auto, list(auto["autonomous"]))
+        for user, (policy, base) in pairs.items():
+            cells = resampler.summary(counts, [(policy, user), (base, user)])
+            if len(cells) < 2:
+                continue
+            for c in targets_for(cells, user, policy, limit_s):
+                out[_key(c)] = c["value"]
+        return out
+
+    attach(checks, bootstrap_figures(resampler, figures, resamples), _key)
+
+
+def _key(check: dict) -> tuple:
+    return check["user"], check["policy"], check["target"]
+
+
 def check_targets(summary: dict, users, candidates, limit_s: float = math.inf) -> list[dict]:
     """Every target as ``{user, policy, target, value, threshold, met, miss}``: the
     autonomous policy's speed over all users, then per user those of the best
     arbitration (:func:`best_arbitration`)."""
     checks: list[dict] = []
     if "autonomous" in summary:
-        med = [summary["autonomous"][u]["time_to_goal_s"]["median"] for u in users]
-        med = [m for m in med if m == m]
-        value = float(np.median(med)) if med else math.nan
+        value = autonomous_median(summary, users)
         limit = TARGETS["autonomous_time_max_s"]
         checks.append(
             {
@@ -325,16 +365,18 @@ def _targets_section(checks: list[dict]) -> list[str]:
         "Per user, the targets are checked for the best arbitration: the one meeting the "
         "most targets, ties broken by success, then time to goal; it is compared with the "
         "stronger teleoperation baseline of that user (teleop or thesis_teleop where both "
-        "ran: higher success, then shorter time to goal).",
+        "ran: higher success, then shorter time to goal). Each target is judged on its "
+        "point estimate; the 95 % CI resamples the seeds (paired cells stay paired; "
+        "the policy and baseline stay those chosen).",
         "",
-        "| user | policy | target | value | met | missed by |",
-        "|---|---|---|---|---|---|",
+        "| user | policy | target | value | 95 % CI | met | missed by |",
+        "|---|---|---|---|---|---|---|",
     ]
     for c in checks:
         v = c["value"]
         val = f"{v:.3f}" if isinstance(v, float) else str(v)
         lines.append(
-            f"| {c['user']} | {c['policy']} | {c['target']} | {val} | "
+            f"| {c['user']} | {c['policy']} | {c['target']} | {val} | {format_ci(c)} | "
             f"{'yes' if c['met'] else 'NO'} | {c['miss']} |"
         )
     n_met = sum(c["met"] for c in checks)

@@ -86,18 +86,31 @@ def _thesis_teleop(control_dt_s: float) -> ThesisTeleopPolicy:
 
 
 def _assisted(
-    arbitration: Callable[[], Any],
+    arbitration: Callable[..., Any],
     control_dt_s: float,
     rationality_per_s: float | None = None,
     task: str = "reach",
+    task_options: dict[str, dict[str, Any]] | None = None,
 ) -> bl.SharedAutonomyPolicy:
-    """Shared autonomy with a fresh ``arbitration()`` and the assistance of ``task``;
-    ``rationality_per_s`` overrides the goal predictor's beta (1/s)."""
-    expert, rule, predictor = nmpc_expert(control_dt_s), arbitration(), None
+    """Shared autonomy with a fresh ``arbitration(**task_options.get(task, {}))`` and the
+    assistance of ``task``; ``rationality_per_s`` overrides the goal predictor's beta
+    (1/s)."""
+    options = (task_options or {}).get(task, {})
+    expert, rule, predictor = nmpc_expert(control_dt_s), arbitration(**options), None
     if rationality_per_s is not None:
         predictor = bl.GoalPredictor(bl.PredictorConfig(rationality_per_s=rationality_per_s))
     return bl.SharedAutonomyPolicy(expert, rule, predictor, dt_s=control_dt_s, task=task)
 
+
+#: Task-specific settings of the hindsight rule. The pick-up keeps the cap on the
+#: belief alone (``agreement="off"``, the rule before): with agreement the
+#: goal-switching user's wrong objects rose from 3 to 4-6 of 60 (pick-up tuning seeds
+#: 81000-81059). Those were mostly changes of mind about an object already in the air,
+#: which the goal-switching user no longer makes; agreement in the pick-up was not
+#: measured again since. Its effort target holds without it (51-59 % lower, seeds
+#: 140000- and 142000-). Nor the idle hold: the user closes the hand in mode 3 with no
+#: twist.
+HINDSIGHT_TASKS: dict[str, dict[str, Any]] = {"pickup": {"agreement": "off", "idle_hold_m": 0.0}}
 
 #: The built-in policies by name. Betas other than the predictor's default were tuned
 #: on held-out seeds 1000-1024, never on the benchmark's seeds.
@@ -131,7 +144,7 @@ POLICIES: dict[str, PolicySpec] = {
     ),
     "hindsight": PolicySpec(
         "HOP-style additive assistance: user twist + belief-weighted twist",
-        partial(_assisted, bl.HindsightAssist, rationality_per_s=8.0),
+        partial(_assisted, bl.HindsightAssist, rationality_per_s=8.0, task_options=HINDSIGHT_TASKS),
         arbitration=True,
     ),
     "cost_blend": PolicySpec(

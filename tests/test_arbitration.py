@@ -3,6 +3,8 @@ record; the alpha limits are the two baselines; the rules' alpha from the belief
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -110,10 +112,14 @@ def test_hindsight_alpha_is_the_users_share_of_the_twists(config, observations):
         assist = rule.assistance(c.obs, c.belief, c.robot.approach)
         assert s.alpha == rule.user_share(c.obs.twist, assist)
         # the reference stops at the stick's full scale with no lead of the top goal and
-        # at the arm's EE speed limits (twice that) with a sure belief
-        cap = rule.reference_scale(c.belief) * TWIST_SCALE
-        assert np.linalg.norm(s.reference_twist[:3]) <= cap[0] + 1e-12
-        assert np.linalg.norm(s.reference_twist[3:]) <= cap[3] + 1e-12
+        # at the arm's EE speed limits (twice that) with a sure belief, or where the
+        # user's turn and the assistance's agree
+        consensus = rule.consensus(rule.goal_twists(c.obs, c.robot.approach), c.belief)
+        linear, angular = rule.block_scales(c.obs.twist, assist, c.belief, consensus)
+        for cap in (linear, angular):
+            assert rule.reference_scale(c.belief) <= cap <= rule.speed_scale
+        assert np.linalg.norm(s.reference_twist[:3]) <= linear * TWIST_SCALE[0] + 1e-12
+        assert np.linalg.norm(s.reference_twist[3:]) <= angular * TWIST_SCALE[3] + 1e-12
     assert rule.reference_scale(np.array([0.5, 0.5, 0.0])) == 1.0
     assert rule.reference_scale(np.array([1.0, 0.0, 0.0])) == rule.speed_scale == 2.0
     assert rule.reference_scale(np.array([0.6, 0.2, 0.2])) == pytest.approx(1.4)
@@ -127,6 +133,75 @@ def test_hindsight_alpha_is_the_users_share_of_the_twists(config, observations):
     assert share(full_linear, np.zeros(6)) == 1.0
     assert share(np.zeros(6), full_angular) == 0.0
     assert share(full_linear, full_angular) == pytest.approx(0.5)  # normalised per block
+
+
+def test_hindsight_lifts_the_cap_where_the_user_and_the_assistance_agree():
+    rule, unsure = HindsightAssist(agreement="angular"), np.full(3, 1 / 3)
+    turn = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.4])
+    # the user's turn and the assistance's agree: the angular block may go at the arm's
+    # speed before the belief is sure; the linear block, outside "angular", stays at
+    # the stick's scale
+    assert rule.block_scales(turn, np.r_[0.1, 0, 0, 0, 0, 0.3], unsure) == (1.0, 2.0)
+    assert rule.block_scales(turn, np.r_[0, 0, 0, 0, 0.3, 0.3], unsure)[1] == pytest.approx(
+        1.0 + np.cos(np.pi / 4)
+    )
+    assert rule.block_scales(turn, -turn, unsure) == (1.0, 1.0)  # opposed: no lift
+    assert rule.block_scales(turn, -turn, unsure, consensus=(1.0, 0.5)) == (1.0, 1.5)
+    linear = np.r_[0.2, 0, 0, 0, 0, 0]
+    assert rule.block_scales(linear, linear, unsure) == (1.0, 1.0)
+    both = HindsightAssist()
+    assert both.agreement == "both"
+    assert both.block_scales(linear, linear, unsure) == (2.0, 1.0)
+    off = HindsightAssist(agreement="off")  # the rule before: the belief alone
+    assert off.block_scales(turn, turn, unsure, consensus=(1.0, 1.0)) == (1.0, 1.0)
+    sure = np.array([1.0, 0.0, 0.0])
+    assert off.block_scales(turn, -turn, sure) == (2.0, 2.0)
+    with pytest.raises(ValueError, match="agreement must be one of"):
+        HindsightAssist(agreement="angles")
+
+
+def test_the_goals_consensus_is_one_when_their_twists_are_parallel():
+    rule, belief = HindsightAssist(), np.array([0.5, 0.3, 0.2])
+    parallel = np.array([[1.0, 0, 0, 0, 0, 2], [3.0, 0, 0, 0, 0, 1], [0.5, 0, 0, 0, 0, 4]])
+    assert rule.consensus(parallel, belief) == pytest.approx((1.0, 1.0))
+    split = parallel.copy()
+    split[1, :3] = [-3.0, 0, 0]  # the second goal lies the other way
+    lin, ang = rule.consensus(split, belief)
+    assert lin == pytest.approx(abs(0.5 - 0.9 + 0.1) / (0.5 + 0.9 + 0.1)) and ang == 1.0
+    assert HindsightAssist(agreement="angular").consensus(split, belief)[0] == 0.0
+    assert HindsightAssist(agreement="off").consensus(parallel, belief) == (0.0, 0.0)
+
+
+def test_hindsight_off_clips_each_goal_at_the_sticks_scale(observations):
+    p = observations[0]
+    for rule in (HindsightAssist(agreement="off"), HindsightAssist()):
+        for g in range(len(p.goals)):
+            assist = rule.assistance(p, np.eye(len(p.goals))[g], ApproachConfig())
+            cap = 1.0 if rule.agreement == "off" else rule.speed_scale
+            assert np.linalg.norm(assist[:3]) <= cap * TWIST_SCALE[0] + 1e-12
+            assert np.linalg.norm(assist[3:]) <= cap * TWIST_SCALE[3] + 1e-12
+
+
+def test_hindsight_leaves_the_last_centimetres_to_the_users_stick(observations):
+    p = observations[0]
+    belief = np.eye(len(p.goals))[0]
+    near = dataclasses.replace(p, ee_pos=p.goals[0, :3] + np.array([0.03, 0.0, 0.0]))
+    idle = dataclasses.replace(near, twist=np.zeros(6))
+    rule = HindsightAssist()
+    assert np.all(rule.assistance(idle, belief, ApproachConfig())[:3] == 0.0)
+    pushing = dataclasses.replace(near, twist=np.r_[-0.1, 0, 0, 0, 0, 0])
+    assert np.any(rule.assistance(pushing, belief, ApproachConfig())[:3] != 0.0)
+    assert np.any(HindsightAssist(idle_hold_m=0.0).assistance(idle, belief, ApproachConfig())[:3])
+    far = dataclasses.replace(idle, ee_pos=p.goals[0, :3] + np.array([0.2, 0.0, 0.0]))
+    assert np.any(rule.assistance(far, belief, ApproachConfig())[:3] != 0.0)
+
+
+def test_the_pickup_entry_of_hindsight_keeps_the_cap_on_the_belief():
+    from policies.registry import POLICIES
+
+    assert POLICIES["hindsight"].make(0.05, task="reach").arbitration.agreement == "both"
+    pickup = POLICIES["hindsight"].make(0.05, task="pickup").arbitration
+    assert pickup.agreement == "off" and pickup.idle_hold_m == 0.0
 
 
 def test_hindsight_assists_toward_the_believed_goal(observations):

@@ -138,7 +138,7 @@ def test_targets_met_and_missed_with_the_margin():
     assert checks["success >= 95 %"]["miss"] == "5.0 points short"
     assert checks["time to goal >= 40 % shorter"]["value"] == pytest.approx(0.3)
     assert checks["time to goal >= 40 % shorter"]["miss"] == "10.0 points short (30.0 %)"
-    assert checks["user effort >= 50 % lower"]["miss"] == "12.5 points short (37.5 %)"
+    assert checks["user effort >= 55 % lower"]["miss"] == "17.5 points short (37.5 %)"
     assert checks["beats teleop on success"]["miss"] == ""
     assert R.best_arbitration(summary, "u", ["ramp", "fixed"]) == "fixed"
     assert R.best_arbitration(summary, "u", ["ramp"]) == "ramp"
@@ -175,7 +175,8 @@ def test_check_targets_and_the_report():
     n_met = sum(c["met"] for c in checks)
     assert f"{n_met} of 13 targets met." in text and "| fixed | half and half |" in text
     assert (
-        "| all | autonomous | median time to goal <= 4 s | 4.500 | NO | 0.50 s too slow |" in text
+        "| all | autonomous | median time to goal <= 4 s | 4.500 | - | NO | 0.50 s too slow |"
+        in text  # no interval without the episode rows (target_intervals)
     )
     assert "| u | fixed | 50 -> 100 | 10.0 -> 5.0 | 8.00 -> 3.00 | 0 -> 0 |" in text
     assert "| fixed | 100 [100, 100] | 0 [0, 0] | 5.00 [5.00, 5.00] |" in text

@@ -252,7 +252,7 @@ def test_targets_use_the_stronger_teleoperation_baseline():
     checks = {c["target"]: c for c in R.targets_for(summary, "u", "fixed", limit_s=20.0)}
     assert checks["beats thesis_teleop on success"]["value"] == pytest.approx(0.2)
     assert checks["time to goal >= 40 % shorter"]["value"] == pytest.approx(1 - 5.0 / 12.0)
-    assert checks["user effort >= 50 % lower"]["value"] == pytest.approx(1 - 3.0 / 7.0)
+    assert checks["user effort >= 55 % lower"]["value"] == pytest.approx(1 - 3.0 / 7.0)
     assert {c["baseline"] for c in checks.values()} == {"thesis_teleop"}
     all_checks = R.check_targets(summary, ["u", "v"], ["fixed"], limit_s=20.0)
     assert [c["baseline"] for c in all_checks if c["user"] == "v"] == ["teleop"] * 6

@@ -114,6 +114,34 @@ def test_goal_directed_switches_modes_to_rotate_and_pays_time():
     assert inp.axes[2] > 0 and not user.is_switching
 
 
+def _yaw(angle):
+    return np.array([np.cos(angle / 2), 0, 0, np.sin(angle / 2)])
+
+
+def test_goal_directed_goes_on_with_a_switch_unless_the_error_passes_the_redo_threshold():
+    p = GoalDirectedParams()
+    user = _reset(GoalDirectedUser(p))
+    rotated = p.orientation_done_rad - 0.01  # done rotating: switch to translate
+    assert not np.any(user.act(_view((0.1, 0, 0), _yaw(rotated), Mode.ORIENTATION)).axes)
+    assert user.is_switching
+    # the arm drifts back over the done threshold during the pause: the user goes on
+    # with the switch (it used to turn again and dither at the threshold)
+    drift = (p.orientation_done_rad + p.orientation_redo_rad) / 2
+    for _ in range(3):
+        assert not np.any(user.act(_view((0.1, 0, 0), _yaw(drift), Mode.ORIENTATION)).axes)
+        assert user.is_switching
+    # past the redo threshold it turns again
+    far = p.orientation_redo_rad + 0.02
+    assert np.any(user.act(_view((0.1, 0, 0), _yaw(far), Mode.ORIENTATION)).axes)
+    assert not user.is_switching
+    # the pause, not interrupted, ends with the press to mode 1
+    user = _reset(GoalDirectedUser(p))
+    presses = [user.act(_view((0.1, 0, 0), _yaw(drift if i else rotated), Mode.ORIENTATION))
+               for i in range(round(p.switch_time_s / DT) + 1)]  # fmt: skip
+    assert all(not np.any(i.axes) and not any(i.buttons) for i in presses[:-1])
+    assert any(presses[-1].buttons)
+
+
 def test_goal_directed_closes_fingers_in_mode_3_when_grasping():
     user = _reset(make_user("goal_directed"))
     view = _view((0.0, 0, 0))
@@ -214,6 +242,14 @@ def test_goal_switching_user_changes_its_goal_index():
     one = _reset(make_user("goal_switching", goal_switch_rate_per_s=100.0), n_goals=1)
     one.act(_view())
     assert one.goal_index == 0
+    # never while the hand holds an object (pick-up): the switch waits for the release
+    sure = _reset(make_user("goal_switching", goal_switch_rate_per_s=1e6), n_goals=3)
+    holding = UserView(**{**_view(n_goals=3).__dict__, "task": "pickup", "held_index": 0})
+    for _ in range(20):
+        sure.act(holding)
+    assert sure.goal_index == 0 and sure.n_goal_switches == 0
+    sure.act(_view(n_goals=3))
+    assert sure.goal_index in (1, 2)
 
 
 # -- calibration -----------------------------------------------------------------------

@@ -148,9 +148,16 @@ class GoalDirectedUser(UserModel):
             return None  # lifted: hold still
         pos, rot = vector_norm(e_pos), vector_norm(e_rot)
         mode = view.mode
-        if mode == Mode.ORIENTATION and rot > p.orientation_done_rad:
+        # A user on its way to another mode goes on with the switch unless the error of
+        # the current mode grows past its redo threshold: re-engaging whenever the arm
+        # drifts back over the done threshold during the pause made the pick-up's user
+        # dither at 0.05 rad for the rest of the episode (seed 81009).
+        committed = self._switching and self._pause_left >= 0
+        rot_done = p.orientation_redo_rad if committed else p.orientation_done_rad
+        pos_done = p.position_redo_m if committed else p.position_done_m
+        if mode == Mode.ORIENTATION and rot > rot_done:
             return Mode.ORIENTATION
-        if mode == Mode.POSITION and pos > p.position_done_m and rot <= p.rotate_first_rad:
+        if mode == Mode.POSITION and pos > pos_done and rot <= p.rotate_first_rad:
             return Mode.POSITION
         if rot > p.rotate_first_rad:
             return Mode.ORIENTATION

@@ -285,7 +285,11 @@ class GoalSwitchingParams:
 
 
 class GoalSwitchingUser(UserWrapper):
-    """At a random time switches the inner user's goal to another candidate."""
+    """At a random time switches the inner user's goal to another candidate, never while
+    the hand holds an object: a change of mind about an object already in the air
+    would count as a wrong object for any policy quick enough to lift it (the pick-up's
+    wrong lifts of the goal-switching user on tuning seeds 81000-81025 were all such
+    switches, 12-14 cm up), which says nothing of the assistance."""
 
     def __init__(self, inner: UserModel, params: GoalSwitchingParams | None = None):
         super().__init__(inner)
@@ -304,6 +308,7 @@ class GoalSwitchingUser(UserWrapper):
         if (
             self.n_goals > 1
             and self.n_goal_switches < p.max_goal_switches
+            and view.held_index is None
             and self.rng.random() < hazard
         ):
             others = [i for i in range(self.n_goals) if i != self.goal_index]

@@ -313,6 +313,12 @@ class CostBlending(Arbitration):
         return _nmpc_step(expert, u, alpha, obs.twist)
 
 
+#: :attr:`HindsightAssist.agreement` -> whether it applies to the (linear, angular) block.
+AGREEMENT_BLOCKS = {"off": (False, False), "angular": (False, True), "both": (True, True)}
+#: The linear and angular blocks of a twist.
+_BLOCKS = (slice(0, 3), slice(3, 6))
+
+
 def _clip_rows(v: np.ndarray, max_norm: float) -> np.ndarray:
     """:func:`jaco_env.users.models.clip_norm` applied to every row of ``v`` (n, d)."""
     return np.array([clip_norm(row, max_norm) for row in v]).reshape(v.shape)
@@ -344,32 +350,115 @@ class HindsightAssist(Arbitration):
     reaching seeds 1000-1049). Scaled by the belief margin, not fixed at 2, so that an
     unsure assistance does not hurry a noisy user toward the wrong goal (laggy+noisy
     success 0.98 against 0.96 on those seeds)."""
+    agreement: str = "both"
+    """Blocks (``"both"``, ``"angular"`` or ``"off"``) whose cap an agreement lifts as a
+    sure belief would: the goals' :meth:`consensus` on the block's direction, or the
+    cosine between the user's twist and the assistance (:meth:`block_scales`); each
+    goal's twist of such a block is clipped at that cap, not at the stick's. Before the
+    belief is sure, what the goals have in common (the turn of the hand toward the
+    table, the move toward the objects) then goes at the arm's speed instead of the
+    stick's, during the user's mode-switch pauses too: the goal-directed user, who
+    turns the hand first, spent 2.7 s at the stick's 0.4 rad/s while its belief sat
+    near uniform (reaching seed 1001). Reaching tuning seeds 1000-1049, goal-directed
+    effort 2.59 s off -> 2.33 s both (teleop 5.88 s); every user's effort 60-68 % below
+    its stronger teleoperation baseline, success >= 0.96, wrong goal <= 0.02. The
+    pick-up turns it off (:data:`policies.registry.HINDSIGHT_TASKS` says why)."""
+    idle_hold_m: float = 0.05
+    """While the stick is idle and the top goal is nearer than this (m), the
+    assistance's linear part is zero: the last centimetres need the user's stick. A
+    goal-switching user who changes its mind 3.5 cm from its old goal pauses to switch
+    modes, and the assistance crept on into the old goal (reaching seed 49; tuning seeds
+    1000-1049: goal_switching wrong goal 1 of 50 -> 0, laggy+noisy 1 -> 0, the
+    goal-directed user unchanged, the laggy users' effort 2-9 % higher). 0: off (the
+    pick-up, :data:`policies.registry.HINDSIGHT_TASKS`)."""
     name: str = "hindsight"
 
     def __post_init__(self):
-        for field_name in ("gain", "position_gain_per_s", "orientation_gain_per_s", "speed_scale"):
+        for field_name in (
+            "gain",
+            "position_gain_per_s",
+            "orientation_gain_per_s",
+            "speed_scale",
+            "idle_hold_m",
+        ):
             v = getattr(self, field_name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{field_name} must be a finite number >= 0, got {v!r}")
+        if self.agreement not in AGREEMENT_BLOCKS:
+            raise ValueError(
+                f"agreement must be one of {sorted(AGREEMENT_BLOCKS)}, got {self.agreement!r}"
+            )
+
+    def goal_twists(self, obs: ParsedObservation, approach: ApproachConfig) -> np.ndarray:
+        """Each goal's P-twist (n, 6) toward its approach target, not clipped."""
+        tgt = approach_targets(obs.ee_pos, obs.ee_quat, obs.goals, approach)
+        v = self.position_gain_per_s * (tgt[:, :3] - obs.ee_pos)
+        w = self.orientation_gain_per_s * rotation_errors(tgt[:, 3:7], obs.ee_quat)
+        return np.concatenate([v, w], axis=1)
+
+    def consensus(self, twists: np.ndarray, belief) -> tuple[float, float]:
+        """How much the goals agree on each block's direction: ``|sum_g b_g t_g| /
+        sum_g b_g |t_g|`` of the linear and the angular parts of ``twists`` (1: all
+        parallel; 0 in a block outside ``agreement``)."""
+        b = np.asarray(belief, dtype=float)
+        out = []
+        for block, agree in zip(_BLOCKS, AGREEMENT_BLOCKS[self.agreement], strict=True):
+            rows = twists[:, block]
+            total = float(b @ np.sqrt(np.einsum("ij,ij->i", rows, rows)))
+            out.append(float(np.linalg.norm(b @ rows)) / total if agree and total > 0 else 0.0)
+        return out[0], out[1]
 
     def assistance(self, obs: ParsedObservation, belief, approach: ApproachConfig):
-        """Belief-weighted assistance twist (6,), [m/s; rad/s]."""
-        tgt = approach_targets(obs.ee_pos, obs.ee_quat, obs.goals, approach)
-        v = _clip_rows(self.position_gain_per_s * (tgt[:, :3] - obs.ee_pos), TWIST_SCALE[0])
-        w = _clip_rows(
-            self.orientation_gain_per_s * rotation_errors(tgt[:, 3:7], obs.ee_quat),
-            TWIST_SCALE[3],
-        )
-        b = np.asarray(belief, dtype=float)
-        return self.gain * np.concatenate([b @ v, b @ w])
+        """Belief-weighted assistance twist (6,), [m/s; rad/s]: each goal's twist is
+        clipped at the stick's full scale, in an ``agreement`` block at
+        :meth:`reference_scale` of the goals' :meth:`consensus` times it; no linear part
+        with an idle stick within ``idle_hold_m`` of the top goal."""
+        return self._assist(obs, belief, approach)[0]
 
-    def reference_scale(self, belief) -> float:
+    def _assist(self, obs, belief, approach) -> tuple[np.ndarray, tuple[float, float]]:
+        twists = self.goal_twists(obs, approach)
+        consensus = self.consensus(twists, belief)
+        b = np.asarray(belief, dtype=float)
+        parts = []
+        for block, agree, c, scale in zip(
+            _BLOCKS, AGREEMENT_BLOCKS[self.agreement], consensus, TWIST_SCALE[[0, 3]], strict=True
+        ):
+            cap = self.reference_scale(belief, c) if agree else 1.0
+            parts.append(b @ _clip_rows(twists[:, block], cap * scale))
+        if self.idle_hold_m > 0 and not np.any(obs.twist):
+            top = obs.goals[int(np.argmax(b))]
+            if math.dist(top[:3], obs.ee_pos) < self.idle_hold_m:
+                parts[0] = np.zeros(3)
+        return self.gain * np.concatenate(parts), consensus
+
+    def reference_scale(self, belief, agreement: float = 0.0) -> float:
         """The reference's speed cap, in multiples of :data:`TWIST_SCALE`: from 1 (the
         stick's full scale) with no lead of the top goal to ``speed_scale`` with a sure
-        one, linear in the belief margin ``p1 - p2``."""
+        one, linear in the belief margin ``p1 - p2`` or in ``agreement`` (a cosine or a
+        consensus) where that is larger."""
         p = np.sort(np.asarray(belief, dtype=float))
         margin = 1.0 if p.size < 2 else float(p[-1] - p[-2])
-        return 1.0 + (self.speed_scale - 1.0) * min(max(margin, 0.0), 1.0)
+        return 1.0 + (self.speed_scale - 1.0) * min(max(margin, agreement, 0.0), 1.0)
+
+    def block_scales(
+        self, user_twist: np.ndarray, assist: np.ndarray, belief, consensus=(0.0, 0.0)
+    ) -> tuple[float, float]:
+        """The caps of the reference's linear and angular blocks (multiples of
+        :data:`TWIST_SCALE`): :meth:`reference_scale` with, in an ``agreement`` block,
+        the larger of the goals' ``consensus`` and the cosine between the block's user
+        twist and assistance (0 where either is zero)."""
+        caps = []
+        for block, agree, c in zip(
+            _BLOCKS, AGREEMENT_BLOCKS[self.agreement], consensus, strict=True
+        ):
+            cos = 0.0
+            if agree:
+                u, a = user_twist[block], assist[block]
+                nu, na = math.hypot(*u), math.hypot(*a)
+                if nu > 1e-12 and na > 1e-12:
+                    cos = float(u @ a) / (nu * na)
+            caps.append(self.reference_scale(belief, max(cos, c) if agree else 0.0))
+        return caps[0], caps[1]
 
     @staticmethod
     def user_share(user_twist: np.ndarray, assist: np.ndarray) -> float:
@@ -381,11 +470,11 @@ class HindsightAssist(Arbitration):
 
     def step(self, context: ArbitrationContext) -> ArbitrationStep:
         obs, expert = context.obs, context.robot.expert
-        assist = self.assistance(obs, context.belief, context.robot.approach)
+        assist, consensus = self._assist(obs, context.belief, context.robot.approach)
         ref = obs.twist + assist
-        scale = self.reference_scale(context.belief)
-        ref[:3] = clip_norm(ref[:3], scale * TWIST_SCALE[0])
-        ref[3:] = clip_norm(ref[3:], scale * TWIST_SCALE[3])
+        linear, angular = self.block_scales(obs.twist, assist, context.belief, consensus)
+        ref[:3] = clip_norm(ref[:3], linear * TWIST_SCALE[0])
+        ref[3:] = clip_norm(ref[3:], angular * TWIST_SCALE[3])
         hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
         obj = expert.occlusion_target(context.goal)
         u = expert.solve(
