@@ -103,13 +103,14 @@ def _assisted(
 
 
 #: Task-specific settings of the hindsight rule. The pick-up keeps the cap on the
-#: belief alone (``agreement="off"``, the rule before): with agreement the
-#: goal-switching user's wrong objects rose from 3 to 4-6 of 60 (pick-up tuning seeds
-#: 81000-81059). Those were mostly changes of mind about an object already in the air,
-#: which the goal-switching user no longer makes; agreement in the pick-up was not
-#: measured again since. Its effort target holds without it (51-59 % lower, seeds
-#: 140000- and 142000-). Nor the idle hold: the user closes the hand in mode 3 with no
-#: twist.
+#: belief alone (``agreement="off"``, the rule before): the faster approach knocks more
+#: objects over (pick-up tuning seeds 81000-81029, 8 users: 7 of 240 episodes with
+#: agreement against 3 of 240 without, the target being 2 %), though it cuts the
+#: goal-directed user's effort by a further 24 %. (Before the goal-switching user stopped
+#: changing its mind about an object in the air, agreement also raised that user's wrong
+#: lifts, 3 -> 4-6 of 60 on 81000-81059.) Its effort target holds without it (51-59 %
+#: lower, seeds 140000- and 142000-). Nor the idle hold: the user closes the hand in
+#: mode 3 with no twist.
 HINDSIGHT_TASKS: dict[str, dict[str, Any]] = {"pickup": {"agreement": "off", "idle_hold_m": 0.0}}
 
 #: The built-in policies by name. Betas other than the predictor's default were tuned
