@@ -180,12 +180,10 @@ def target_intervals(
     resamples its seeds within each goal kind."""
     intervals: dict = {}
     if auto_rows:
-        auto = SeedResampler(auto_rows, ("goal_object",), ("success",), strata="goal_object")
-        seeds = list(dict.fromkeys(r["seed"] for r in auto_rows))
-        by_seed = {s: [r for r in auto_rows if r["seed"] == s] for s in seeds}
+        auto = SeedResampler(auto_rows, ("goal_object",), (), strata="goal_object")
 
         def auto_figures(counts):
-            drawn = [r for s, n in zip(seeds, counts, strict=True) for r in by_seed[s] * n]
+            drawn = auto.drawn_rows(counts)
             knock = float(np.mean([r["any_knocked_over"] for r in drawn]))
             out = {c["target"]: c["value"] for c in auto_targets(drawn)[1]}
             out[f"autonomous ({AUTO_ENV_ID}): knocked over <= 2 % (all users)"] = knock

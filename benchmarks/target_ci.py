@@ -55,6 +55,9 @@ class SeedResampler:
                 for v in dict.fromkeys(stratum_of.values())
             ]
         self.n_seeds = len(seeds)
+        self._rows_of_seed: list[list[dict]] = [[] for _ in seeds]
+        for r in rows:
+            self._rows_of_seed[index[r[seed_key]]].append(r)
         self.cells: dict[tuple, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
         grouped: dict[tuple, list[dict]] = {}
         for r in rows:
@@ -74,6 +77,11 @@ class SeedResampler:
             for b in range(resamples):
                 np.add.at(counts[b], picks[b], 1)
         return counts
+
+    def drawn_rows(self, counts: np.ndarray) -> list[dict]:
+        """The episode rows of one resample (``counts`` from :meth:`draws`), seed by
+        seed, each as often as its seed was drawn: for target code that reads rows."""
+        return [r for rows, n in zip(self._rows_of_seed, counts, strict=True) for r in rows * n]
 
     def cell_values(self, cell: tuple, counts: np.ndarray | None) -> dict[str, np.ndarray]:
         """The cell's metric values in one resample (``counts`` from :meth:`draws`;

@@ -44,6 +44,9 @@ def test_resampled_counts_keep_the_number_of_seeds_and_each_strata_size():
     strat = SeedResampler(rows, ("policy",), ("v",), strata="kind").draws(50, seed=1)
     assert np.all(strat[:, 0::2].sum(axis=1) == 5) and np.all(strat[:, 1::2].sum(axis=1) == 5)
     assert not np.array_equal(plain, SeedResampler(rows, ("policy",), ("v",)).draws(50, seed=2))
+    counts = plain[0]
+    drawn = SeedResampler(rows, ("policy",), ("v",)).drawn_rows(counts)
+    assert sorted(r["seed"] for r in drawn) == sorted(np.repeat(np.arange(10), counts))
     with pytest.raises(ValueError, match="no episode rows"):
         SeedResampler([], ("policy",), ("v",))
 
