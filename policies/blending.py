@@ -30,6 +30,7 @@ from policies.assist.arbitration import (
     PredictThenAct,
     interpolate_weights,
 )
+from policies.assist.handover import robot_step
 from policies.assist.intent import BeliefDriver, GoalPredictor, PredictorConfig
 from policies.assist.sides import AutonomousPolicy, NMPCTeleopPolicy
 from policies.assist.tasks import TaskAssist, TaskAssistStep
@@ -209,14 +210,7 @@ class SharedAutonomyPolicy(Policy):
             u = robot.hold_still(obs, assist.goals[assist.goal_index])
             if self.user is not None:
                 self.user.reset()  # a side with no share starts cold when it returns
-            return ArbitrationStep(
-                u,
-                0.0,
-                np.zeros(6),
-                robot.last_solve_time_s,
-                robot.last_feedback_time_s,
-                robot.last_status,
-            )
+            return robot_step(robot, u)
         context = ArbitrationContext(obs, belief, assist.goal_index, robot, self.user, self._hold)
         return self.arbitration.step(context)
 

@@ -16,15 +16,13 @@ from typing import Any
 
 from jaco_env.robot import STATE_LAYOUT
 from policies import blending as bl
+from policies.assist.handover import StallHandover
 from policies.assist.sides import ThesisTeleopPolicy
 from policies.core.observation import finite_entry
-from policies.nmpc_expert import NMPCConfig, NMPCExpert
+from policies.nmpc import nmpc_expert
+from policies.nmpc_expert import NMPCExpert
 from policies.safety import SafetyFilter
 
-#: NMPC weight modes of joystick modes 1, 2, 3 for the user's side: ``position_fast``
-#: holds the orientation within 2 deg where the thesis ``position`` weights drift up to
-#: 9 deg near the joint-2 box.
-TELEOP_MODES = ("position_fast", "orientation", "fingers")
 #: Table names of the generic file stems training scripts write; such a checkpoint is
 #: named after its run directory instead.
 GENERIC_STEMS = ("model", "policy", "best_model")
@@ -68,11 +66,6 @@ def filtered_spec(spec: PolicySpec) -> PolicySpec:
     )
 
 
-def nmpc_expert(control_dt_s: float) -> NMPCExpert:
-    """One NMPC for one policy, its warm start shifted by the env's control period."""
-    return NMPCExpert(NMPCConfig(joystick_modes=TELEOP_MODES, control_dt_s=control_dt_s))
-
-
 def _autonomous(control_dt_s: float) -> bl.AutonomousPolicy:
     return bl.AutonomousPolicy(nmpc_expert(control_dt_s))
 
@@ -110,8 +103,22 @@ def _assisted(
 #: changing its mind about an object in the air, agreement also raised that user's wrong
 #: lifts, 3 -> 4-6 of 60 on 81000-81059.) Its effort target holds without it (51-59 %
 #: lower, seeds 140000- and 142000-). Nor the idle hold: the user closes the hand in
-#: mode 3 with no twist.
-HINDSIGHT_TASKS: dict[str, dict[str, Any]] = {"pickup": {"agreement": "off", "idle_hold_m": 0.0}}
+#: mode 3 with no twist. Nor the stall handover (``policies.assist.handover``): the
+#: pick-up's one traced stall (seed 142035, goal-directed user, the hand beside its
+#: object) stalls the robot's reach as well, 15 cm from the grasp, so it would only take
+#: the stick from the user.
+HINDSIGHT_TASKS: dict[str, dict[str, Any]] = {
+    "pickup": {"agreement": "off", "idle_hold_m": 0.0, "stall_handover": False}
+}
+
+
+def _hindsight(stall_handover: bool = True, **options) -> bl.Arbitration:
+    """The hindsight rule with ``options``, behind :class:`StallHandover` unless
+    ``stall_handover`` is False (the pick-up, whose grasp assistance takes the arm near
+    the object anyway)."""
+    rule = bl.HindsightAssist(**options)
+    return StallHandover(rule) if stall_handover else rule
+
 
 #: The built-in policies by name. Betas other than the predictor's default were tuned
 #: on held-out seeds 1000-1024, never on the benchmark's seeds.
@@ -144,8 +151,9 @@ POLICIES: dict[str, PolicySpec] = {
         arbitration=True,
     ),
     "hindsight": PolicySpec(
-        "HOP-style additive assistance: user twist + belief-weighted twist",
-        partial(_assisted, bl.HindsightAssist, rationality_per_s=8.0, task_options=HINDSIGHT_TASKS),
+        "HOP-style additive assistance: user twist + belief-weighted twist; a stalled "
+        "reach with a clear intent is handed to the robot",
+        partial(_assisted, _hindsight, rationality_per_s=8.0, task_options=HINDSIGHT_TASKS),
         arbitration=True,
     ),
     "cost_blend": PolicySpec(
@@ -191,13 +199,18 @@ class LearnedAdapter:
 
 def _load_learned(
     path: str, control_dt_s: float | None = None, task: str = "reach", trusted: bool = False
-) -> LearnedAdapter:
+) -> LearnedAdapter | bl.SharedAutonomyPolicy:
     """The checkpoint at ``path`` (its control period and task are its own;
     ``control_dt_s`` and ``task`` are the factory's arguments, unused); ``trusted``:
-    :func:`policies.learning.learned.load_policy`'s."""
+    :func:`policies.learning.learned.load_policy`'s. A learned assistance that loads as
+    shared autonomy (:mod:`policies.learning.assist_net`) is returned as it is: it acts
+    on the env's observation, and its NMPC, belief and history stay visible."""
     from policies.learning.learned import load_policy
 
-    return LearnedAdapter(load_policy(path, trusted=trusted))
+    policy = load_policy(path, trusted=trusted)
+    if isinstance(policy, bl.SharedAutonomyPolicy):
+        return policy
+    return LearnedAdapter(policy)
 
 
 def learned_name(path: str) -> str:
@@ -214,7 +227,7 @@ def learned_spec(path: str, trusted: bool = False) -> PolicySpec:
     """The entry of a learned checkpoint (SB3 .zip, DAgger .pt or a shipped name); loads
     it once to read which env it was trained on. A hidden-goal policy competes for the
     best arbitration; one trained on ``JacoReach-v0`` is an oracle."""
-    oracle = _load_learned(path, trusted=trusted).oracle
+    oracle = getattr(_load_learned(path, trusted=trusted), "oracle", False)
     kind = "oracle goal, trained on JacoReach-v0" if oracle else "hidden goal"
     return PolicySpec(
         f"learned policy {path} ({kind})",

@@ -58,6 +58,7 @@ __all__ = [
     "HindsightAssist",
     "PredictThenAct",
     "interpolate_weights",
+    "track_twist",
 ]
 
 #: Full-scale user twist per axis ([m/s] x 3, [rad/s] x 3): normalises twists.
@@ -341,15 +342,12 @@ class HindsightAssist(Arbitration):
     track_weights: ModeWeights = TRACK_WEIGHTS
     """NMPC weights: track the reference twist (linear and angular) tightly."""
     speed_scale: float = 2.0
-    """With a sure belief the reference's linear and angular speeds are clipped at this
-    multiple of the joystick's full-scale twist (:data:`TWIST_SCALE`; with none, at 1:
-    :meth:`reference_scale`). 2 is the NMPC's EE speed limits (0.4 m/s, 0.8 rad/s), so
-    a user at full deflection and an assistance that agrees add up; capped at the
-    stick's scale the assistance could only make up for a stick short of full
-    deflection (the goal-directed user's effort fell by 47-50 % instead of 54-60 %,
-    reaching seeds 1000-1049). Scaled by the belief margin, not fixed at 2, so that an
-    unsure assistance does not hurry a noisy user toward the wrong goal (laggy+noisy
-    success 0.98 against 0.96 on those seeds)."""
+    """With a sure belief the reference's speeds are clipped at this multiple of the
+    stick's full-scale twist (:data:`TWIST_SCALE`; with none, at 1:
+    :meth:`reference_scale`). 2 is the NMPC's EE limits (0.4 m/s, 0.8 rad/s): a user at
+    full deflection and an assistance that agrees add up (capped at 1, the goal-directed
+    user's effort fell by 47-50 % instead of 54-60 %, reaching seeds 1000-1049). Scaled
+    by the belief margin: an unsure assistance hurries a noisy user less (0.98, not 0.96)."""
     agreement: str = "both"
     """Blocks (``"both"``, ``"angular"`` or ``"off"``) whose cap an agreement lifts as a
     sure belief would: the goals' :meth:`consensus` on the block's direction, or the
@@ -360,17 +358,15 @@ class HindsightAssist(Arbitration):
     stick's, during the user's mode-switch pauses too: the goal-directed user, who
     turns the hand first, spent 2.7 s at the stick's 0.4 rad/s while its belief sat
     near uniform (reaching seed 1001). Reaching tuning seeds 1000-1049, goal-directed
-    effort 2.59 s off -> 2.33 s both (teleop 5.88 s); every user's effort 60-68 % below
-    its stronger teleoperation baseline, success >= 0.96, wrong goal <= 0.02. The
-    pick-up turns it off (:data:`policies.registry.HINDSIGHT_TASKS` says why)."""
+    effort 2.59 s off -> 2.33 s both (teleop 5.88 s). The pick-up turns it off
+    (:data:`policies.registry.HINDSIGHT_TASKS` says why)."""
     idle_hold_m: float = 0.05
     """While the stick is idle and the top goal is nearer than this (m), the
-    assistance's linear part is zero: the last centimetres need the user's stick. A
-    goal-switching user who changes its mind 3.5 cm from its old goal pauses to switch
-    modes, and the assistance crept on into the old goal (reaching seed 49; tuning seeds
-    1000-1049: goal_switching wrong goal 1 of 50 -> 0, laggy+noisy 1 -> 0, the
-    goal-directed user unchanged, the laggy users' effort 2-9 % higher). 0: off (the
-    pick-up, :data:`policies.registry.HINDSIGHT_TASKS`)."""
+    assistance's linear part is zero: the last centimetres need the user's stick (a
+    goal-switching user who changed its mind 3.5 cm from its old goal paused to switch
+    modes while the assistance crept into the old goal, reaching seed 49; tuning seeds
+    1000-1049: goal_switching and laggy+noisy wrong goal 1 of 50 -> 0, goal_directed
+    unchanged, the laggy users' effort 2-9 % higher). 0: off (the pick-up)."""
     name: str = "hindsight"
 
     def __post_init__(self):
@@ -468,23 +464,37 @@ class HindsightAssist(Arbitration):
         n_assist = float(np.linalg.norm(assist / TWIST_SCALE))
         return n_user / (n_user + n_assist) if n_user + n_assist > 0 else 1.0
 
-    def step(self, context: ArbitrationContext) -> ArbitrationStep:
-        obs, expert = context.obs, context.robot.expert
+    def reference(self, context: ArbitrationContext) -> tuple[np.ndarray, np.ndarray]:
+        """The NMPC's reference (6,): user twist + :meth:`assistance`, block-clipped; and
+        the assistance (6,)."""
+        obs = context.obs
         assist, consensus = self._assist(obs, context.belief, context.robot.approach)
         ref = obs.twist + assist
         linear, angular = self.block_scales(obs.twist, assist, context.belief, consensus)
         ref[:3] = clip_norm(ref[:3], linear * TWIST_SCALE[0])
         ref[3:] = clip_norm(ref[3:], angular * TWIST_SCALE[3])
-        hold = context.hold(obs.ee_pos, obs.ee_quat, obs.mode)
-        obj = expert.occlusion_target(context.goal)
-        u = expert.solve(
-            obs.qpos,
-            hold,
-            ref,
-            weights=self.track_weights,
-            occlusion_target_m=obj,
-            obstacles=obs.obstacles,
-            fingers=obs.finger_qpos,
-            qvel=obs.qvel,
-        )
-        return _nmpc_step(expert, u, self.user_share(obs.twist, assist), ref)
+        return ref, assist
+
+    def step(self, context: ArbitrationContext) -> ArbitrationStep:
+        ref, assist = self.reference(context)
+        alpha = self.user_share(context.obs.twist, assist)
+        return track_twist(context, ref, self.track_weights, alpha)
+
+
+def track_twist(
+    context: ArbitrationContext, ref: np.ndarray, weights: ModeWeights, alpha: float
+) -> ArbitrationStep:
+    """One solve of the robot's NMPC tracking the twist ``ref`` (6,) from the hold pose,
+    with the line of sight to the predicted goal; ``alpha``: the user's share recorded."""
+    obs, expert = context.obs, context.robot.expert
+    u = expert.solve(
+        obs.qpos,
+        context.hold(obs.ee_pos, obs.ee_quat, obs.mode),
+        ref,
+        weights=weights,
+        occlusion_target_m=expert.occlusion_target(context.goal),
+        obstacles=obs.obstacles,
+        fingers=obs.finger_qpos,
+        qvel=obs.qvel,
+    )
+    return _nmpc_step(expert, u, alpha, ref)

@@ -2,7 +2,10 @@
 
 :func:`load_policy` accepts
 
-- a torch checkpoint ``*.pt`` of :class:`policies.learning.mlp.MLPPolicy` (BC, DAgger);
+- a torch checkpoint ``*.pt`` of :class:`policies.learning.mlp.MLPPolicy` (BC, DAgger),
+  or of :class:`policies.learning.assist_net.AssistNet` (a twist-space assistance: the
+  loaded policy is shared autonomy whose NMPC tracks the user's twist plus the
+  network's, :func:`policies.learning.assist_net.load_assist_policy`);
 - a stable-baselines3 ``*.zip`` (SAC, PPO, TD3, A2C, DDPG), plain or residual, with
   the sidecar ``*.json`` written by the training scripts
   (:func:`policies.learning.residual.sb3_spec`): the loaded policy then replays the wrappers
@@ -64,6 +67,9 @@ OTHER_CHECKPOINTS["dagger_assist"] = "dagger_assist.pt"
 #: Residual PPO with intent features on ``JacoSharedAutonomy-v0`` with the
 #: ``laggy+noisy`` user (``benchmarks/train_residual.py``; ``--policy residual_laggy_noisy``).
 OTHER_CHECKPOINTS["residual_laggy_noisy"] = "residual_laggy_noisy.zip"
+#: The learned twist-space assistance on ``JacoSharedAutonomy-v0``, trained over every
+#: user of ``USER_MODELS`` (``benchmarks/train_assist_net.py``; ``--policy assist_net``).
+OTHER_CHECKPOINTS["assist_net"] = "assist_net.pt"
 _BY_NAME = {**SHIPPED_CHECKPOINTS, **OTHER_CHECKPOINTS}
 
 _SB3_ALGOS = ("SAC", "PPO", "TD3", "A2C", "DDPG")
@@ -289,6 +295,10 @@ def load_policy(
             f"(shipped: {', '.join(sorted(_BY_NAME))})"
         )
     if path.suffix == ".pt":
+        from policies.learning.assist_net import is_assist_checkpoint, load_assist_policy
+
+        if is_assist_checkpoint(path):  # a twist-space assistance, tracked by the NMPC
+            return load_assist_policy(path)
         policy = MLPPolicy.load(path)
         if "intent" in policy.meta:  # reads the goal belief: runs the predictor itself
             from policies.learning.intent_obs import IntentPolicy

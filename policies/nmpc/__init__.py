@@ -12,4 +12,25 @@ from policies.nmpc.config import MODE_PRESETS, QP_SOLVERS, ModeWeights, NMPCConf
 from policies.nmpc.expert import NMPCExpert
 from policies.nmpc.record import NMPCRecord
 
-__all__ = ["MODE_PRESETS", "QP_SOLVERS", "ModeWeights", "NMPCConfig", "NMPCExpert", "NMPCRecord"]
+#: NMPC weight modes of joystick modes 1, 2, 3 for the user's side: ``position_fast``
+#: holds the orientation within 2 deg where the thesis ``position`` weights drift up to
+#: 9 deg near the joint-2 box.
+TELEOP_MODES = ("position_fast", "orientation", "fingers")
+
+
+def nmpc_expert(control_dt_s: float) -> NMPCExpert:
+    """One NMPC for one policy (every policy of ``policies.registry`` and the learned
+    twist-space assistance), its warm start shifted by the env's control period."""
+    return NMPCExpert(NMPCConfig(joystick_modes=TELEOP_MODES, control_dt_s=control_dt_s))
+
+
+__all__ = [
+    "MODE_PRESETS",
+    "QP_SOLVERS",
+    "TELEOP_MODES",
+    "ModeWeights",
+    "NMPCConfig",
+    "NMPCExpert",
+    "NMPCRecord",
+    "nmpc_expert",
+]
