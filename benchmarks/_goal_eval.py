@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -70,8 +71,9 @@ class EvalCallback(PeriodicEvalCallback):
     ``train_violation_steps`` (training steps with a flag so far, every vectorised env),
     ``wall_s``, then the evaluation's steps per flag (``ground_steps``, ``joint_steps``,
     ``speed_steps``) and the steps the filter could not keep a soft constraint or fell
-    back (``filter_fallback_steps``). A run behind the filter whose evaluation saw a
-    violation keeps that model (``model_<steps>_violations.zip``) for inspection.
+    back (``filter_fallback_steps``), and the mean final orientation error
+    (``final_orientation_rad``; NaN if ``info`` has none). A run behind the filter whose
+    evaluation saw a violation keeps that model (``model_<steps>_violations.zip``) for inspection.
     ``eval_s`` sums the time spent evaluating, so a script can report its training
     speed without it."""
 
@@ -88,6 +90,7 @@ class EvalCallback(PeriodicEvalCallback):
         "joint_steps",
         "speed_steps",
         "filter_fallback_steps",
+        "final_orientation_rad",
     )
 
     def __init__(self, env: gym.Env, path: Path, freq: int, episodes: int, seed: int):
@@ -105,7 +108,7 @@ class EvalCallback(PeriodicEvalCallback):
     def evaluate(self) -> dict[str, float]:
         """Run the held-out episodes now; append and return the row."""
         t0 = time.perf_counter()
-        successes, returns, dists = [], [], []
+        successes, returns, dists, angles = [], [], [], []
         violations, changed, steps, fallback = 0, 0, 0, 0
         per_flag = dict.fromkeys(VIOLATION_KEYS, 0)
         for i in range(self.episodes):
@@ -126,6 +129,7 @@ class EvalCallback(PeriodicEvalCallback):
             successes.append(bool(info["is_success"]))
             returns.append(ret)
             dists.append(float(info["position_error_m"]))
+            angles.append(float(info.get("orientation_error_rad", math.nan)))
         filtered = "safety_filter" in info
         row = {
             "env_steps": int(self.num_timesteps),
@@ -140,6 +144,7 @@ class EvalCallback(PeriodicEvalCallback):
             "joint_steps": per_flag["violation_joint_limits"],
             "speed_steps": per_flag["violation_speed"],
             "filter_fallback_steps": int(fallback),
+            "final_orientation_rad": float(np.mean(angles)),
         }
         if filtered and violations:
             self.model.save(self.path.parent / f"model_{row['env_steps']}_violations.zip")
@@ -152,7 +157,8 @@ class EvalCallback(PeriodicEvalCallback):
         self.last_at = row["env_steps"]
         print(
             f"eval @ {row['env_steps']} steps: success {row['success_rate']:.2f}, return "
-            f"{row['mean_return']:.1f}, final distance {row['final_distance_m'] * 100:.1f} cm, "
+            f"{row['mean_return']:.1f}, final distance {row['final_distance_m'] * 100:.1f} cm "
+            f"and {math.degrees(row['final_orientation_rad']):.1f} deg, "
             f"{row['violation_steps']} violation steps ({row['train_violation_steps']} in "
             "training so far)",
             flush=True,
