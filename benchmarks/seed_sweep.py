@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 
 from benchmarks import train_assist_net as recipe
 from benchmarks._args import parse_args
@@ -71,23 +70,15 @@ class Args:
 
 
 def _train_one(job: dict) -> dict:
-    """Train one seed (a backend job): its run directory and weights."""
-    run_dir = recipe.train(recipe.Args(**job["args"]), Path(job["root"]))
-    ckpt = torch.load(run_dir / "policy.pt", map_location="cpu", weights_only=True)
-    return {"run_dir": str(run_dir), "checkpoint": ckpt}
+    """Train one seed (a backend job): its run directory and network."""
+    return _read_run(recipe.train(recipe.Args(**job["args"]), Path(job["root"])))
 
 
 def _read_run(run_dir: Path) -> dict:
-    ckpt = torch.load(run_dir / "policy.pt", map_location="cpu", weights_only=True)
-    return {"run_dir": str(run_dir), "checkpoint": ckpt}
+    """A trained run's directory and network (its checkpoint, checked as it is read)."""
+    from policies.learning.assist_net import AssistNet
 
-
-def _state(ckpt: dict) -> dict:
-    """An ``AssistNet.state()`` from a checkpoint's entries."""
-    state = {k: ckpt[k] for k in ("n_goals", "hidden_sizes", "state_dict")}
-    state["feature_mean"] = ckpt["feature_mean"].numpy()
-    state["feature_std"] = ckpt["feature_std"].numpy()
-    return state
+    return {"run_dir": str(run_dir), "net": AssistNet.load(Path(run_dir) / "policy.pt")}
 
 
 def aggregate(scores: np.ndarray, reps: int, seed: int = 0) -> dict:
@@ -117,7 +108,7 @@ def sweep(args: Args) -> dict:
     if "seed" in base:
         raise ValueError("give the training seeds with --seeds, not in --train-args")
     runs = [_read_run(Path(r)) for r in args.runs]
-    have = {r["checkpoint"]["meta"]["seed"] for r in runs}
+    have = {r["net"].meta["seed"] for r in runs}
     todo = [s for s in args.seeds if s not in have]
     root = Path(args.out) / "runs"
     t0 = time.perf_counter()
@@ -133,7 +124,7 @@ def sweep(args: Args) -> dict:
             with make_backend("ray", args.workers, args.address) as backend:
                 runs += [r for _, r in sorted(backend.map_unordered(_train_one, jobs))]
     train_s = time.perf_counter() - t0
-    runs.sort(key=lambda r: r["checkpoint"]["meta"]["seed"])
+    runs.sort(key=lambda r: r["net"].meta["seed"])
     eval_args = recipe.Args(
         users=args.users,
         val_seed=args.eval_seed,
@@ -144,8 +135,8 @@ def sweep(args: Args) -> dict:
     per_run = []
     with recipe._pool(args.workers) as pool:
         for r in runs:
-            figures = recipe.validate(pool, eval_args, _state(r["checkpoint"]), "learner")
-            meta = r["checkpoint"]["meta"]
+            figures = recipe.validate(pool, eval_args, r["net"].state(), "learner")
+            meta = r["net"].meta
             per_run.append(
                 {
                     "seed": meta["seed"],

@@ -40,6 +40,7 @@ import numpy as np
 from jaco_env.kinematics import jacobian, rotation_errors
 from jaco_env.users.joystick import JoystickConfig
 from jaco_env.users.models import clip_norm
+from policies.assist.intent import belief_margin
 from policies.assist.sides import AutonomousPolicy, NMPCTeleopPolicy, solve_times
 from policies.core.observation import ParsedObservation
 from policies.core.references import ApproachConfig, HoldReference, approach_targets
@@ -432,8 +433,7 @@ class HindsightAssist(Arbitration):
         stick's full scale) with no lead of the top goal to ``speed_scale`` with a sure
         one, linear in the belief margin ``p1 - p2`` or in ``agreement`` (a cosine or a
         consensus) where that is larger."""
-        p = np.sort(np.asarray(belief, dtype=float))
-        margin = 1.0 if p.size < 2 else float(p[-1] - p[-2])
+        margin = belief_margin(belief)
         return 1.0 + (self.speed_scale - 1.0) * min(max(margin, agreement, 0.0), 1.0)
 
     def block_scales(

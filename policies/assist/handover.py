@@ -22,6 +22,7 @@ import numpy as np
 
 from jaco_env.kinematics import quat_angle
 from policies.assist.arbitration import Arbitration, ArbitrationContext, ArbitrationStep
+from policies.assist.intent import belief_margin
 
 __all__ = ["StallHandover", "robot_step"]
 
@@ -81,8 +82,7 @@ class StallHandover(Arbitration):
         self._window.clear()
 
     def _clear(self, belief: np.ndarray) -> bool:
-        p = np.sort(belief)
-        return p.size < 2 or float(p[-1] - p[-2]) >= self.margin
+        return len(belief) < 2 or belief_margin(belief) >= self.margin
 
     def stalled(self, context: ArbitrationContext) -> bool:
         """Record this call and say whether the window is a stall (see the class)."""

@@ -13,9 +13,15 @@ import numpy as np
 from jaco_env.kinematics import quat_angle, rotation_error
 from jaco_env.users.joystick import JoystickConfig
 
-__all__ = ["BeliefDriver", "GoalPredictor", "PredictorConfig"]
+__all__ = ["BeliefDriver", "GoalPredictor", "PredictorConfig", "belief_margin"]
 
 _JOY = JoystickConfig()
+
+
+def belief_margin(belief) -> float:
+    """How far the most likely goal leads the second, ``p1 - p2`` (1 with one goal)."""
+    p = np.sort(np.asarray(belief, dtype=float))
+    return 1.0 if p.size < 2 else float(p[-1] - p[-2])
 
 
 @dataclass(frozen=True)

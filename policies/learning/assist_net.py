@@ -26,7 +26,6 @@ recipe that trains it from the hindsight rule's labels is
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -47,8 +46,10 @@ from policies.assist.arbitration import (
     HindsightAssist,
     track_twist,
 )
+from policies.assist.intent import belief_margin
 from policies.core.observation import ParsedObservation
 from policies.core.references import ApproachConfig, approach_targets
+from policies.learning.dagger import TrainConfig, regress
 from policies.learning.file_format import check_archive, read_checked
 from policies.learning.mlp import build_mlp
 
@@ -103,8 +104,7 @@ def assist_features(
     )
     blocks = np.zeros((n_goals, PER_GOAL))
     blocks[: order.size] = per[order]
-    p = np.sort(b)
-    margin = 1.0 if p.size < 2 else float(p[-1] - p[-2])
+    margin = belief_margin(b)
     mode = np.zeros(3)
     mode[int(obs.mode) - int(Mode.POSITION)] = 1.0
     idle = 0.0 if np.any(obs.twist) else 1.0
@@ -177,30 +177,19 @@ class AssistNet:
     ) -> list[float]:
         """Regress ``labels`` (N, 6, twists) from ``features`` (N, F), warm-starting
         from the current weights (MSE in units of :attr:`output_scale`, cosine-decayed
-        Adam). Returns the mean loss of each epoch."""
-        gen = torch.Generator().manual_seed(seed)
+        Adam: :func:`policies.learning.dagger.regress`). Returns the mean loss of each
+        epoch."""
         x = torch.as_tensor(self._normalised(features), dtype=torch.float32)
         unit = np.clip(np.asarray(labels) / self.output_scale, -1.0, 1.0)
         y = torch.as_tensor(unit, dtype=torch.float32)
-        opt = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
-        losses = []
-        self.net.train()
-        for epoch in range(epochs):
-            frac = epoch / max(epochs - 1, 1)
-            cos = 0.5 * (1.0 + math.cos(math.pi * frac))
-            for group in opt.param_groups:
-                group["lr"] = learning_rate * (lr_final_fraction + (1 - lr_final_fraction) * cos)
-            perm = torch.randperm(x.shape[0], generator=gen)
-            total = 0.0
-            for start in range(0, x.shape[0], batch_size):
-                idx = perm[start : start + batch_size]
-                loss = nn.functional.mse_loss(self.net(x[idx]), y[idx])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                total += float(loss.detach()) * idx.numel()
-            losses.append(total / x.shape[0])
-        self.net.eval()
+        config = TrainConfig(
+            epochs=epochs,
+            batch_size=batch_size,
+            learning_rate=learning_rate,
+            lr_final_fraction=lr_final_fraction,
+            seed=seed,
+        )
+        losses = regress(self.net, x, y, config)
         self.sync()
         return losses
 

@@ -40,24 +40,23 @@ class TrainConfig:
     """Seed of the minibatch shuffling."""
 
 
-def train_policy(
-    policy: MLPPolicy, data: ExpertDataset, config: TrainConfig, progress: bool = False
+def regress(
+    net: nn.Module, x: torch.Tensor, y: torch.Tensor, config: TrainConfig, progress: bool = False
 ) -> list[float]:
-    """Regress the expert's actions (MSE in the [-1, 1] action scale), warm-starting
-    from the current weights.
+    """Minibatch MSE regression of ``y`` on ``x`` (Adam, the cosine learning-rate
+    schedule and the shuffling seed of ``config``), warm-starting from ``net``'s weights
+    and leaving it in eval mode.
 
     Returns:
         The mean training loss of each epoch.
     """
     gen = torch.Generator().manual_seed(config.seed)
-    x = torch.as_tensor(policy.normalised_features(data.obs), dtype=torch.float32)
-    y = torch.as_tensor(policy.to_unit(data.actions), dtype=torch.float32)
     opt = torch.optim.Adam(
-        policy.net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+        net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
     )
     n = x.shape[0]
     losses = []
-    policy.net.train()
+    net.train()
     for epoch in tqdm(range(config.epochs), desc="train", disable=not progress, mininterval=0.5):
         frac = epoch / max(config.epochs - 1, 1)
         scale = config.lr_final_fraction + (1.0 - config.lr_final_fraction) * 0.5 * (
@@ -69,13 +68,28 @@ def train_policy(
         total = 0.0
         for start in range(0, n, config.batch_size):
             idx = perm[start : start + config.batch_size]
-            loss = nn.functional.mse_loss(policy.net(x[idx]), y[idx])
+            loss = nn.functional.mse_loss(net(x[idx]), y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += float(loss.detach()) * idx.numel()
         losses.append(total / n)
-    policy.net.eval()
+    net.eval()
+    return losses
+
+
+def train_policy(
+    policy: MLPPolicy, data: ExpertDataset, config: TrainConfig, progress: bool = False
+) -> list[float]:
+    """Regress the expert's actions (MSE in the [-1, 1] action scale), warm-starting
+    from the current weights (:func:`regress`).
+
+    Returns:
+        The mean training loss of each epoch.
+    """
+    x = torch.as_tensor(policy.normalised_features(data.obs), dtype=torch.float32)
+    y = torch.as_tensor(policy.to_unit(data.actions), dtype=torch.float32)
+    losses = regress(policy.net, x, y, config, progress)
     policy.sync()
     return losses
 
@@ -189,4 +203,4 @@ def dagger(
     return policy, data, history
 
 
-__all__ = ["DAggerConfig", "TrainConfig", "dagger", "train_policy"]
+__all__ = ["DAggerConfig", "TrainConfig", "dagger", "regress", "train_policy"]
