@@ -41,8 +41,16 @@ from jaco_env.users import USER_MODELS
 
 @dataclass(frozen=True)
 class Args:
-    recipe: Literal["assist_net"] = "assist_net"
-    """The training recipe swept."""
+    recipe: Literal[
+        "assist_net",
+        "dagger_assist",
+        "dagger_reach",
+        "residual_laggy_noisy",
+        "sac_her_reach_position",
+        "ppo_reach_position",
+    ] = "assist_net"
+    """The training recipe swept: a shipped checkpoint's (``assist_net``, or a training
+    script of :data:`benchmarks._sweep_recipes.SCRIPT_RECIPES`)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Training seeds (the recipe's ``--seed``); those of ``--runs`` are not retrained."""
     runs: tuple[str, ...] = ()
@@ -54,7 +62,7 @@ class Args:
     episodes: int = 30
     """Evaluation episodes per user and run."""
     users: tuple[str, ...] = USER_MODELS
-    """Users of the evaluation."""
+    """Users of the evaluation (``assist_net``; a script recipe evaluates its own)."""
     workers: int = 2
     """Evaluation processes, and the rollout processes of a local training."""
     backend: Literal["local", "ray"] = "local"
@@ -103,6 +111,8 @@ def aggregate(scores: np.ndarray, reps: int, seed: int = 0) -> dict:
 
 def sweep(args: Args) -> dict:
     """Train, evaluate and aggregate (see the module doc); returns the summary."""
+    if args.recipe != "assist_net":
+        return _sweep_script(args)
     recipe.check_users(args.users)
     base = {**json.loads(args.train_args)}
     if "seed" in base:
@@ -151,7 +161,48 @@ def sweep(args: Args) -> dict:
                     {"seed": meta["seed"], **{u: f["success_rate"] for u, f in figures.items()}}
                 )
             )
-    users = list(args.users)
+    return _summary(args, per_run, list(args.users), train_s)
+
+
+def _train_script(job: dict) -> dict:
+    """Train one seed of a script recipe (a backend job)."""
+    from benchmarks._sweep_recipes import SCRIPT_RECIPES, train_script
+
+    return train_script(SCRIPT_RECIPES[job["recipe"]], job["seed"], job["overrides"])
+
+
+def _sweep_script(args: Args) -> dict:
+    """:func:`sweep` for a training script of :data:`SCRIPT_RECIPES`."""
+    from benchmarks._sweep_recipes import SCRIPT_RECIPES, evaluate_script, run_seed
+
+    spec = SCRIPT_RECIPES[args.recipe]
+    overrides = json.loads(args.train_args)
+    if "seed" in overrides:
+        raise ValueError("give the training seeds with --seeds, not in --train-args")
+    runs = [{"run_dir": r, "seed": run_seed(r), "train_wall_s": None} for r in args.runs]
+    have = {r["seed"] for r in runs}
+    jobs = [
+        {"recipe": args.recipe, "seed": s, "overrides": overrides}
+        for s in args.seeds
+        if s not in have
+    ]
+    t0 = time.perf_counter()
+    if args.backend == "local":
+        runs += [_train_script(job) for job in jobs]
+    elif jobs:
+        with make_backend("ray", args.workers, args.address) as backend:
+            runs += [r for _, r in sorted(backend.map_unordered(_train_script, jobs))]
+    train_s = time.perf_counter() - t0
+    per_run = []
+    for r in sorted(runs, key=lambda r: r["seed"]):
+        figures = evaluate_script(spec, r["run_dir"], args.episodes, args.eval_seed)
+        per_run.append({**r, "budget": spec.budget, "users": figures})
+        print(json.dumps({"seed": r["seed"], **{u: f["success_rate"] for u, f in figures.items()}}))
+    return _summary(args, per_run, list(spec.tasks()), train_s)
+
+
+def _summary(args: Args, per_run: list[dict], users: list[str], train_s: float) -> dict:
+    """The summary of evaluated runs: per-run figures and the aggregates."""
     summary = {
         "recipe": args.recipe,
         "command": "python -m benchmarks.seed_sweep " + " ".join(sys.argv[1:]),
@@ -215,10 +266,11 @@ def report(summary: dict) -> str:
             f"| {u} | {cells} | {succ[u]['mean']:.2f} ({succ[u]['min']:.2f}-{succ[u]['max']:.2f}) "
             f"| {wrong[u]['mean']:.2f} ({wrong[u]['max']:.2f}) |"
         )
-    lines += ["", "| seed | labels | train wall (s) | run |", "|---|---|---|---|"]
+    lines += ["", "| seed | budget | train wall (s) | run |", "|---|---|---|---|"]
     for r in summary["runs"]:
         lines.append(
-            f"| {r['seed']} | {r['budget_labels']} | {r['train_wall_s']} | `{r['run_dir']}` |"
+            f"| {r['seed']} | {r.get('budget', r.get('budget_labels'))} | {r['train_wall_s']} "
+            f"| `{r['run_dir']}` |"
         )
     return "\n".join(lines) + "\n"
 

@@ -57,6 +57,7 @@ from benchmarks.soak_users import ADVERSARIES, RandomActions
 from jaco_env.users import COMMAND_LAYOUT
 from policies import registry as reaching_policies
 from policies.assist.grasping import PickUpExpert
+from policies.assist.placing import PlaceExpert
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.registry import POLICIES, learned_spec
 from policies.teleop import TeleopPolicy
@@ -148,10 +149,12 @@ def soak_policies() -> list[SoakPolicy]:
     ``JacoReachPosition-v0`` (its observation has no orientation for the NMPC's pose
     reference; the NMPC is soaked on the same scenes through ``JacoReach-v0``); the NMPC
     (reaching the grasp pose) and random actions on ``JacoPickUp-v0``; the NMPC pick-up
-    expert on every pick-up scenario with a known goal."""
+    expert on every pick-up scenario with a known goal; the NMPC (reaching the grasp
+    pose), the NMPC place expert and random actions on ``JacoPlace-v0``."""
     reach, position = ("JacoReach-v0",), ("JacoReachPosition-v0",)
     pickup = ("JacoPickUp-v0",)  # random actions and the NMPC reaching its grasp pose
-    joystick = tuple(e for e in jaco_env.ENV_IDS if e not in reach + position + pickup)
+    place = ("JacoPlace-v0",)  # the same, and the NMPC place expert
+    joystick = tuple(e for e in jaco_env.ENV_IDS if e not in reach + position + pickup + place)
     learned = learned_spec("dagger_reach")
     out = [
         SoakPolicy(n, lambda dt, _, task, s=s: s.make(dt, task), joystick, True, s.oracle)
@@ -166,7 +169,7 @@ def soak_policies() -> list[SoakPolicy]:
         SoakPolicy(
             "nmpc_reach",
             lambda dt, _, task: NMPCExpert(NMPCConfig(control_dt_s=dt)),
-            reach + pickup,
+            reach + pickup + place,
             True,
         ),
         SoakPolicy("learned_reach", lambda dt, _, task: _load("dagger_reach"), reach, False),
@@ -178,6 +181,7 @@ def soak_policies() -> list[SoakPolicy]:
             oracle=True,
             pickup_only=True,
         ),
+        SoakPolicy("place_expert", lambda dt, _, task: PlaceExpert(dt), place, True, oracle=True),
         SoakPolicy(
             "learned_reach_position",
             lambda dt, _, task: _load("sac_her_reach_position"),
@@ -304,7 +308,7 @@ def make_env(scenario: dict, **extra) -> gym.Env:
 
 #: The envs with objects and no user (``n_objects``); the others take a user, goals and
 #: a task.
-TASK_FREE_ENVS = ("JacoReach-v0", "JacoReachPosition-v0", "JacoPickUp-v0")
+TASK_FREE_ENVS = ("JacoReach-v0", "JacoReachPosition-v0", "JacoPickUp-v0", "JacoPlace-v0")
 #: Share of the joystick-env batches that run the pick-up task.
 PICKUP_SHARE = 0.3
 
@@ -361,6 +365,7 @@ def campaign(args: Args) -> tuple[Tally, list[tuple[int, float, float]], dict]:
     warmed = warm_policy_cache(policies, cache) if args.warm_cache else 0
     t_warm = time.perf_counter() - t_warm
     tally, memory, runs, reruns, t0 = Tally(), [], 0, 0, time.perf_counter()
+    ran = dict.fromkeys((p.name for p in policies), 0)
     while runs < args.episodes and time.perf_counter() - t0 < 60.0 * args.minutes:
         base, fits = draw_batch(rng, policies)
         try:
@@ -370,7 +375,11 @@ def campaign(args: Args) -> tuple[Tally, list[tuple[int, float, float]], dict]:
             continue
         repeats = []
         for j in range(min(args.batch, args.episodes - runs)):
-            spec = fits[int(rng.integers(len(fits)))]
+            # The least-run policy that fits (ties drawn): every policy runs early on.
+            fewest = min(ran[p.name] for p in fits)
+            pool = [p for p in fits if ran[p.name] == fewest]
+            spec = pool[int(rng.integers(len(pool)))]
+            ran[spec.name] += 1
             seed, steps = (
                 int(rng.integers(2**31)),
                 int(rng.integers(args.min_steps, args.max_steps + 1)),

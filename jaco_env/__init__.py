@@ -25,6 +25,7 @@ _ENVS = {
     "JacoSharedAutonomy-v0": ("jaco_env.envs.shared_autonomy:JacoSharedAutonomyEnv", 400),
     "JacoPickUp-v0": ("jaco_env.envs.pickup:JacoPickUpEnv", 600),
     "JacoReachPosition-v0": ("jaco_env.envs.reach:JacoReachPositionEnv", 100),
+    "JacoPlace-v0": ("jaco_env.envs.place:JacoPlaceEnv", 800),
 }
 
 #: Every environment id this package registers.

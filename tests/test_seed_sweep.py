@@ -56,3 +56,38 @@ def test_bad_input_is_refused(tmp_path):
         seed_sweep.main(["--users", "nobody", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="--seeds"):
         seed_sweep.main(["--train-args", '{"seed": 3}', "--out", str(tmp_path)])
+
+
+def test_a_script_recipe_trains_each_seed_with_its_script_and_evaluates_paired(
+    tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # the scripts write their runs under ./runs
+    train = {
+        "initial_steps": 150,
+        "iterations": 0,
+        "initial_epochs": 1,
+        "final_epochs": 0,
+        "curve_episodes": 1,
+        "teleop_baseline": False,
+    }
+    argv = [
+        "--recipe", "dagger_assist",
+        "--seeds", "0", "1",
+        "--episodes", "1",
+        "--eval-seed", "900",
+        "--reps", "100",
+        "--train-args", json.dumps(train),
+        "--out", str(tmp_path / "sweep"),
+    ]  # fmt: skip
+    assert seed_sweep.main(argv) == 0
+    summary = json.loads((tmp_path / "sweep" / "summary.json").read_text())
+    runs = summary["runs"]
+    assert [r["seed"] for r in runs] == [0, 1]
+    assert all((tmp_path / r["run_dir"] / "policy.pt").exists() for r in runs)
+    assert runs[0]["run_dir"] != runs[1]["run_dir"]
+    for r in runs:  # the recipe's own users, the seed's own run
+        assert set(r["users"]) == {"goal_directed", "laggy+noisy"}
+        args = json.loads((tmp_path / r["run_dir"] / "args.json").read_text())
+        assert args["seed"] == r["seed"] and args["initial_steps"] == 150
+    assert summary["eval_seeds"] == [900, 900]
+    assert "| laggy+noisy |" in (tmp_path / "sweep" / "report.md").read_text()

@@ -12,11 +12,11 @@ from typing import Any
 
 from jaco_env.envs.jaco import FINGER_BODIES, JacoEnv
 from jaco_env.operators import JoystickOperator
-from jaco_env.tasks import PickUpTask, ReachTask
+from jaco_env.tasks import PickUpTask, PlaceTask, ReachTask
 from jaco_env.users.core import UserModel
 
 #: The tasks of the joystick envs.
-TASKS = ("reach", "pickup")
+TASKS = ("reach", "pickup", "place")
 
 
 class JacoTeleopEnv(JacoEnv):
@@ -64,6 +64,14 @@ class JacoTeleopEnv(JacoEnv):
     ``info`` gains ``is_grasped``, ``object_lift_m``, ``lift_held_s``,
     ``object_dropped`` (of the goal object) and ``objects_knocked_over``.
 
+    With ``task="place"`` the scene is ``JacoPlace-v0``'s (the pick-up's and a target
+    spot: :mod:`jaco_env.envs.place`): success is the goal object set on the spot,
+    released and cleared (``JacoPlace-v0``'s rule), a wrong goal another candidate set
+    there. The observation gains the pick-up's entries and ``place_target`` (3,);
+    ``info`` the place entries of the goal object (``is_placed``, ``is_released``,
+    ``placement_error_m``, ``object_tilt_rad``, ``hand_clearance_m``). The simulated
+    users have no place strategy yet: they reach the goal and close the hand.
+
     Episode ends (terminated) on success or a wrong goal, both judged against the true
     grasp poses whatever the goal source; the simulated user, like a person, sees the
     real objects. ``info``: ``is_success``, ``is_wrong_goal``, ``true_goal_index`` and
@@ -90,7 +98,8 @@ class JacoTeleopEnv(JacoEnv):
         home_tolerance_rad: joint error under which the arm counts as home (rad).
         success_position_m: position tolerance of a reach (m); 2 cm suits the hand.
         success_orientation_deg: orientation tolerance of a reach (degrees).
-        task: ``"reach"`` (reach the grasp pose) or ``"pickup"`` (grasp and lift).
+        task: ``"reach"`` (reach the grasp pose), ``"pickup"`` (grasp and lift) or
+            ``"place"`` (set the goal object on the spot: ``JacoPlace-v0``'s rule).
         lift_height_m: pick-up: the lift that counts (m).
         hold_time_s: pick-up: how long it must be held (s).
         drop_height_m: pick-up: a lift from which losing the object is a drop (m).
@@ -98,7 +107,8 @@ class JacoTeleopEnv(JacoEnv):
         **kwargs: forwarded to :class:`jaco_env.envs.base.JacoBaseEnv`.
 
     The env is a :class:`jaco_env.tasks.ReachTask` (``task="reach"``) or
-    :class:`jaco_env.tasks.PickUpTask` (``task="pickup"``) with a
+    :class:`jaco_env.tasks.PickUpTask` (``task="pickup"``) or
+    :class:`jaco_env.tasks.PlaceTask` (``task="place"``) with a
     :class:`jaco_env.operators.JoystickOperator`, assembled by :class:`JacoEnv`;
     ``env.task`` is the task object (``env.task.name`` its name).
     """
@@ -130,7 +140,9 @@ class JacoTeleopEnv(JacoEnv):
     ):
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        if task == "pickup":
+        if task == "place":
+            parts_task = PlaceTask(drop_height_m=drop_height_m, settle_steps=settle_steps)
+        elif task == "pickup":
             parts_task = PickUpTask(
                 lift_height_m=lift_height_m,
                 hold_time_s=hold_time_s,

@@ -6,6 +6,7 @@
 
 from jaco_env.tasks.base import Task
 from jaco_env.tasks.pickup import PickUpTask
+from jaco_env.tasks.place import PlaceTask
 from jaco_env.tasks.reach import ReachTask
 
-__all__ = ["PickUpTask", "ReachTask", "Task"]
+__all__ = ["PickUpTask", "PlaceTask", "ReachTask", "Task"]

@@ -1,0 +1,290 @@
+"""The daily-living tasks benchmark: each task's autonomous NMPC expert over seeded
+episodes, with the task's targets and whether each is met.
+
+Tasks today: ``place`` (``JacoPlace-v0``, :class:`policies.assist.placing.PlaceExpert`).
+Per episode (reset seed ``seed + i``): success at the episode's end (the task's rule,
+``info["is_success"]``), the step it first held, the goal object's kind, whether any
+object was knocked over, whether the goal object was dropped, and the steps with a
+constraint violated (ground, joint limits, EE speed: the env's safety flags). Each
+task's targets (the issue's numbers) are judged on the point estimate, beside a 95 %
+bootstrap interval over the episodes (``--resamples``):
+
+- autonomous success >= 0.95;
+- nothing knocked over in >= 98 % of the episodes;
+- 0 steps with a constraint violated.
+
+The teleoperation and assistance targets of a task need its simulated users' strategy;
+a task without one lists them as not measured, with the reason, never as met.
+
+    python -m benchmarks.tasks                       # every task, 50 episodes each
+    python -m benchmarks.tasks --task place --quick  # 5 episodes
+    python -m benchmarks.tasks --backend ray         # one Ray task per episode
+
+Outputs in ``--out``: ``summary.json`` (machine, seeds, per-task figures, the targets),
+``report.md``, ``episodes.csv`` and ``success_by_kind.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from tqdm import tqdm
+
+from benchmarks._args import parse_args
+from benchmarks._backends import make_backend
+from benchmarks._machine import machine_line
+from jaco_env.envs.scene import OBJECT_NAMES
+
+#: The tasks: env id, and why the user-side targets are not measured yet (None: they
+#: are).
+TASKS: dict[str, dict[str, Any]] = {
+    "place": {
+        "env_id": "JacoPlace-v0",
+        "users": "the simulated users have no place strategy yet (they reach and grasp)",
+    },
+}
+VIOLATION_KEYS = ("violation_ground", "violation_joint_limits", "violation_speed")
+#: The user-side targets of every task (issue 23), listed as not measured until built.
+USER_TARGETS = (
+    "teleoperation (goal_directed) success >= 0.70",
+    "best assistance per user: success >= 0.90, time >= 40 % and effort >= 50 % below "
+    "the stronger teleoperation, wrong object <= 0.05",
+)
+
+
+@dataclass(frozen=True)
+class Args:
+    task: Literal["all", "place"] = "all"
+    """The task to run (all: every task)."""
+    episodes: int = 50
+    """Episodes per task."""
+    seed: int = 200_000
+    """First reset seed (episode i: seed + i)."""
+    quick: bool = False
+    """5 episodes per task (a smoke run)."""
+    max_steps: int | None = None
+    """Episode limit (default: the env's)."""
+    workers: int = 0
+    """Processes of the local backend (0: in this process)."""
+    backend: Literal["local", "ray"] = "local"
+    """Where the episodes run."""
+    address: str | None = None
+    """Ray cluster address (default: a local instance of --workers CPUs)."""
+    resamples: int = 2000
+    """Bootstrap resamples of the intervals."""
+    out: str = "results/tasks"
+    """Output directory."""
+
+
+def _expert(task: str, control_dt: float):
+    if task == "place":
+        from policies.assist.placing import PlaceExpert
+
+        return PlaceExpert(control_dt)
+    raise ValueError(f"unknown task {task!r}")  # pragma: no cover - TASKS is the list
+
+
+def run_episode(job: dict) -> dict:
+    """One autonomous episode (a backend job): the row of ``episodes.csv``."""
+    import gymnasium as gym
+
+    import jaco_env  # noqa: F401  (registers the environments)
+
+    task, seed = job["task"], int(job["seed"])
+    kwargs = {} if job["max_steps"] is None else {"max_episode_steps": job["max_steps"]}
+    env = gym.make(TASKS[task]["env_id"], **kwargs)
+    expert = _expert(task, env.unwrapped.control_dt)
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    done, steps, first, violations, knocked = False, 0, None, 0, False
+    while not done:
+        action, _ = expert.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated
+        violations += int(any(info[k] for k in VIOLATION_KEYS))
+        knocked = knocked or bool(info["objects_knocked_over"])
+        if first is None and info["is_success"]:
+            first = steps
+    env.close()
+    dt = env.unwrapped.control_dt
+    return {
+        "task": task,
+        "seed": seed,
+        "kind": info["target_object"],
+        "success": bool(info["is_success"]),
+        "first_success_s": float("nan") if first is None else first * dt,
+        "steps": steps,
+        "placement_error_m": float(info.get("placement_error_m", float("nan"))),
+        "knocked_over": knocked,
+        "dropped": bool(info["object_dropped"]),
+        "violation_steps": violations,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _interval(x: np.ndarray, resamples: int, seed: int = 0) -> list[float]:
+    """95 % percentile bootstrap interval of the mean of ``x`` over episodes."""
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
+    return [float(v) for v in np.percentile(means, [2.5, 97.5])]
+
+
+def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
+    """A task's figures and targets from its episode rows."""
+    success = np.array([r["success"] for r in rows], dtype=float)
+    clean = np.array([not r["knocked_over"] for r in rows], dtype=float)
+    violations = int(sum(r["violation_steps"] for r in rows))
+    kinds = {
+        k: float(np.mean([r["success"] for r in rows if r["kind"] == k]))
+        for k in OBJECT_NAMES
+        if any(r["kind"] == k for r in rows)
+    }
+    targets = [
+        {
+            "target": "autonomous success >= 0.95",
+            "value": float(success.mean()),
+            "ci": _interval(success, resamples),
+            "met": bool(success.mean() >= 0.95),
+        },
+        {
+            "target": "nothing knocked over in >= 98 % of the episodes",
+            "value": float(clean.mean()),
+            "ci": _interval(clean, resamples),
+            "met": bool(clean.mean() >= 0.98),
+        },
+        {"target": "0 constraint violation steps", "value": violations, "met": violations == 0},
+    ]
+    reason = TASKS[task]["users"]
+    targets += [
+        {"target": t, "value": None, "met": None, "not_measured": reason} for t in USER_TARGETS
+    ]
+    times = np.array([r["first_success_s"] for r in rows if r["success"]])
+    return {
+        "env_id": TASKS[task]["env_id"],
+        "episodes": len(rows),
+        "seeds": [rows[0]["seed"], rows[-1]["seed"]],
+        "success_rate": float(success.mean()),
+        "success_by_kind": kinds,
+        "median_time_to_success_s": float(np.median(times)) if times.size else float("nan"),
+        "dropped": int(sum(r["dropped"] for r in rows)),
+        "knocked_over_episodes": int(sum(r["knocked_over"] for r in rows)),
+        "violation_steps": violations,
+        "failures": [r["seed"] for r in rows if not r["success"]],
+        "targets": targets,
+    }
+
+
+def report(summary: dict) -> str:
+    """``report.md`` of a summary."""
+    lines = [
+        "# Daily-living tasks: the autonomous experts",
+        "",
+        f"- Machine: {summary['machine']}.",
+        f"- Command: `{summary['command']}`",
+        f"- Wall time: {summary['wall_s']:.0f} s on the {summary['backend']} backend.",
+        "",
+    ]
+    for task, s in summary["tasks"].items():
+        lines += [
+            f"## {task} (`{s['env_id']}`), seeds {s['seeds'][0]}-{s['seeds'][1]}",
+            "",
+            f"Success {s['success_rate']:.3f} over {s['episodes']} episodes; median time "
+            f"to success {s['median_time_to_success_s']:.1f} s; dropped {s['dropped']}; "
+            f"episodes with an object knocked over {s['knocked_over_episodes']}; "
+            f"violation steps {s['violation_steps']}; failed seeds {s['failures'] or 'none'}.",
+            "",
+            "| kind | success |",
+            "|---|---|",
+            *(f"| {k} | {v:.2f} |" for k, v in s["success_by_kind"].items()),
+            "",
+            "| target | value [95 % CI] | met |",
+            "|---|---|---|",
+        ]
+        for t in s["targets"]:
+            if t.get("not_measured"):
+                lines.append(f"| {t['target']} | not measured: {t['not_measured']} | - |")
+                continue
+            value = t["value"]
+            text = f"{value:.3f}" if isinstance(value, float) else str(value)
+            if "ci" in t:
+                text += f" [{t['ci'][0]:.3f}, {t['ci'][1]:.3f}]"
+            lines.append(f"| {t['target']} | {text} | {'yes' if t['met'] else 'no'} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _plot(summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3))
+    width = 0.8 / max(len(summary["tasks"]), 1)
+    for j, (task, s) in enumerate(summary["tasks"].items()):
+        kinds = list(s["success_by_kind"])
+        x = np.arange(len(kinds)) + j * width
+        ax.bar(x, [s["success_by_kind"][k] for k in kinds], width, label=task)
+        ax.set_xticks(np.arange(len(kinds)) + 0.4 - width / 2, kinds)
+    ax.axhline(0.95, color="k", lw=0.8, ls="--", label="target 0.95")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("autonomous success")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(Args, argv)
+    episodes = 5 if args.quick else args.episodes
+    if episodes < 1:
+        raise SystemExit("--episodes must be at least 1")
+    tasks = list(TASKS) if args.task == "all" else [args.task]
+    jobs = [
+        {"task": t, "seed": args.seed + i, "max_steps": args.max_steps}
+        for t in tasks
+        for i in range(episodes)
+    ]
+    t0 = time.perf_counter()
+    rows: dict[int, dict] = {}
+    with make_backend(args.backend, args.workers, args.address) as backend:
+        stream = backend.map_unordered(run_episode, jobs)
+        for i, row in tqdm(stream, total=len(jobs), desc="tasks", mininterval=0.5):
+            rows[i] = row
+    ordered = [rows[i] for i in sorted(rows)]
+    summary = {
+        "command": "python -m benchmarks.tasks " + " ".join(sys.argv[1:] if argv is None else argv),
+        "machine": machine_line(),
+        "args": asdict(args),
+        "backend": args.backend,
+        "wall_s": time.perf_counter() - t0,
+        "tasks": {
+            t: task_summary(t, [r for r in ordered if r["task"] == t], args.resamples)
+            for t in tasks
+        },
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "episodes.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(ordered[0]))
+        writer.writeheader()
+        writer.writerows(ordered)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    text = report(summary)
+    (out / "report.md").write_text(text)
+    _plot(summary, out / "success_by_kind.png")
+    print(text)
+    return summary
+
+
+if __name__ == "__main__":
+    main()
