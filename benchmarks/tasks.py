@@ -1,5 +1,6 @@
-"""The daily-living tasks benchmark: each task's autonomous NMPC expert over seeded
-episodes, with the task's targets and whether each is met.
+"""The daily-living tasks benchmark: each task's autonomous NMPC expert and the
+teleoperation baseline over seeded episodes, with the task's targets and whether each
+is met.
 
 Tasks today: ``place`` (``JacoPlace-v0``, :class:`policies.assist.placing.PlaceExpert`).
 Per episode (reset seed ``seed + i``): success at the episode's end (the task's rule,
@@ -11,10 +12,13 @@ bootstrap interval over the episodes (``--resamples``):
 
 - autonomous success >= 0.95;
 - nothing knocked over in >= 98 % of the episodes;
-- 0 steps with a constraint violated.
+- 0 steps with a constraint violated;
+- teleoperation succeeds in >= 70 % of the episodes: the ``goal_directed`` user on
+  ``JacoTeleop-v0`` with ``task=NAME`` and the registry's ``teleop`` (the NMPC tracking
+  the user's twist), the same reset seeds, the task env's episode limit.
 
-The teleoperation and assistance targets of a task need its simulated users' strategy;
-a task without one lists them as not measured, with the reason, never as met.
+The assistance target of a task needs its task-specific assistance; a task without one
+lists it as not measured, with the reason, never as met.
 
     python -m benchmarks.tasks                       # every task, 50 episodes each
     python -m benchmarks.tasks --task place --quick  # 5 episodes
@@ -47,15 +51,16 @@ from jaco_env.envs.scene import OBJECT_NAMES
 TASKS: dict[str, dict[str, Any]] = {
     "place": {
         "env_id": "JacoPlace-v0",
-        "users": "the simulated users have no place strategy yet (they reach and grasp)",
+        "assistance": "no place assistance yet (the task gets the reach's)",
     },
 }
+#: The teleoperation baseline: the registry's policy and the user of the target.
+TELEOP_POLICY, TELEOP_USER = "teleop", "goal_directed"
 VIOLATION_KEYS = ("violation_ground", "violation_joint_limits", "violation_speed")
-#: The user-side targets of every task (issue 23), listed as not measured until built.
-USER_TARGETS = (
-    "teleoperation (goal_directed) success >= 0.70",
+#: The assistance target of every task (issue 23), listed as not measured until built.
+ASSIST_TARGET = (
     "best assistance per user: success >= 0.90, time >= 40 % and effort >= 50 % below "
-    "the stronger teleoperation, wrong object <= 0.05",
+    "the stronger teleoperation, wrong object <= 0.05"
 )
 
 
@@ -92,20 +97,31 @@ def _expert(task: str, control_dt: float):
 
 
 def run_episode(job: dict) -> dict:
-    """One autonomous episode (a backend job): the row of ``episodes.csv``."""
+    """One episode (a backend job): the row of ``episodes.csv``. ``job["mode"]`` is
+    ``autonomous`` (the task env and its expert) or ``teleop`` (the joystick env with
+    the task, the user and the registry's teleoperation)."""
     import gymnasium as gym
 
     import jaco_env  # noqa: F401  (registers the environments)
 
-    task, seed = job["task"], int(job["seed"])
-    kwargs = {} if job["max_steps"] is None else {"max_episode_steps": job["max_steps"]}
-    env = gym.make(TASKS[task]["env_id"], **kwargs)
-    expert = _expert(task, env.unwrapped.control_dt)
+    task, seed, mode = job["task"], int(job["seed"]), job["mode"]
+    env_id = TASKS[task]["env_id"]
+    steps_max = job["max_steps"] or gym.spec(env_id).max_episode_steps
+    if mode == "autonomous":
+        env = gym.make(env_id, max_episode_steps=steps_max)
+        policy = _expert(task, env.unwrapped.control_dt)
+    else:
+        from policies.registry import POLICIES
+
+        env = gym.make("JacoTeleop-v0", task=task, user=job["user"], max_episode_steps=steps_max)
+        policy = POLICIES[TELEOP_POLICY].make(env.unwrapped.control_dt, task=task)
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
+    start = np.ones(1, dtype=bool)
     done, steps, first, violations, knocked = False, 0, None, 0, False
     while not done:
-        action, _ = expert.predict(obs, deterministic=True)
+        action, _ = policy.predict(obs, episode_start=start, deterministic=True)
+        start = np.zeros(1, dtype=bool)
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         done = terminated or truncated
@@ -117,11 +133,15 @@ def run_episode(job: dict) -> dict:
     dt = env.unwrapped.control_dt
     return {
         "task": task,
+        "mode": mode,
+        "user": job.get("user") or "",
         "seed": seed,
-        "kind": info["target_object"],
+        "kind": info.get("target_object", info.get("goal_object")),
         "success": bool(info["is_success"]),
+        "wrong_goal": bool(info.get("is_wrong_goal", False)),
         "first_success_s": float("nan") if first is None else first * dt,
         "steps": steps,
+        "user_effort_s": float(info.get("user_effort_s", float("nan"))),
         "placement_error_m": float(info.get("placement_error_m", float("nan"))),
         "knocked_over": knocked,
         "dropped": bool(info["object_dropped"]),
@@ -137,55 +157,86 @@ def _interval(x: np.ndarray, resamples: int, seed: int = 0) -> list[float]:
     return [float(v) for v in np.percentile(means, [2.5, 97.5])]
 
 
+def _rate(rows: list[dict], key: str, resamples: int) -> tuple[float, list[float]]:
+    x = np.array([r[key] for r in rows], dtype=float)
+    return float(x.mean()), _interval(x, resamples)
+
+
 def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
     """A task's figures and targets from its episode rows."""
-    success = np.array([r["success"] for r in rows], dtype=float)
-    clean = np.array([not r["knocked_over"] for r in rows], dtype=float)
-    violations = int(sum(r["violation_steps"] for r in rows))
+    auto = [r for r in rows if r["mode"] == "autonomous"]
+    teleop = [r for r in rows if r["mode"] == "teleop"]
+    success, success_ci = _rate(auto, "success", resamples)
+    clean = [{"clean": not r["knocked_over"]} for r in auto]
+    clean_rate, clean_ci = _rate(clean, "clean", resamples)
+    violations = int(sum(r["violation_steps"] for r in auto))
     kinds = {
-        k: float(np.mean([r["success"] for r in rows if r["kind"] == k]))
+        k: float(np.mean([r["success"] for r in auto if r["kind"] == k]))
         for k in OBJECT_NAMES
-        if any(r["kind"] == k for r in rows)
+        if any(r["kind"] == k for r in auto)
     }
     targets = [
         {
             "target": "autonomous success >= 0.95",
-            "value": float(success.mean()),
-            "ci": _interval(success, resamples),
-            "met": bool(success.mean() >= 0.95),
+            "value": success,
+            "ci": success_ci,
+            "met": success >= 0.95,
         },
         {
             "target": "nothing knocked over in >= 98 % of the episodes",
-            "value": float(clean.mean()),
-            "ci": _interval(clean, resamples),
-            "met": bool(clean.mean() >= 0.98),
+            "value": clean_rate,
+            "ci": clean_ci,
+            "met": clean_rate >= 0.98,
         },
         {"target": "0 constraint violation steps", "value": violations, "met": violations == 0},
     ]
-    reason = TASKS[task]["users"]
-    targets += [
-        {"target": t, "value": None, "met": None, "not_measured": reason} for t in USER_TARGETS
-    ]
-    times = np.array([r["first_success_s"] for r in rows if r["success"]])
-    return {
+    out = {
         "env_id": TASKS[task]["env_id"],
-        "episodes": len(rows),
-        "seeds": [rows[0]["seed"], rows[-1]["seed"]],
-        "success_rate": float(success.mean()),
+        "episodes": len(auto),
+        "seeds": [auto[0]["seed"], auto[-1]["seed"]],
+        "success_rate": success,
         "success_by_kind": kinds,
-        "median_time_to_success_s": float(np.median(times)) if times.size else float("nan"),
-        "dropped": int(sum(r["dropped"] for r in rows)),
-        "knocked_over_episodes": int(sum(r["knocked_over"] for r in rows)),
+        "median_time_to_success_s": _median_time(auto),
+        "dropped": int(sum(r["dropped"] for r in auto)),
+        "knocked_over_episodes": int(sum(r["knocked_over"] for r in auto)),
         "violation_steps": violations,
-        "failures": [r["seed"] for r in rows if not r["success"]],
-        "targets": targets,
+        "failures": [r["seed"] for r in auto if not r["success"]],
     }
+    if teleop:
+        rate, ci = _rate(teleop, "success", resamples)
+        targets.append(
+            {
+                "target": f"teleoperation ({TELEOP_USER}) success >= 0.70",
+                "value": rate,
+                "ci": ci,
+                "met": rate >= 0.70,
+            }
+        )
+        out["teleop"] = {
+            "user": TELEOP_USER,
+            "policy": TELEOP_POLICY,
+            "episodes": len(teleop),
+            "success_rate": rate,
+            "wrong_goal_rate": float(np.mean([r["wrong_goal"] for r in teleop])),
+            "median_time_to_success_s": _median_time(teleop),
+            "mean_effort_s": float(np.mean([r["user_effort_s"] for r in teleop])),
+            "knocked_over_episodes": int(sum(r["knocked_over"] for r in teleop)),
+            "violation_steps": int(sum(r["violation_steps"] for r in teleop)),
+        }
+    reason = TASKS[task]["assistance"]
+    targets.append({"target": ASSIST_TARGET, "value": None, "met": None, "not_measured": reason})
+    return {**out, "targets": targets}
+
+
+def _median_time(rows: list[dict]) -> float:
+    times = np.array([r["first_success_s"] for r in rows if r["success"]])
+    return float(np.median(times)) if times.size else float("nan")
 
 
 def report(summary: dict) -> str:
     """``report.md`` of a summary."""
     lines = [
-        "# Daily-living tasks: the autonomous experts",
+        "# Daily-living tasks: the autonomous experts and teleoperation",
         "",
         f"- Machine: {summary['machine']}.",
         f"- Command: `{summary['command']}`",
@@ -205,6 +256,18 @@ def report(summary: dict) -> str:
             "|---|---|",
             *(f"| {k} | {v:.2f} |" for k, v in s["success_by_kind"].items()),
             "",
+        ]
+        if "teleop" in s:
+            t = s["teleop"]
+            lines += [
+                f"Teleoperation (`{t['policy']}`, user `{t['user']}`, the same seeds): "
+                f"success {t['success_rate']:.3f}, wrong goal {t['wrong_goal_rate']:.3f}, "
+                f"median time to success {t['median_time_to_success_s']:.1f} s, mean "
+                f"effort {t['mean_effort_s']:.1f} s, knocked over "
+                f"{t['knocked_over_episodes']}, violation steps {t['violation_steps']}.",
+                "",
+            ]
+        lines += [
             "| target | value [95 % CI] | met |",
             "|---|---|---|",
         ]
@@ -250,8 +313,9 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit("--episodes must be at least 1")
     tasks = list(TASKS) if args.task == "all" else [args.task]
     jobs = [
-        {"task": t, "seed": args.seed + i, "max_steps": args.max_steps}
+        {"task": t, "mode": mode, "user": user, "seed": args.seed + i, "max_steps": args.max_steps}
         for t in tasks
+        for mode, user in (("autonomous", None), ("teleop", TELEOP_USER))
         for i in range(episodes)
     ]
     t0 = time.perf_counter()

@@ -251,10 +251,33 @@ def test_the_tasks_benchmark_judges_each_target_and_lists_the_unmeasured(tmp_pat
         place["success_rate"] >= 0.95,
         place["knocked_over_episodes"] == 0,
         place["violation_steps"] == 0,
+        place["teleop"]["success_rate"] >= 0.70,
     ]
+    assert place["teleop"]["episodes"] == 2 and place["teleop"]["user"] == "goal_directed"
     unmeasured = [t for t in place["targets"] if t.get("not_measured")]
-    assert len(unmeasured) == 2 and all(t["met"] is None for t in unmeasured)
+    assert len(unmeasured) == 1 and all(t["met"] is None for t in unmeasured)
     rows = (tmp_path / "episodes.csv").read_text().splitlines()
-    assert len(rows) == 3 and rows[0].startswith("task,seed,kind,success")
+    assert len(rows) == 5 and rows[0].startswith("task,mode,user,seed,kind,success")
     assert "not measured" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "success_by_kind.png").stat().st_size > 0
+
+
+def test_the_goal_directed_user_places_its_object_by_joystick():
+    from policies.registry import POLICIES
+
+    env = gym.make("JacoTeleop-v0", task="place", user="goal_directed", max_episode_steps=800)
+    policy = POLICIES["teleop"].make(env.unwrapped.control_dt, task="place")
+    obs, info = env.reset(seed=1)
+    modes, start, done = [], True, False
+    while not done:
+        action, _ = policy.predict(obs, episode_start=np.array([start]))
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        modes.append(info["user_mode"])
+        done = terminated or truncated
+    assert info["is_success"] and not info["is_wrong_goal"]
+    assert info["placement_error_m"] < 0.03 and info["hand_clearance_m"] >= 0.05
+    # reach (1/2), close (3), carry and set down (1), open (3), withdraw (1)
+    switches = [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+    assert switches[-4:] == [3, 1, 3, 1]
+    assert not any(info[k] for k in VIOLATIONS)

@@ -343,7 +343,7 @@ class PlaceTask(PickUpTask):
         return {**out, "place_target": self.spot.copy()}
 
     def user_view_extras(self) -> dict[str, Any]:
-        return {**super().user_view_extras(), "task": "place"}
+        return {**super().user_view_extras(), "task": "place", "place_target": self.spot.copy()}
 
 
 def _spot_space(n: int) -> spaces.Box:

@@ -31,12 +31,14 @@ class UserView:
         time_s: time since the episode started (s).
         homing: the arm is moving home and ignores the joystick.
         grasp: the task asks to close the fingers on the goal once it is reached.
-        task: ``"reach"`` or ``"pickup"`` (grasp the goal, then lift it).
+        task: ``"reach"``, ``"pickup"`` (grasp the goal, then lift it) or ``"place"``
+            (grasp it, carry it to ``place_target``, set it down, let go, withdraw).
         held_lift_m: with ``task="pickup"``, the lift (m) above its rest height of the
             object the hand holds (the thumb and another finger on it); None while the
             hand holds nothing.
         lift_height_m: with ``task="pickup"``, the lift that counts (m).
         held_index: with ``task="pickup"``, the candidate the hand holds (None: none).
+        place_target: with ``task="place"``, the spot on the table (3,), m.
     """
 
     ee_pos: np.ndarray
@@ -53,6 +55,7 @@ class UserView:
     held_lift_m: float | None = None
     lift_height_m: float = 0.10
     held_index: int | None = None
+    place_target: np.ndarray | None = None
 
 
 def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:

@@ -54,6 +54,20 @@ class GoalDirectedParams:
     before switching to mode 1 to lift (s)."""
     lift_margin_m: float = 0.03
     """Pick-up: the user lifts to ``lift_height_m`` plus this margin (m)."""
+    place_carry_lift_m: float = 0.30
+    """With ``task="place"``: the lift (m) at which the user carries the object (its
+    base over the tallest object of the scene, the bottle's 0.265 m) ..."""
+    place_over_m: float = 0.015
+    """... it lowers once the hand is this near the spot in the table plane (m) ..."""
+    place_set_down_m: float = 0.01
+    """... opens the hand once the object is this near its rest height (m) ..."""
+    place_open_s: float = 0.5
+    """... keeps opening this long after the object left the grasp (s) ..."""
+    place_withdraw_m: float = 0.12
+    """... and, the object let go, draws the hand back this far along its approach axis
+    (m) ..."""
+    place_withdraw_up_m: float = 0.04
+    """... and up this much (m), then stops."""
     pickup_min_deflection: float = 0.15
     """Pick-up: the least stick deflection the user applies while it still corrects
     (the grasp needs the last millimetres, which a pure P-controller would leave to
@@ -76,10 +90,15 @@ class GoalDirectedUser(UserModel):
     (``view.task == "pickup"``), once the hand holds the object the user keeps closing
     for ``squeeze_time_s``, switches back to mode 1 and lifts (a P-controller on the
     lift, to ``view.lift_height_m + lift_margin_m``), then lets go of the stick; holding
-    an object that is not (or no longer) its goal, it opens the hand in mode 3. Each
-    switch is ``switch_time_s`` of idle stick followed by one button press. The mode is
-    read from the view, so presses lost to lag or extra presses from noise are
-    corrected.
+    an object that is not (or no longer) its goal, it opens the hand in mode 3. With the
+    place task (``view.task == "place"``) it grasps the same way, then in mode 1 lifts
+    to ``place_carry_lift_m``, carries the object over ``view.place_target``, lowers
+    it until it is ``place_set_down_m`` from its rest height, opens the hand in mode 3
+    (``place_open_s`` longer once the object is out of the grasp) and, in mode 1,
+    draws the hand back ``place_withdraw_m`` along its approach axis and
+    ``place_withdraw_up_m`` up. Each switch is ``switch_time_s`` of idle stick followed
+    by one button press. The mode is read from the view, so presses lost to lag or
+    extra presses from noise are corrected.
     """
 
     def __init__(self, params: GoalDirectedParams | None = None):
@@ -89,6 +108,10 @@ class GoalDirectedUser(UserModel):
         self._switching = False
         self._squeeze_steps = 0
         self._held_steps = 0
+        self._lowering = False
+        self._opening = False
+        self._withdraw_to: np.ndarray | None = None
+        self._open_steps = 0
 
     def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
         super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
@@ -97,6 +120,10 @@ class GoalDirectedUser(UserModel):
         self._pause_left = -1
         self._switching = False
         self._held_steps = 0
+        self._lowering = False
+        self._opening = False
+        self._withdraw_to = None
+        self._open_steps = max(round(self.params.place_open_s / dt_s), 0)
 
     @property
     def is_switching(self) -> bool:
@@ -136,8 +163,59 @@ class GoalDirectedUser(UserModel):
         self._pause_left = -1
         return JoystickInput.press(button_for_mode(view.mode, target))
 
+    def _place_mode(self, view: UserView) -> Mode | bool | None:
+        """The mode of the place task's carry, set-down, release and withdraw; False
+        while the user still has to reach and grasp its goal."""
+        p = self.params
+        if self._withdraw_to is not None:  # let go: draw the hand back, then stop
+            far = vector_norm(self._withdraw_to - view.ee_pos) > p.position_done_m
+            return Mode.POSITION if far else None
+        if view.held_index not in (None, self._goal_index):
+            return Mode.FINGERS  # holding what it does not want: open the hand
+        if view.held_lift_m is None:
+            if self._opening and self._open_steps > 0:  # open the hand wide first
+                self._open_steps -= 1
+                return Mode.FINGERS
+            if self._opening:  # the hand opened on the spot: back off along the approach
+                back = np.array([*view.ee_rot[:2, 2], 0.0])
+                back *= p.place_withdraw_m / max(vector_norm(back), 1e-9)
+                self._withdraw_to = view.ee_pos - back + np.array([0, 0, p.place_withdraw_up_m])
+                return Mode.POSITION
+            return False
+        if self._opening:
+            return Mode.FINGERS
+        if self._held_steps <= self._squeeze_steps and view.mode == Mode.FINGERS:
+            return Mode.FINGERS  # squeeze a little longer
+        over = vector_norm(view.place_target[:2] - view.ee_pos[:2]) < p.place_over_m
+        lifted = view.held_lift_m >= p.place_carry_lift_m - p.lift_margin_m
+        self._lowering = self._lowering or (over and lifted)
+        if self._lowering and view.held_lift_m < p.place_set_down_m:
+            self._opening = True
+            return Mode.FINGERS
+        return Mode.POSITION
+
+    def _place_axes(self, view: UserView) -> np.ndarray:
+        """The mode-1 deflection of the place task's carry, set-down and withdraw."""
+        p = self.params
+        if self._withdraw_to is not None:
+            e = self._withdraw_to - view.ee_pos
+        else:
+            xy = view.place_target[:2] - view.ee_pos[:2]
+            rise = p.place_carry_lift_m - view.held_lift_m
+            if self._lowering:
+                e = np.array([xy[0], xy[1], -view.held_lift_m])
+            elif rise > p.lift_margin_m:  # up first, over the other objects
+                e = np.array([0.0, 0.0, rise])
+            else:
+                e = np.array([xy[0], xy[1], rise])
+        return linear_to_axes(p.position_gain_per_m * e)
+
     def _choose_mode(self, view: UserView, e_pos: np.ndarray, e_rot: np.ndarray) -> Mode | None:
         p = self.params
+        if view.task == "place" and view.place_target is not None:
+            mode = self._place_mode(view)
+            if mode is not False:
+                return mode
         if view.task == "pickup" and view.held_index not in (None, self._goal_index):
             return Mode.FINGERS  # holding what it no longer wants: open the hand
         if view.task == "pickup" and view.held_lift_m is not None:
@@ -171,7 +249,12 @@ class GoalDirectedUser(UserModel):
         self, view: UserView, mode: Mode, e_pos: np.ndarray, e_rot: np.ndarray
     ) -> np.ndarray:
         p = self.params
-        if mode == Mode.POSITION and view.task == "pickup" and view.held_lift_m is not None:
+        placing = view.task == "place" and (
+            view.held_lift_m is not None or self._withdraw_to is not None
+        )
+        if mode == Mode.POSITION and placing:
+            axes = self._place_axes(view)
+        elif mode == Mode.POSITION and view.task == "pickup" and view.held_lift_m is not None:
             rise = view.lift_height_m + p.lift_margin_m - view.held_lift_m
             axes = linear_to_axes(p.position_gain_per_m * np.array([0.0, 0.0, rise]))
         elif mode == Mode.POSITION:
@@ -181,9 +264,10 @@ class GoalDirectedUser(UserModel):
             axes = angular_ee2_to_axes(frame.T @ (p.orientation_gain_per_rad * e_rot))
         else:
             axes = np.zeros(3)
-            release = view.task == "pickup" and view.held_index not in (None, self._goal_index)
+            held_other = view.held_index not in (None, self._goal_index)
+            release = (view.task in ("pickup", "place") and held_other) or self._opening
             axes[AXIS_LEFT] = -1.0 if release else 1.0
-        if view.task == "pickup":
+        if view.task in ("pickup", "place"):
             n = vector_norm(axes)
             if 0.0 < n < p.pickup_min_deflection:
                 axes = axes * (p.pickup_min_deflection / n)
