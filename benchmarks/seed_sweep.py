@@ -171,6 +171,16 @@ def _train_script(job: dict) -> dict:
     return train_script(SCRIPT_RECIPES[job["recipe"]], job["seed"], job["overrides"])
 
 
+def _wall(run_dir: str) -> float | None:
+    """The training wall time (s) a run of a training script recorded in its
+    ``results.json``, None if it did not."""
+    path = Path(run_dir) / "results.json"
+    if not path.is_file():
+        return None
+    wall = json.loads(path.read_text()).get("train_wall_s")
+    return None if wall is None else round(float(wall), 1)
+
+
 def _sweep_script(args: Args) -> dict:
     """:func:`sweep` for a training script of :data:`SCRIPT_RECIPES`."""
     from benchmarks._sweep_recipes import SCRIPT_RECIPES, evaluate_script, run_seed
@@ -179,7 +189,7 @@ def _sweep_script(args: Args) -> dict:
     overrides = json.loads(args.train_args)
     if "seed" in overrides:
         raise ValueError("give the training seeds with --seeds, not in --train-args")
-    runs = [{"run_dir": r, "seed": run_seed(r), "train_wall_s": None} for r in args.runs]
+    runs = [{"run_dir": r, "seed": run_seed(r), "train_wall_s": _wall(r)} for r in args.runs]
     have = {r["seed"] for r in runs}
     jobs = [
         {"recipe": args.recipe, "seed": s, "overrides": overrides}

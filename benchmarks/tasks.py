@@ -17,11 +17,17 @@ bootstrap interval over the episodes (``--resamples``):
   ``JacoTeleop-v0`` with ``task=NAME`` and the registry's ``teleop`` (the NMPC tracking
   the user's twist), the same reset seeds, the task env's episode limit.
 
-The assistance target of a task needs its task-specific assistance; a task without one
-lists it as not measured, with the reason, never as met.
+- the assistance (:mod:`benchmarks.tasks_assist`): every user of ``USER_MODELS`` on
+  ``JacoSharedAutonomy-v0`` with the task (the goal hidden among three), under the
+  teleoperation baselines and every arbitration with the task's assistance, the same
+  reset seeds: each user's best arbitration >= 0.90 success, >= 40 % faster and >= 50 %
+  less effort than the stronger baseline, wrong object <= 0.05; no assisted episode
+  with a violation, no arbitration knocking an object over in more than 2 % (the
+  pick-up benchmark's targets). A task without its own assistance lists these as not
+  measured, with the reason, never as met.
 
-    python -m benchmarks.tasks                       # every task, 50 episodes each
-    python -m benchmarks.tasks --task place --quick  # 5 episodes
+    python -m benchmarks.tasks                       # every task, 50 episodes per cell
+    python -m benchmarks.tasks --task place --quick  # 5 episodes, two users
     python -m benchmarks.tasks --backend ray         # one Ray task per episode
 
 Outputs in ``--out``: ``summary.json`` (machine, seeds, per-task figures, the targets),
@@ -44,14 +50,22 @@ from tqdm import tqdm
 from benchmarks._args import parse_args
 from benchmarks._backends import make_backend
 from benchmarks._machine import machine_line
+from benchmarks.tasks_assist import (
+    ASSIST_POLICIES,
+    assist_jobs,
+    assist_report,
+    assist_summary,
+    run_assist_episode,
+)
 from jaco_env.envs.scene import OBJECT_NAMES
+from jaco_env.users import USER_MODELS
 
-#: The tasks: env id, and why the user-side targets are not measured yet (None: they
-#: are).
+#: The tasks: env id, and why the assistance targets are not measured yet (None: they
+#: are, :mod:`benchmarks.tasks_assist`).
 TASKS: dict[str, dict[str, Any]] = {
     "place": {
         "env_id": "JacoPlace-v0",
-        "assistance": "no place assistance yet (the task gets the reach's)",
+        "assistance": None,
     },
 }
 #: The teleoperation baseline: the registry's policy and the user of the target.
@@ -68,6 +82,13 @@ ASSIST_TARGET = (
 class Args:
     task: Literal["all", "place"] = "all"
     """The task to run (all: every task)."""
+    assist: bool = True
+    """Run the assistance half (every user x policy on the joystick env)."""
+    users: tuple[str, ...] = ()
+    """User models of the assistance half (default: all of ``USER_MODELS``)."""
+    policies: tuple[str, ...] = ()
+    """Policies of the assistance half (default: the teleoperation baselines and every
+    arbitration, ``benchmarks.tasks_assist.ASSIST_POLICIES``)."""
     episodes: int = 50
     """Episodes per task."""
     seed: int = 200_000
@@ -105,6 +126,8 @@ def run_episode(job: dict) -> dict:
     import jaco_env  # noqa: F401  (registers the environments)
 
     task, seed, mode = job["task"], int(job["seed"]), job["mode"]
+    if mode == "assist":
+        return run_assist_episode(job)
     env_id = TASKS[task]["env_id"]
     steps_max = job["max_steps"] or gym.spec(env_id).max_episode_steps
     if mode == "autonomous":
@@ -135,6 +158,7 @@ def run_episode(job: dict) -> dict:
         "task": task,
         "mode": mode,
         "user": job.get("user") or "",
+        "policy": "expert" if mode == "autonomous" else TELEOP_POLICY,
         "seed": seed,
         "kind": info.get("target_object", info.get("goal_object")),
         "success": bool(info["is_success"]),
@@ -224,7 +248,15 @@ def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
             "violation_steps": int(sum(r["violation_steps"] for r in teleop)),
         }
     reason = TASKS[task]["assistance"]
-    targets.append({"target": ASSIST_TARGET, "value": None, "met": None, "not_measured": reason})
+    assisted = [r for r in rows if r["mode"] == "assist"]
+    if reason is None and assisted:
+        out["assist"] = assist_summary(assisted, resamples)
+        targets += out["assist"]["targets"]
+    else:
+        reason = reason or "the assistance half did not run (--no-assist)"
+        targets.append(
+            {"target": ASSIST_TARGET, "value": None, "met": None, "not_measured": reason}
+        )
     return {**out, "targets": targets}
 
 
@@ -267,6 +299,8 @@ def report(summary: dict) -> str:
                 f"{t['knocked_over_episodes']}, violation steps {t['violation_steps']}.",
                 "",
             ]
+        if "assist" in s:
+            lines += assist_report(s["assist"])
         lines += [
             "| target | value [95 % CI] | met |",
             "|---|---|---|",
@@ -279,7 +313,10 @@ def report(summary: dict) -> str:
             text = f"{value:.3f}" if isinstance(value, float) else str(value)
             if "ci" in t:
                 text += f" [{t['ci'][0]:.3f}, {t['ci'][1]:.3f}]"
-            lines.append(f"| {t['target']} | {text} | {'yes' if t['met'] else 'no'} |")
+            met = "yes" if t["met"] else "no"
+            if t["met"] is None:
+                met = t.get("why", "not comparable")
+            lines.append(f"| {t['target']} | {text} | {met} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -312,12 +349,30 @@ def main(argv: list[str] | None = None) -> dict:
     if episodes < 1:
         raise SystemExit("--episodes must be at least 1")
     tasks = list(TASKS) if args.task == "all" else [args.task]
+    users = args.users or (("goal_directed", "laggy+noisy") if args.quick else tuple(USER_MODELS))
+    bad = [u for u in users if u not in USER_MODELS]
+    if bad:
+        raise SystemExit(f"unknown user model {bad[0]!r}; known: {', '.join(USER_MODELS)}")
+    policies = args.policies or ASSIST_POLICIES
+    bad = [p for p in policies if p not in ASSIST_POLICIES]
+    if bad:
+        raise SystemExit(f"unknown policy {bad[0]!r}; known: {', '.join(ASSIST_POLICIES)}")
     jobs = [
         {"task": t, "mode": mode, "user": user, "seed": args.seed + i, "max_steps": args.max_steps}
         for t in tasks
         for mode, user in (("autonomous", None), ("teleop", TELEOP_USER))
         for i in range(episodes)
     ]
+    if args.assist:
+        import gymnasium as gym
+
+        import jaco_env  # noqa: F401  (registers the environments)
+
+        measured = [t for t in tasks if TASKS[t]["assistance"] is None]
+        limits = {
+            t: args.max_steps or gym.spec(TASKS[t]["env_id"]).max_episode_steps for t in measured
+        }
+        jobs += assist_jobs(measured, users, policies, args.seed, episodes, limits)
     t0 = time.perf_counter()
     rows: dict[int, dict] = {}
     with make_backend(args.backend, args.workers, args.address) as backend:
@@ -339,7 +394,7 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with (out / "episodes.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(ordered[0]))
+        writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in ordered for k in r)))
         writer.writeheader()
         writer.writerows(ordered)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -205,9 +205,15 @@ class SharedAutonomyPolicy(Policy):
         """The rule's step over the task assistance's targets (e.g. the raised pose of
         a grasped goal), reached straight (no pre-grasp funnel) while ``lifting``."""
         obs = dataclasses.replace(obs, goals=assist.goals)
+        if assist.obstacles is not None:
+            obs = dataclasses.replace(obs, obstacles=assist.obstacles)
         robot = self._straight_robot if assist.lifting else self.robot
-        if assist.grasping:  # the robot's side alone holds the arm still while it grasps
-            u = robot.hold_still(obs, assist.goals[assist.goal_index])
+        if assist.grasping or assist.robot_alone:
+            goal = assist.goals[assist.goal_index]
+            if assist.grasping:  # the robot's side alone holds the arm still while it grasps
+                u = robot.hold_still(obs, goal)
+            else:  # ... or reaches the goal alone (a set-down the user asked for)
+                u = robot.joint_velocities(obs, goal)
             if self.user is not None:
                 self.user.reset()  # a side with no share starts cold when it returns
             return robot_step(robot, u)

@@ -239,27 +239,60 @@ def test_every_object_kind_can_be_the_goal():
         assert np.isfinite(obs["place_target"]).all()
 
 
-def test_the_tasks_benchmark_judges_each_target_and_lists_the_unmeasured(tmp_path):
+def test_the_tasks_benchmark_judges_each_target(tmp_path):
     from benchmarks import tasks
 
     argv = ["--episodes", "2", "--seed", "2", "--workers", "1", "--resamples", "50"]
+    argv += ["--users", "goal_directed", "--policies", "teleop", "hindsight"]
     summary = tasks.main([*argv, "--out", str(tmp_path)])
     place = summary["tasks"]["place"]
     assert place["episodes"] == 2 and place["seeds"] == [2, 3]
-    judged = [t for t in place["targets"] if not t.get("not_measured")]
-    assert [t["met"] for t in judged] == [
+    assert not [t for t in place["targets"] if t.get("not_measured")]
+    assert [t["met"] for t in place["targets"][:4]] == [
         place["success_rate"] >= 0.95,
         place["knocked_over_episodes"] == 0,
         place["violation_steps"] == 0,
         place["teleop"]["success_rate"] >= 0.70,
     ]
     assert place["teleop"]["episodes"] == 2 and place["teleop"]["user"] == "goal_directed"
-    unmeasured = [t for t in place["targets"] if t.get("not_measured")]
-    assert len(unmeasured) == 1 and all(t["met"] is None for t in unmeasured)
+    assist = place["assist"]
+    assert assist["best"] == {"goal_directed": {"best": "hindsight", "baseline": "teleop"}}
+    cells = assist["cells"]
+    success = cells["hindsight"]["goal_directed"]["success"]["mean"]
+    effort = [cells[p]["goal_directed"]["user_effort_s"]["mean"] for p in ("teleop", "hindsight")]
+    by_name = {t["target"]: t for t in place["targets"]}
+    check = by_name["goal_directed hindsight: success >= 90 %"]
+    assert check["value"] == success and check["met"] == (success >= 0.9)
+    check = by_name["goal_directed hindsight: user effort >= 50 % lower than teleop"]
+    assert check["value"] == pytest.approx(1 - effort[1] / effort[0])
+    assert check["ci"][0] <= check["value"] <= check["ci"][1]
+    violations = by_name["assisted episodes: 0 constraint violation steps"]
+    assert violations["met"] == (violations["value"] == 0)
     rows = (tmp_path / "episodes.csv").read_text().splitlines()
-    assert len(rows) == 5 and rows[0].startswith("task,mode,user,seed,kind,success")
-    assert "not measured" in (tmp_path / "report.md").read_text()
+    assert len(rows) == 1 + 2 + 2 + 2 * 2 and rows[0].startswith("task,mode,user,policy,seed")
+    assert "| goal_directed | teleop | hindsight |" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "success_by_kind.png").stat().st_size > 0
+
+
+def test_the_tasks_benchmark_lists_an_assistance_it_did_not_run(tmp_path):
+    from benchmarks import tasks
+
+    argv = ["--episodes", "1", "--no-assist", "--resamples", "20", "--out", str(tmp_path)]
+    place = tasks.main(argv)["tasks"]["place"]
+    unmeasured = [t for t in place["targets"] if t.get("not_measured")]
+    assert len(unmeasured) == 1 and unmeasured[0]["met"] is None
+    assert "not measured" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--users", "sleepy"], "unknown user model 'sleepy'"), (["--policies", "magic"], "magic")],
+)
+def test_the_tasks_benchmark_rejects_unknown_users_and_policies(argv, message, tmp_path):
+    from benchmarks import tasks
+
+    with pytest.raises(SystemExit, match=message):
+        tasks.main([*argv, "--episodes", "1", "--out", str(tmp_path)])
 
 
 def test_the_goal_directed_user_places_its_object_by_joystick():

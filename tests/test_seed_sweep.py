@@ -91,3 +91,11 @@ def test_a_script_recipe_trains_each_seed_with_its_script_and_evaluates_paired(
         assert args["seed"] == r["seed"] and args["initial_steps"] == 150
     assert summary["eval_seeds"] == [900, 900]
     assert "| laggy+noisy |" in (tmp_path / "sweep" / "report.md").read_text()
+
+
+def test_a_run_swept_as_is_reports_the_wall_time_it_recorded(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    assert seed_sweep._wall(str(run)) is None  # no results.json: not known, not 0
+    (run / "results.json").write_text(json.dumps({"train_wall_s": 1084.6027}))
+    assert seed_sweep._wall(str(run)) == 1084.6

@@ -14,7 +14,7 @@ Action: as ``JacoPickUp-v0`` (six joint velocities and one finger velocity, rad/
 
 Success (:class:`jaco_env.tasks.PlaceTask`): the goal object stands on the spot (its
 centre within ``place_tolerance_m`` = 3 cm of the spot in the table plane, tilted under
-``tilt_tolerance_deg`` = 10 deg, its base on the table, slower than 2 cm/s), no finger
+``tilt_tolerance_deg`` = 10 deg, its base on the table, slower than 2 cm/s over 0.25 s), no finger
 touches it and every hand geom is at least ``clearance_m`` = 5 cm from it. It holds
 while that holds (``terminate_on_success`` ends the episode there).
 

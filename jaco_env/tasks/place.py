@@ -16,15 +16,16 @@ the goal object, and with the goal object's grasp over it and 0.32 m above it re
 Placed (:meth:`PlaceTask.placement`): an object is *placed* when its centre is within
 ``place_tolerance_m`` of the spot in the table plane, it stands within
 ``tilt_tolerance_deg`` of upright with its base on the table (its height within 1 cm
-of its rest height) and moves slower than ``rest_speed_mps`` (its centre's
-displacement over the last step); *released* when no finger touches it; the hand is
-*clear* when no hand or finger geom is within ``clearance_m`` of it
-(``mj_geomDistance``). Success: placed, released and clear, now.
+of its rest height) and moves slower than ``rest_speed_mps`` (its centre's net
+displacement over the last :data:`REST_WINDOW_S` = 0.25 s); *released* when no finger
+touches it; the hand is *clear* when no hand or finger geom is within ``clearance_m``
+of it (``mj_geomDistance``). Success: placed, released and clear, now.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,11 @@ _MARK_Z = 0.0005
 #: The pose this high over the place pose (m) must be reachable too: the carry's
 #: greatest height (:class:`policies.assist.placing.PlaceConfig`).
 _ABOVE_M = 0.32
+#: The window of a placed object's rest test (s): its net displacement over it. A
+#: cylinder resting on its base can wobble on its rim in the soft contact, a millimetre
+#: back and forth each step, for as long as the episode lasts (a can, 0.6 deg tilt,
+#: 2.2 cm/s step to step; seed 300011, coloured_noise user): that is not a motion.
+REST_WINDOW_S = 0.25
 #: Scenes drawn at most per reset until one has a spot.
 _SCENE_TRIES = 20
 
@@ -110,8 +116,7 @@ class PlaceTask(PickUpTask):
         self.place_pose = np.zeros(7)
         """The EE pose (7,) that sets the goal object on the spot (its grasp over it)."""
         self._cache: dict[str, dict[str, Any]] = {}
-        self._last = np.zeros((len(OBJECT_NAMES), 3))
-        self._step_m = np.zeros(len(OBJECT_NAMES))
+        self._history: deque[np.ndarray] = deque(maxlen=1)  # the centres, oldest first
         self._dt = 0.0
 
     def bind(self, env) -> None:
@@ -177,15 +182,25 @@ class PlaceTask(PickUpTask):
     def update(self, dt: float) -> None:
         super().update(dt)
         self._cache.clear()
-        now = self.env.data.xpos[self._body_ids]
-        self._step_m = np.linalg.norm(now - self._last, axis=1) if dt > 0 else np.zeros(len(now))
+        now = self.env.data.xpos[self._body_ids].copy()
+        if dt <= 0:  # reset: the window starts again
+            self._history = deque([now], maxlen=1)
+            return
+        if self._dt != dt or self._history.maxlen == 1:
+            steps = max(1, round(REST_WINDOW_S / dt))
+            self._history = deque(self._history, maxlen=steps + 1)
         self._dt = dt
-        self._last = now.copy()
+        self._history.append(now)
 
     def _speed(self, name: str) -> float:
-        """The object's centre speed over the last step (m/s; 0 at reset)."""
+        """The object's centre speed (m/s): its net displacement over the last
+        :data:`REST_WINDOW_S` (fewer steps after a reset) over that time; 0 at reset."""
+        steps = len(self._history) - 1
+        if steps < 1 or self._dt <= 0:
+            return 0.0
         i = OBJECT_NAMES.index(name)
-        return float(self._step_m[i]) / self._dt if self._dt > 0 else 0.0
+        moved = np.linalg.norm(self._history[-1][i] - self._history[0][i])
+        return float(moved) / (steps * self._dt)
 
     def placement(self, name: str) -> dict[str, Any]:
         """The placement entries of object ``name`` now (computed once per step)."""

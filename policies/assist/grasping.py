@@ -338,6 +338,13 @@ class PickUpAssistStep:
     grasping: bool = False
     """The assistance closes the hand on that goal this step (``grasp_hold_s``): the arm
     holds still at the grasp pose, the user's twist left out."""
+    obstacles: np.ndarray | None = None
+    """The obstacle rows (k, 5) the robot's side keeps clear of this step, if not the
+    observation's (the place assistance leaves out the object in the hand)."""
+    robot_alone: bool = False
+    """The robot's side alone reaches ``goals[goal_index]`` this step, the user's twist
+    left out (the place assistance's last centimetres of a set-down the user asked
+    for)."""
 
 
 class PickUpAssist:

@@ -50,7 +50,7 @@ from policies.core.observation import finite_entry, obstacle_rows, require_keys
 from policies.core.policy import Policy
 from policies.nmpc import NMPCConfig, NMPCExpert
 
-__all__ = ["PLACE_PHASES", "PlaceConfig", "PlaceExpert", "place_pose"]
+__all__ = ["PLACE_PHASES", "PlaceConfig", "PlaceExpert", "carry_height", "place_pose"]
 
 #: The phases, in task order (``lost``: the grasp was lost on the way).
 PLACE_PHASES = ("approach", "close", "lift", "carry", "lower", "release", "withdraw", "lost")
@@ -133,6 +133,19 @@ def _without_held(rows: np.ndarray, obj: np.ndarray, within_m: float = 0.03) -> 
     return rows
 
 
+def carry_height(rows: np.ndarray | None, held: np.ndarray, cfg: PlaceConfig) -> float:
+    """The carry's height above the place pose (m): the carried object's base
+    ``cfg.carry_clearance_m`` over the tallest other object of the obstacle ``rows``
+    (the one at ``held`` (3,) left out), within ``cfg.carry_min_m`` and
+    ``cfg.carry_max_m``."""
+    top = 0.0
+    if rows is not None:
+        others = _without_held(rows, held)
+        live = others[:, 4] > 0
+        top = float(others[live, 3].max()) if live.any() else 0.0
+    return min(max(top + cfg.carry_clearance_m, cfg.carry_min_m), cfg.carry_max_m)
+
+
 class PlaceExpert(Policy):
     """Autonomous place with the NMPC (SB3 ``predict``), one episode at a time.
 
@@ -201,18 +214,9 @@ class PlaceExpert(Policy):
         return u
 
     def _carry_height(self, observation) -> float:
-        """The carry's height above the place pose (m): the carried object's base
-        ``carry_clearance_m`` over the tallest other object, within the config's
-        bounds."""
-        cfg = self.config
-        rows = obstacle_rows(observation)
+        """The carry's height above the place pose (m): :func:`carry_height`."""
         obj = np.asarray(observation["object_pose"], dtype=float).reshape(7)[:3]
-        top = 0.0
-        if rows is not None:
-            others = _without_held(rows, obj)
-            live = others[:, 4] > 0
-            top = float(others[live, 3].max()) if live.any() else 0.0
-        return min(max(top + cfg.carry_clearance_m, cfg.carry_min_m), cfg.carry_max_m)
+        return carry_height(obstacle_rows(observation), obj, self.config)
 
     def _place(self, observation) -> np.ndarray:
         """The command of the carry, lower, release, withdraw and lost phases."""

@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from policies.assist.grasping import PickUpAssist, PickUpAssistStep, ready_hand
+from policies.assist.place_assist import PlaceAssist
 
 #: What a task assistance decides for one step (the pick-up's is the model).
 TaskAssistStep = PickUpAssistStep
@@ -54,10 +55,16 @@ class PickUpTaskAssist(PickUpAssist, TaskAssist):
     share, let the user's release through (:class:`PickUpAssist`) at every step."""
 
 
+class PlaceTaskAssist(PlaceAssist, TaskAssist):
+    """Place: the pick-up's assistance until the goal is in the hand, then the carry,
+    set-down, release and withdraw with the robot's share (:class:`PlaceAssist`)."""
+
+
 #: Task name -> its assistance (a factory of the control period, s).
 TASK_ASSISTS: dict[str, Callable[[float], TaskAssist]] = {
     "reach": lambda dt_s: ReachAssist(),
     "pickup": lambda dt_s: PickUpTaskAssist(dt_s=dt_s),
+    "place": lambda dt_s: PlaceTaskAssist(dt_s=dt_s),
 }
 
 
@@ -72,6 +79,7 @@ def task_assist(task: str, dt_s: float = 0.05) -> TaskAssist:
 __all__ = [
     "TASK_ASSISTS",
     "PickUpTaskAssist",
+    "PlaceTaskAssist",
     "ReachAssist",
     "TaskAssist",
     "TaskAssistStep",
