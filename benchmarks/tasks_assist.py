@@ -165,6 +165,8 @@ def assist_summary(rows: list[dict], resamples: int, seed: int = 0) -> dict:
     cells = _cells(rows)
     best, checks = user_targets(cells, users, policies)
     checks = [c for c in checks if not c["target"].startswith("goal_directed teleop")]
+    for c in checks:  # the pick-up's wording: here a wrong object is one done, not lifted
+        c["target"] = c["target"].replace("wrong object lifted", "wrong object done")
     rng = np.random.default_rng(seed)
     by_cell: dict = {}
     for r in rows:
