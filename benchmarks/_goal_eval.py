@@ -17,6 +17,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from policies.learning.residual import SB3_SPEC_FORMAT, write_sidecar
+from policies.trace import VIOLATIONS
 
 
 class PeriodicEvalCallback(BaseCallback):
@@ -55,7 +56,7 @@ class PeriodicEvalCallback(BaseCallback):
 
 
 #: The env's safety flags counted in ``eval.csv`` (``jaco_env.envs.base``).
-VIOLATION_KEYS = ("violation_ground", "violation_joint_limits", "violation_speed")
+VIOLATION_KEYS = VIOLATIONS
 
 
 def _violated(info: dict) -> bool:

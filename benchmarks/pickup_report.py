@@ -12,6 +12,7 @@ import numpy as np
 from benchmarks.reaching_report import format_stat
 from benchmarks.target_ci import RESAMPLES, SeedResampler, attach, bootstrap_figures, format_ci
 from jaco_env.envs.scene import OBJECT_NAMES
+from policies.trace import VIOLATIONS
 
 ENV_ID = "JacoSharedAutonomy-v0"
 AUTO_ENV_ID = "JacoPickUp-v0"
@@ -32,7 +33,6 @@ TARGETS = {
     "wrong_max": 0.05,
     "knock_max": 0.02,
 }
-VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 
 
 #: Columns of the pooled safety table: row key -> header.

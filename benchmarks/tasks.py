@@ -55,6 +55,7 @@ from benchmarks.tasks_assist import (
     assist_jobs,
     assist_report,
     assist_summary,
+    rollout,
     run_assist_episode,
 )
 from jaco_env.envs.scene import OBJECT_NAMES
@@ -70,7 +71,6 @@ TASKS: dict[str, dict[str, Any]] = {
 }
 #: The teleoperation baseline: the registry's policy and the user of the target.
 TELEOP_POLICY, TELEOP_USER = "teleop", "goal_directed"
-VIOLATION_KEYS = ("violation_ground", "violation_joint_limits", "violation_speed")
 #: The assistance target of every task (issue 23), listed as not measured until built.
 ASSIST_TARGET = (
     "best assistance per user: success >= 0.90, time >= 40 % and effort >= 50 % below "
@@ -138,20 +138,8 @@ def run_episode(job: dict) -> dict:
 
         env = gym.make("JacoTeleop-v0", task=task, user=job["user"], max_episode_steps=steps_max)
         policy = POLICIES[TELEOP_POLICY].make(env.unwrapped.control_dt, task=task)
-    t0 = time.perf_counter()
-    obs, info = env.reset(seed=seed)
-    start = np.ones(1, dtype=bool)
-    done, steps, first, violations, knocked = False, 0, None, 0, False
-    while not done:
-        action, _ = policy.predict(obs, episode_start=start, deterministic=True)
-        start = np.zeros(1, dtype=bool)
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        done = terminated or truncated
-        violations += int(any(info[k] for k in VIOLATION_KEYS))
-        knocked = knocked or bool(info["objects_knocked_over"])
-        if first is None and info["is_success"]:
-            first = steps
+    run = rollout(env, policy, seed)
+    info, first = run["info"], run["first_success_step"]
     env.close()
     dt = env.unwrapped.control_dt
     return {
@@ -164,13 +152,13 @@ def run_episode(job: dict) -> dict:
         "success": bool(info["is_success"]),
         "wrong_goal": bool(info.get("is_wrong_goal", False)),
         "first_success_s": float("nan") if first is None else first * dt,
-        "steps": steps,
+        "steps": run["steps"],
         "user_effort_s": float(info.get("user_effort_s", float("nan"))),
         "placement_error_m": float(info.get("placement_error_m", float("nan"))),
-        "knocked_over": knocked,
+        "knocked_over": run["knocked_over"],
         "dropped": bool(info["object_dropped"]),
-        "violation_steps": violations,
-        "wall_s": time.perf_counter() - t0,
+        "violation_steps": run["violation_steps"],
+        "wall_s": run["wall_s"],
     }
 
 

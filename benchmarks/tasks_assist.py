@@ -25,12 +25,12 @@ import numpy as np
 
 from benchmarks.metrics import mean_ci
 from benchmarks.pickup_report import ARBITRATIONS, TARGETS, TELEOP_BASELINES, user_targets
+from policies.trace import VIOLATIONS
 
 #: The joystick env of the assistance runs (the goal hidden among three candidates).
 ASSIST_ENV_ID = "JacoSharedAutonomy-v0"
 #: The policies of the assistance runs: the baselines, then the arbitrations.
 ASSIST_POLICIES = (*TELEOP_BASELINES, *ARBITRATIONS)
-VIOLATION_KEYS = ("violation_ground", "violation_joint_limits", "violation_speed")
 _METRICS = ("success", "wrong_goal", "time_to_success_s", "user_effort_s")
 _CACHE: dict[tuple, Any] = {}
 
@@ -75,6 +75,35 @@ def _env_and_policy(job: dict):
     return env, _CACHE[pkey]
 
 
+def rollout(env, policy, seed: int) -> dict[str, Any]:
+    """One deterministic episode of ``policy`` on ``env`` from reset seed ``seed``:
+    the last step's ``info``, the steps, the step at which success first held (None:
+    never), the steps with a constraint violated (:data:`policies.trace.VIOLATIONS`),
+    whether an object was knocked over, and the wall time (s)."""
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    start = np.ones(1, dtype=bool)
+    steps, first, violations, knocked, done = 0, None, 0, False, False
+    while not done:
+        action, _ = policy.predict(obs, episode_start=start, deterministic=True)
+        start = np.zeros(1, dtype=bool)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated
+        violations += int(any(info[k] for k in VIOLATIONS))
+        knocked = knocked or bool(info["objects_knocked_over"])
+        if first is None and info["is_success"]:
+            first = steps
+    return {
+        "info": info,
+        "steps": steps,
+        "first_success_step": first,
+        "violation_steps": violations,
+        "knocked_over": knocked,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
 def run_assist_episode(job: dict) -> dict:
     """One episode of a user under a policy (a backend job): its row."""
     from policies.registry import nmpc_experts
@@ -82,19 +111,8 @@ def run_assist_episode(job: dict) -> dict:
     env, policy = _env_and_policy(job)
     for expert in nmpc_experts(policy):
         expert.set_camera_position(env.unwrapped.camera_position_m)
-    t0 = time.perf_counter()
-    obs, info = env.reset(seed=int(job["seed"]))
-    start = np.ones(1, dtype=bool)
-    violations, knocked, steps = 0, False, 0
-    while True:
-        action, _ = policy.predict(obs, episode_start=start, deterministic=True)
-        start = np.zeros(1, dtype=bool)
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        violations += int(any(info[k] for k in VIOLATION_KEYS))
-        knocked = knocked or bool(info["objects_knocked_over"])
-        if terminated or truncated:
-            break
+    run = rollout(env, policy, int(job["seed"]))
+    info = run["info"]
     success = bool(info["is_success"])
     return {
         "task": job["task"],
@@ -106,13 +124,13 @@ def run_assist_episode(job: dict) -> dict:
         "success": success,
         "wrong_goal": bool(info.get("is_wrong_goal", False)),
         "first_success_s": float(info["time_s"]) if success else math.nan,
-        "steps": steps,
+        "steps": run["steps"],
         "user_effort_s": float(info.get("user_effort_s", math.nan)),
         "placement_error_m": float(info.get("placement_error_m", math.nan)),
-        "knocked_over": knocked,
+        "knocked_over": run["knocked_over"],
         "dropped": bool(info["object_dropped"]),
-        "violation_steps": violations,
-        "wall_s": time.perf_counter() - t0,
+        "violation_steps": run["violation_steps"],
+        "wall_s": run["wall_s"],
     }
 
 
@@ -248,5 +266,6 @@ __all__ = [
     "assist_jobs",
     "assist_report",
     "assist_summary",
+    "rollout",
     "run_assist_episode",
 ]

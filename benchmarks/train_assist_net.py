@@ -39,10 +39,9 @@ from benchmarks._args import RUNS_DIR, make_run_dir, parse_args, run_name
 from benchmarks._machine import machine_line
 from jaco_env.users import USER_MODELS
 from policies.learning.dataset import episode_seeds
+from policies.trace import VIOLATIONS
 
 ENV_ID = "JacoSharedAutonomy-v0"
-#: The safety flags an evaluation counts (``jaco_env.envs.base``).
-VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 
 
 @dataclass(frozen=True)

@@ -175,28 +175,27 @@ class PickUpTask(Task):
     def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
         """Named reward terms of (batches of) achieved and desired goals (7,) and the
         ``info`` (one dict or a sequence of them) of the same steps."""
+        fields = (("is_grasped", bool), ("object_lift_m", float), ("is_success", bool))
+        return self.info_reward_terms(achieved_goal, desired_goal, info, self.terms, fields)
+
+    def info_reward_terms(self, achieved_goal, desired_goal, info, terms, fields) -> dict:
+        """``terms(pos_err, ori_err, *values)``: the pose errors of the goals and the
+        ``info`` entries ``fields`` ((key, type) pairs, in order) of one step (one
+        dict) or of a batch (a sequence of dicts, the values as arrays of the errors'
+        shape)."""
         env = self.env
         achieved_goal = np.asarray(achieved_goal, dtype=float)
         desired_goal = np.asarray(desired_goal, dtype=float)
         if isinstance(info, Mapping):
             pos, ori = env.pose_errors(achieved_goal, desired_goal)
-            return self.terms(
-                pos, ori, bool(info["is_grasped"]), float(info["object_lift_m"]), info["is_success"]
-            )
+            return terms(pos, ori, *(kind(info[key]) for key, kind in fields))
         infos = as_infos(info)
         pos, ori = env.goal_errors(achieved_goal, desired_goal)
         shape = np.shape(pos)
-
-        def field(key, dtype):
-            return np.array([i[key] for i in infos], dtype=dtype).reshape(shape)
-
-        return self.terms(
-            pos,
-            ori,
-            field("is_grasped", bool),
-            field("object_lift_m", float),
-            field("is_success", bool),
+        values = (
+            np.array([i[key] for i in infos], dtype=kind).reshape(shape) for key, kind in fields
         )
+        return terms(pos, ori, *values)
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
         """Reward of (batches of) achieved and desired goals with their steps' ``info``,

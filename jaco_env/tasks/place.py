@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +37,6 @@ from jaco_env.checks import finite_number
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import ASSETS_DIR, FINGER_JOINTS, STATE_EE_POSE
 from jaco_env.tasks.pickup import PickUpTask
-from jaco_env.tasks.pickup_scene import as_infos
 
 #: The place scene: ``scene_pickup.xml`` and the target spot's site.
 PLACE_SCENE_XML: Path = ASSETS_DIR / "scene_place.xml"
@@ -312,34 +310,13 @@ class PlaceTask(PickUpTask):
     def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
         """Named reward terms of (batches of) achieved and desired goals (7,) and the
         ``info`` (one dict or a sequence of them) of the same steps."""
-        env = self.env
-        achieved_goal = np.asarray(achieved_goal, dtype=float)
-        desired_goal = np.asarray(desired_goal, dtype=float)
-        if isinstance(info, Mapping):
-            pos, ori = env.pose_errors(achieved_goal, desired_goal)
-            return self.place_terms(
-                pos,
-                ori,
-                bool(info["is_grasped"]),
-                bool(info["is_placed"]),
-                float(info["placement_error_m"]),
-                bool(info["is_success"]),
-            )
-        infos = as_infos(info)
-        pos, ori = env.goal_errors(achieved_goal, desired_goal)
-        shape = np.shape(pos)
-
-        def field(key, dtype):
-            return np.array([i[key] for i in infos], dtype=dtype).reshape(shape)
-
-        return self.place_terms(
-            pos,
-            ori,
-            field("is_grasped", bool),
-            field("is_placed", bool),
-            field("placement_error_m", float),
-            field("is_success", bool),
+        fields = (
+            ("is_grasped", bool),
+            ("is_placed", bool),
+            ("placement_error_m", float),
+            ("is_success", bool),
         )
+        return self.info_reward_terms(achieved_goal, desired_goal, info, self.place_terms, fields)
 
     # -- candidates ------------------------------------------------------------------
     def candidate_spaces(self, n: int) -> dict[str, spaces.Space]:
