@@ -57,6 +57,7 @@ from benchmarks.soak_users import ADVERSARIES, RandomActions
 from jaco_env.users import COMMAND_LAYOUT
 from policies import registry as reaching_policies
 from policies.assist.grasping import PickUpExpert
+from policies.assist.drinking import DrinkExpert
 from policies.assist.placing import PlaceExpert
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.registry import POLICIES, learned_spec
@@ -150,11 +151,13 @@ def soak_policies() -> list[SoakPolicy]:
     reference; the NMPC is soaked on the same scenes through ``JacoReach-v0``); the NMPC
     (reaching the grasp pose) and random actions on ``JacoPickUp-v0``; the NMPC pick-up
     expert on every pick-up scenario with a known goal; the NMPC (reaching the grasp
-    pose), the NMPC place expert and random actions on ``JacoPlace-v0``."""
+    pose), the NMPC place expert and random actions on ``JacoPlace-v0``; the NMPC drink
+    expert and random actions on ``JacoDrink-v0``."""
     reach, position = ("JacoReach-v0",), ("JacoReachPosition-v0",)
     pickup = ("JacoPickUp-v0",)  # random actions and the NMPC reaching its grasp pose
     place = ("JacoPlace-v0",)  # the same, and the NMPC place expert
-    joystick = tuple(e for e in jaco_env.ENV_IDS if e not in reach + position + pickup + place)
+    drink = ("JacoDrink-v0",)  # random actions and the NMPC drink expert
+    joystick = tuple(e for e in jaco_env.ENV_IDS if e not in TASK_FREE_ENVS)
     learned = learned_spec("dagger_reach")
     out = [
         SoakPolicy(n, lambda dt, _, task, s=s: s.make(dt, task), joystick, True, s.oracle)
@@ -182,6 +185,7 @@ def soak_policies() -> list[SoakPolicy]:
             pickup_only=True,
         ),
         SoakPolicy("place_expert", lambda dt, _, task: PlaceExpert(dt), place, True, oracle=True),
+        SoakPolicy("drink_expert", lambda dt, _, task: DrinkExpert(dt), drink, True, oracle=True),
         SoakPolicy(
             "learned_reach_position",
             lambda dt, _, task: _load("sac_her_reach_position"),
@@ -308,7 +312,16 @@ def make_env(scenario: dict, **extra) -> gym.Env:
 
 #: The envs with objects and no user (``n_objects``); the others take a user, goals and
 #: a task.
-TASK_FREE_ENVS = ("JacoReach-v0", "JacoReachPosition-v0", "JacoPickUp-v0", "JacoPlace-v0")
+TASK_FREE_ENVS = (
+    "JacoReach-v0",
+    "JacoReachPosition-v0",
+    "JacoPickUp-v0",
+    "JacoPlace-v0",
+    "JacoDrink-v0",
+)
+#: The most objects an env takes (5 by default; the drink's person takes two obstacle
+#: rows).
+MAX_OBJECTS = {"JacoDrink-v0": 3}
 #: Share of the joystick-env batches that run the pick-up task.
 PICKUP_SHARE = 0.3
 
@@ -319,7 +332,7 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
     kwargs: dict[str, Any] = {"control_dt": float(rng.choice(CONTROL_DTS_S))}
     n = int(rng.integers(1, 6))
     if env_id in TASK_FREE_ENVS:
-        kwargs["n_objects"] = n
+        kwargs["n_objects"] = min(n, MAX_OBJECTS.get(env_id, 5))
     else:
         kwargs.update(n_goals=n, user=str(rng.choice(list(ADVERSARIES))))
         if env_id == "JacoSharedAutonomy-v0":

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -68,6 +69,10 @@ TASKS: dict[str, dict[str, Any]] = {
         "env_id": "JacoPlace-v0",
         "assistance": None,
     },
+    "drink": {
+        "env_id": "JacoDrink-v0",
+        "assistance": "the drink task's assistance is not built yet (issue 23)",
+    },
 }
 #: The teleoperation baseline: the registry's policy and the user of the target.
 TELEOP_POLICY, TELEOP_USER = "teleop", "goal_directed"
@@ -80,7 +85,7 @@ ASSIST_TARGET = (
 
 @dataclass(frozen=True)
 class Args:
-    task: Literal["all", "place"] = "all"
+    task: Literal["all", "place", "drink"] = "all"
     """The task to run (all: every task)."""
     assist: bool = True
     """Run the assistance half (every user x policy on the joystick env)."""
@@ -114,6 +119,10 @@ def _expert(task: str, control_dt: float):
         from policies.assist.placing import PlaceExpert
 
         return PlaceExpert(control_dt)
+    if task == "drink":
+        from policies.assist.drinking import DrinkExpert
+
+        return DrinkExpert(control_dt)
     raise ValueError(f"unknown task {task!r}")  # pragma: no cover - TASKS is the list
 
 
@@ -158,6 +167,8 @@ def run_episode(job: dict) -> dict:
         "knocked_over": run["knocked_over"],
         "dropped": bool(info["object_dropped"]),
         "violation_steps": run["violation_steps"],
+        **{f"{k[len('violation_') :]}_steps": v for k, v in run["task_violation_steps"].items()},
+        "carry_tilt_max_deg": math.degrees(float(info.get("carry_tilt_max_rad", float("nan")))),
         "wall_s": run["wall_s"],
     }
 
@@ -202,6 +213,8 @@ def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
         },
         {"target": "0 constraint violation steps", "value": violations, "met": violations == 0},
     ]
+    if task == "drink":
+        targets += _drink_targets(auto)
     out = {
         "env_id": TASKS[task]["env_id"],
         "episodes": len(auto),
@@ -246,6 +259,27 @@ def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
             {"target": ASSIST_TARGET, "value": None, "met": None, "not_measured": reason}
         )
     return {**out, "targets": targets}
+
+
+def _drink_targets(rows: list[dict]) -> list[dict]:
+    """The drink's own safety targets over the expert's episodes: the near-face speed
+    and the contact with the person in every step, the tilt in every carry."""
+    fast = int(sum(r["face_speed_steps"] for r in rows))
+    touch = int(sum(r["head_contact_steps"] for r in rows))
+    tilt = max(r["carry_tilt_max_deg"] for r in rows)
+    return [
+        {
+            "target": "0 steps with the EE faster than 0.1 m/s within 15 cm of the face",
+            "value": fast,
+            "met": fast == 0,
+        },
+        {"target": "0 steps with the arm touching the person", "value": touch, "met": touch == 0},
+        {
+            "target": "carry tilt < 15 deg in every episode (largest)",
+            "value": tilt,
+            "met": tilt < 15.0,
+        },
+    ]
 
 
 def _median_time(rows: list[dict]) -> float:

@@ -75,22 +75,32 @@ def _env_and_policy(job: dict):
     return env, _CACHE[pkey]
 
 
+#: The tasks' own safety flags in ``info`` (the drink's near-face speed and contact
+#: with the person), counted as violations where a task has them.
+TASK_VIOLATIONS = ("violation_face_speed", "violation_head_contact")
+
+
 def rollout(env, policy, seed: int) -> dict[str, Any]:
     """One deterministic episode of ``policy`` on ``env`` from reset seed ``seed``:
     the last step's ``info``, the steps, the step at which success first held (None:
-    never), the steps with a constraint violated (:data:`policies.trace.VIOLATIONS`),
-    whether an object was knocked over, and the wall time (s)."""
+    never), the steps with a constraint violated (:data:`policies.trace.VIOLATIONS` or
+    a task's own, :data:`TASK_VIOLATIONS`; those also counted apart), whether an object
+    was knocked over, and the wall time (s)."""
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
     start = np.ones(1, dtype=bool)
     steps, first, violations, knocked, done = 0, None, 0, False, False
+    task_steps = dict.fromkeys(TASK_VIOLATIONS, 0)
     while not done:
         action, _ = policy.predict(obs, episode_start=start, deterministic=True)
         start = np.zeros(1, dtype=bool)
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         done = terminated or truncated
-        violations += int(any(info[k] for k in VIOLATIONS))
+        own = [k for k in TASK_VIOLATIONS if info.get(k, False)]
+        for k in own:
+            task_steps[k] += 1
+        violations += int(bool(own) or any(info[k] for k in VIOLATIONS))
         knocked = knocked or bool(info["objects_knocked_over"])
         if first is None and info["is_success"]:
             first = steps
@@ -99,6 +109,7 @@ def rollout(env, policy, seed: int) -> dict[str, Any]:
         "steps": steps,
         "first_success_step": first,
         "violation_steps": violations,
+        "task_violation_steps": task_steps,
         "knocked_over": knocked,
         "wall_s": time.perf_counter() - t0,
     }

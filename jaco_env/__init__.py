@@ -26,6 +26,7 @@ _ENVS = {
     "JacoPickUp-v0": ("jaco_env.envs.pickup:JacoPickUpEnv", 600),
     "JacoReachPosition-v0": ("jaco_env.envs.reach:JacoReachPositionEnv", 100),
     "JacoPlace-v0": ("jaco_env.envs.place:JacoPlaceEnv", 800),
+    "JacoDrink-v0": ("jaco_env.envs.drink:JacoDrinkEnv", 1200),
 }
 
 #: Every environment id this package registers.

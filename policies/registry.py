@@ -43,12 +43,15 @@ class PolicySpec:
     arbitration: bool = False
     """An assisted policy: a candidate for the best arbitration of a user; its builder
     takes the env's task (``build(control_dt_s, task=name)``)."""
+    takes_task: bool = False
+    """Its builder takes the env's task too (an NMPC baseline, whose NMPC covers the
+    whole arm in :data:`policies.nmpc.WHOLE_ARM_TASKS`)."""
 
     def make(self, control_dt_s: float, task: str = "reach") -> Any:
         """A fresh policy for an env with control period ``control_dt_s`` and task
         ``task`` (``env.unwrapped.task.name``): an assisted policy gets the task's
         assistance (:data:`policies.assist.tasks.TASK_ASSISTS`)."""
-        if self.arbitration:
+        if self.arbitration or self.takes_task:
             return self.build(control_dt_s, task=task)
         return self.build(control_dt_s)
 
@@ -66,16 +69,16 @@ def filtered_spec(spec: PolicySpec) -> PolicySpec:
     )
 
 
-def _autonomous(control_dt_s: float) -> bl.AutonomousPolicy:
-    return bl.AutonomousPolicy(nmpc_expert(control_dt_s))
+def _autonomous(control_dt_s: float, task: str = "reach") -> bl.AutonomousPolicy:
+    return bl.AutonomousPolicy(nmpc_expert(control_dt_s, task))
 
 
-def _teleop(control_dt_s: float) -> bl.NMPCTeleopPolicy:
-    return bl.NMPCTeleopPolicy(nmpc_expert(control_dt_s))
+def _teleop(control_dt_s: float, task: str = "reach") -> bl.NMPCTeleopPolicy:
+    return bl.NMPCTeleopPolicy(nmpc_expert(control_dt_s, task))
 
 
-def _thesis_teleop(control_dt_s: float) -> ThesisTeleopPolicy:
-    return ThesisTeleopPolicy(nmpc_expert(control_dt_s))
+def _thesis_teleop(control_dt_s: float, task: str = "reach") -> ThesisTeleopPolicy:
+    return ThesisTeleopPolicy(nmpc_expert(control_dt_s, task))
 
 
 def _assisted(
@@ -89,7 +92,7 @@ def _assisted(
     assistance of ``task``; ``rationality_per_s`` overrides the goal predictor's beta
     (1/s)."""
     options = (task_options or {}).get(task, {})
-    expert, rule, predictor = nmpc_expert(control_dt_s), arbitration(**options), None
+    expert, rule, predictor = nmpc_expert(control_dt_s, task), arbitration(**options), None
     if rationality_per_s is not None:
         predictor = bl.GoalPredictor(bl.PredictorConfig(rationality_per_s=rationality_per_s))
     return bl.SharedAutonomyPolicy(expert, rule, predictor, dt_s=control_dt_s, task=task)
@@ -124,16 +127,20 @@ def _hindsight(stall_handover: bool = True, **options) -> bl.Arbitration:
 #: on held-out seeds 1000-1024, never on the benchmark's seeds.
 POLICIES: dict[str, PolicySpec] = {
     "autonomous": PolicySpec(
-        "NMPC reaches the user's true goal (oracle), pre-grasp funnel", _autonomous, oracle=True
+        "NMPC reaches the user's true goal (oracle), pre-grasp funnel",
+        _autonomous,
+        oracle=True,
+        takes_task=True,
     ),
     "teleop": PolicySpec(
-        "NMPC tracks the user's twist in the user's mode (no assistance)", _teleop
+        "NMPC tracks the user's twist in the user's mode (no assistance)", _teleop, takes_task=True
     ),
     "thesis_teleop": PolicySpec(
         "thesis scheme (sec. 5.2): NMPC tracks the user's twist; in mode 1 it turns the "
         "hand toward the revealed goal's grasp orientation (no assistance)",
         _thesis_teleop,
         oracle=True,
+        takes_task=True,
     ),
     "fixed": PolicySpec(
         "policy blending, constant alpha = 0.5 toward the predicted goal",

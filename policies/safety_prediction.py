@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from jaco_env import kinematics as kin
-from policies.nmpc.ocp import ARM_POINTS, P_LAYOUT
+from policies.nmpc.ocp import ARM_POINTS, P_LAYOUT, WHOLE_ARM_POINTS
 
 #: The filter's constraint names, in the order a record lists them.
 CONSTRAINTS = (
@@ -90,7 +90,9 @@ def active_along_prediction(expert, proposed, qpos, tol: float) -> tuple[str, ..
         if np.any(d2 < (spec.occlusion_radius_m + tol) ** 2):
             hit.add("occlusion")
     rows = expert.obstacles[: spec.obstacles]
-    rows = rows[rows[:, 4] > 0.0]
+    whole_slot = np.arange(spec.obstacles) >= spec.obstacles - spec.whole_arm_slots
+    live = rows[:, 4] > 0.0
+    rows, whole_slot = rows[live], whole_slot[live]
     if rows.size and spec.arm_points:
         fingers_open = params[P_LAYOUT["fingers_open"].start] > 0.0
         names = [n for n in spec.arm_points if fingers_open or ARM_POINTS[n].offset is None]
@@ -103,6 +105,8 @@ def active_along_prediction(expert, proposed, qpos, tol: float) -> tuple[str, ..
         d2 = (pts[..., 0:1] - x) ** 2 + (pts[..., 1:2] - y) ** 2 + dz**2
         inside = d2 < (radius + r_pt[:, None] + tol) ** 2
         counts = ~(is_hand[:, None] & (hand == 0.0)[None, :])  # hand points: flagged rows
+        whole = np.array([n in WHOLE_ARM_POINTS for n in names])
+        counts &= ~(whole[:, None] & ~whole_slot[None, :])  # the whole arm: a person's slots
         if np.any(inside & counts):
             hit.add("obstacle")
     out += [c for c in CONSTRAINTS if c in hit]

@@ -242,7 +242,8 @@ def test_every_object_kind_can_be_the_goal():
 def test_the_tasks_benchmark_judges_each_target(tmp_path):
     from benchmarks import tasks
 
-    argv = ["--episodes", "2", "--seed", "2", "--workers", "1", "--resamples", "50"]
+    argv = ["--task", "place", "--episodes", "2", "--seed", "2", "--workers", "1"]
+    argv += ["--resamples", "50"]
     argv += ["--users", "goal_directed", "--policies", "teleop", "hindsight"]
     summary = tasks.main([*argv, "--out", str(tmp_path)])
     place = summary["tasks"]["place"]

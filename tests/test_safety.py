@@ -14,7 +14,7 @@ from jaco_env import kinematics as kin
 from jaco_env.obstacles import MAX_OBSTACLES, OBSTACLE_DIM, obstacle_array
 from jaco_env.robot import STATE_LAYOUT
 from policies.nmpc import NMPCConfig, NMPCExpert
-from policies.nmpc.ocp import ARM_POINTS, arm_point
+from policies.nmpc.ocp import ARM_POINTS, DEFAULT_ARM_POINTS, arm_point
 from policies.safety import (
     SafetyFilter,
     SafetyFilterConfig,
@@ -164,7 +164,7 @@ def test_an_object_between_the_hand_and_the_goal_is_avoided():
             q = o["observation"][QPOS]
             frames = kin.joint_positions(q)
             rot = kin.forward_kinematics(q)[1]
-            for name in ARM_POINTS:
+            for name in DEFAULT_ARM_POINTS:
                 p = arm_point(frames, frames[5], name, rot)
                 d = math.hypot(p[0] - wall[0], p[1] - wall[1]) - ARM_POINTS[name][3]
                 if p[2] <= wall[3]:

@@ -29,7 +29,7 @@ from gymnasium import spaces
 from jaco_env.envs.base import JacoBaseEnv
 from jaco_env.envs.goals import ObservedGoals
 from jaco_env.envs.scene import OBJECT_NAMES
-from jaco_env.obstacles import obstacle_space
+from jaco_env.obstacles import MAX_OBSTACLES, OBSTACLE_DIM, obstacle_space
 from jaco_env.operators.base import Operator
 from jaco_env.tasks.base import Task
 from jaco_env.users.core import UserView
@@ -166,6 +166,17 @@ class JacoEnv(JacoBaseEnv):
                 other = int(body[pair[1] if pair[0] in geoms else pair[0]])
                 touching.update(i for i, f in enumerate(self._finger_bodies) if other in f)
         return len(touching)
+
+    def obstacles(self) -> np.ndarray:
+        """The observation's ``obstacles``: the objects' rows, and the task's fixed
+        obstacles (:meth:`jaco_env.tasks.Task.fixed_obstacles`) in the last rows."""
+        rows = super().obstacles()
+        fixed = self.task.fixed_obstacles()
+        if fixed is None:
+            return rows
+        rows = rows.reshape(MAX_OBSTACLES, OBSTACLE_DIM)
+        rows[MAX_OBSTACLES - len(fixed) :] = fixed
+        return rows.ravel()
 
     def user_view(self) -> UserView:
         """What the operator's user perceives now (joystick operators)."""

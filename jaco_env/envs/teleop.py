@@ -12,11 +12,11 @@ from typing import Any
 
 from jaco_env.envs.jaco import FINGER_BODIES, JacoEnv
 from jaco_env.operators import JoystickOperator
-from jaco_env.tasks import PickUpTask, PlaceTask, ReachTask
+from jaco_env.tasks import DrinkTask, PickUpTask, PlaceTask, ReachTask
 from jaco_env.users.core import UserModel
 
 #: The tasks of the joystick envs.
-TASKS = ("reach", "pickup", "place")
+TASKS = ("reach", "pickup", "place", "drink")
 
 
 class JacoTeleopEnv(JacoEnv):
@@ -69,8 +69,18 @@ class JacoTeleopEnv(JacoEnv):
     released and cleared (``JacoPlace-v0``'s rule), a wrong goal another candidate set
     there. The observation gains the pick-up's entries and ``place_target`` (3,);
     ``info`` the place entries of the goal object (``is_placed``, ``is_released``,
-    ``placement_error_m``, ``object_tilt_rad``, ``hand_clearance_m``). The simulated
-    users have no place strategy yet: they reach the goal and close the hand.
+    ``placement_error_m``, ``object_tilt_rad``, ``hand_clearance_m``). The
+    goal-directed user carries the object over the spot, sets it down, opens the hand
+    and withdraws.
+
+    With ``task="drink"`` the scene is ``JacoDrink-v0``'s (the pick-up's and a seated
+    person: :mod:`jaco_env.envs.drink`): success is the goal's rim held at the mouth
+    (``JacoDrink-v0``'s rule). The observation gains the pick-up's entries, ``mouth``
+    and ``face_direction`` (3,); ``info`` the drink entries of the goal object
+    (``rim_mouth_distance_m``, ``drink_held_s``, ``carry_tilt_max_rad``, the flags
+    ``violation_face_speed`` and ``violation_head_contact``, ...). The goal-directed
+    user lifts the cup, turns the hand to the drink pose, carries the rim out in front
+    of the mouth and brings it in slowly.
 
     Episode ends (terminated) on success or a wrong goal, both judged against the true
     grasp poses whatever the goal source; the simulated user, like a person, sees the
@@ -98,8 +108,10 @@ class JacoTeleopEnv(JacoEnv):
         home_tolerance_rad: joint error under which the arm counts as home (rad).
         success_position_m: position tolerance of a reach (m); 2 cm suits the hand.
         success_orientation_deg: orientation tolerance of a reach (degrees).
-        task: ``"reach"`` (reach the grasp pose), ``"pickup"`` (grasp and lift) or
-            ``"place"`` (set the goal object on the spot: ``JacoPlace-v0``'s rule).
+        task: ``"reach"`` (reach the grasp pose), ``"pickup"`` (grasp and lift),
+            ``"place"`` (set the goal object on the spot: ``JacoPlace-v0``'s rule) or
+            ``"drink"`` (bring the cup's rim to the person's mouth: ``JacoDrink-v0``'s
+            rule; at most three goals, the person takes two obstacle rows).
         lift_height_m: pick-up: the lift that counts (m).
         hold_time_s: pick-up: how long it must be held (s).
         drop_height_m: pick-up: a lift from which losing the object is a drop (m).
@@ -108,7 +120,8 @@ class JacoTeleopEnv(JacoEnv):
 
     The env is a :class:`jaco_env.tasks.ReachTask` (``task="reach"``) or
     :class:`jaco_env.tasks.PickUpTask` (``task="pickup"``) or
-    :class:`jaco_env.tasks.PlaceTask` (``task="place"``) with a
+    :class:`jaco_env.tasks.PlaceTask` (``task="place"``) or
+    :class:`jaco_env.tasks.DrinkTask` (``task="drink"``) with a
     :class:`jaco_env.operators.JoystickOperator`, assembled by :class:`JacoEnv`;
     ``env.task`` is the task object (``env.task.name`` its name).
     """
@@ -142,6 +155,9 @@ class JacoTeleopEnv(JacoEnv):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if task == "place":
             parts_task = PlaceTask(drop_height_m=drop_height_m, settle_steps=settle_steps)
+        elif task == "drink":
+            parts_task = DrinkTask(drop_height_m=drop_height_m, settle_steps=settle_steps)
+            parts_task.check_n_objects(n_goals)
         elif task == "pickup":
             parts_task = PickUpTask(
                 lift_height_m=lift_height_m,

@@ -75,6 +75,12 @@ class Task:
     def clear_options(self) -> None:
         """Drop what :meth:`apply_options` set, once the reset is done."""
 
+    def fixed_obstacles(self) -> np.ndarray | None:
+        """Obstacle rows (k, 5) of the scene that are not objects (the drink's person),
+        in the last k rows of the observation's ``obstacles`` (``jaco_env.obstacles``);
+        None: none."""
+        return None
+
     # -- the step ------------------------------------------------------------------
     def command_fingers(self, finger_command: float) -> float:
         """The finger servo command for the action's finger velocity (rad/s)."""

@@ -172,6 +172,42 @@ class PickUpTask(Task):
             "lift": 0.0,
         }
 
+    def carry_terms(self, pos_err, ori_err, grasped, placed, place_err, success) -> dict:
+        """Reward terms (floats or arrays) of a task that carries the grasped object
+        somewhere (place, drink). Dense: ``reach`` = -(position error +
+        ``orientation_weight`` x orientation error) to the grasp pose until the object
+        is grasped or placed; ``grasp`` = +0.5 while grasped; ``carry`` = -the
+        carry's error ``place_err`` (m: the object from the spot, the rim from the
+        mouth) while grasped; ``success`` = +1 on success. Sparse: ``success`` = -1
+        until success, then 0."""
+        if not any(np.ndim(v) for v in (pos_err, ori_err, grasped, placed, place_err, success)):
+            return self._scalar_carry_terms(pos_err, ori_err, grasped, placed, place_err, success)
+        success = np.asarray(success, dtype=bool)
+        if self.reward_type == "sparse":
+            value = np.where(success, 0.0, -1.0)
+            return {"success": value if value.ndim else float(value)}
+        g = np.asarray(grasped, dtype=bool)
+        free = ~(g | np.asarray(placed, dtype=bool))
+        terms = {
+            "reach": np.where(free, -(pos_err + self.orientation_weight * ori_err), 0.0),
+            "grasp": np.where(g, 0.5, 0.0),
+            "carry": np.where(g, -np.asarray(place_err, dtype=float), 0.0),
+            "success": np.where(success, 1.0, 0.0),
+        }
+        return terms
+
+    def _scalar_carry_terms(self, pos_err, ori_err, grasped, placed, place_err, success) -> dict:
+        """:meth:`carry_terms` of one step."""
+        if self.reward_type == "sparse":
+            return {"success": 0.0 if success else -1.0}
+        free = not (grasped or placed)
+        return {
+            "reach": -(float(pos_err) + self.orientation_weight * float(ori_err)) if free else 0.0,
+            "grasp": 0.5 if grasped else 0.0,
+            "carry": -float(place_err) if grasped else 0.0,
+            "success": 1.0 if success else 0.0,
+        }
+
     def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
         """Named reward terms of (batches of) achieved and desired goals (7,) and the
         ``info`` (one dict or a sequence of them) of the same steps."""

@@ -31,14 +31,22 @@ class UserView:
         time_s: time since the episode started (s).
         homing: the arm is moving home and ignores the joystick.
         grasp: the task asks to close the fingers on the goal once it is reached.
-        task: ``"reach"``, ``"pickup"`` (grasp the goal, then lift it) or ``"place"``
-            (grasp it, carry it to ``place_target``, set it down, let go, withdraw).
+        task: ``"reach"``, ``"pickup"`` (grasp the goal, then lift it), ``"place"``
+            (grasp it, carry it to ``place_target``, set it down, let go, withdraw) or
+            ``"drink"`` (grasp the cup, bring its rim to ``mouth`` upright, hold it).
         held_lift_m: with ``task="pickup"``, the lift (m) above its rest height of the
             object the hand holds (the thumb and another finger on it); None while the
             hand holds nothing.
         lift_height_m: with ``task="pickup"``, the lift that counts (m).
         held_index: with ``task="pickup"``, the candidate the hand holds (None: none).
         place_target: with ``task="place"``, the spot on the table (3,), m.
+        mouth: with ``task="drink"``, the person's mouth (3,), m.
+        face_direction: with ``task="drink"``, the horizontal unit vector (3,) the
+            person's face looks along.
+        drink_pose: with ``task="drink"``, the EE pose (7,) that holds the goal at the
+            mouth (:func:`jaco_env.tasks.drink.drink_pose`): where the hand goes.
+        held_rim: with ``task="drink"``, the rim point (3,) of the object the hand
+            holds (its top circle's point nearest the mouth), None while it holds none.
     """
 
     ee_pos: np.ndarray
@@ -56,6 +64,10 @@ class UserView:
     lift_height_m: float = 0.10
     held_index: int | None = None
     place_target: np.ndarray | None = None
+    mouth: np.ndarray | None = None
+    face_direction: np.ndarray | None = None
+    drink_pose: np.ndarray | None = None
+    held_rim: np.ndarray | None = None
 
 
 def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:

@@ -68,6 +68,28 @@ class GoalDirectedParams:
     (m) ..."""
     place_withdraw_up_m: float = 0.04
     """... and up this much (m), then stops."""
+    drink_gap_m: float = 0.01
+    """With ``task="drink"``: the user brings the rim this far in front of the mouth
+    (m) ..."""
+    drink_turn_m: float = 0.30
+    """... turns the hand to the drink pose with the rim this far out in front of the
+    face (m: turned where it was grasped, over the table, the hand hit the arm's joint
+    boxes and slid away; nearer the face, the turning hand swept into it) ..."""
+    drink_turn_near_m: float = 0.03
+    """... once the rim is this near that point (m) ..."""
+    drink_level_rad: float = 0.17
+    """... levelling the hand on the way whenever it tilts more than this (rad; the task
+    fails a cup tilted 15 deg) ..."""
+    drink_stand_off_m: float = 0.12
+    """... through the point this much farther out along the face's direction (m) ..."""
+    drink_done_m: float = 0.004
+    """... and lets go of the stick once the rim is this near its point (m) ..."""
+    drink_slow_m: float = 0.20
+    """... moving at most ``drink_slow_deflection`` of a full push while the rim is
+    within this distance of the mouth (m) ..."""
+    drink_slow_deflection: float = 0.35
+    """... (0.07 m/s with the default joystick, under the task's 0.1 m/s near the
+    face)."""
     pickup_min_deflection: float = 0.15
     """Pick-up: the least stick deflection the user applies while it still corrects
     (the grasp needs the last millimetres, which a pure P-controller would leave to
@@ -112,6 +134,8 @@ class GoalDirectedUser(UserModel):
         self._opening = False
         self._withdraw_to: np.ndarray | None = None
         self._open_steps = 0
+        self._drink_stage = "lift"
+        self._drink_returning = False
 
     def reset(self, rng, *, goal_index=0, n_goals=1, dt_s):
         super().reset(rng, goal_index=goal_index, n_goals=n_goals, dt_s=dt_s)
@@ -124,6 +148,8 @@ class GoalDirectedUser(UserModel):
         self._opening = False
         self._withdraw_to = None
         self._open_steps = max(round(self.params.place_open_s / dt_s), 0)
+        self._drink_stage = "lift"
+        self._drink_returning = False
 
     @property
     def is_switching(self) -> bool:
@@ -210,8 +236,75 @@ class GoalDirectedUser(UserModel):
                 e = np.array([xy[0], xy[1], rise])
         return linear_to_axes(p.position_gain_per_m * e)
 
+    def _drink_mode(self, view: UserView) -> Mode | bool | None:
+        """The mode of the drink task's lift, turn, carry and offer (the stage in
+        ``_drink_stage``); False while the user still has to reach and grasp its goal."""
+        p = self.params
+        if view.held_index not in (None, self._goal_index):
+            return Mode.FINGERS  # holding what it does not want: open the hand
+        if view.held_lift_m is None or view.held_rim is None:
+            return False
+        if self._held_steps <= self._squeeze_steps and view.mode == Mode.FINGERS:
+            return Mode.FINGERS  # squeeze a little longer
+        turn = vector_norm(rotation_error(view.drink_pose[3:7], view.ee_quat))
+        stage = self._drink_stage
+        if stage in ("lift", "approach"):  # the hand tilted on the way: level it first
+            limit = p.orientation_done_rad if self._drink_returning else p.drink_level_rad
+            self._drink_returning = vector_norm(_level_error(view.ee_rot)) > limit
+            if self._drink_returning:
+                return Mode.ORIENTATION
+        if stage == "lift" and view.held_lift_m >= p.place_carry_lift_m - p.lift_margin_m:
+            stage = "approach"
+        near = vector_norm(self._drink_error(view, stage)) < p.drink_turn_near_m
+        if stage == "approach" and near:
+            stage = "turn"
+        if stage == "turn" and turn < p.orientation_done_rad:
+            stage = "carry"
+        if stage in ("carry", "offer"):  # the hand drifted: turn it back, then go on
+            limit = p.orientation_done_rad if self._drink_returning else p.orientation_redo_rad
+            self._drink_returning = turn > limit
+            if self._drink_returning:
+                return Mode.ORIENTATION
+        if stage == "carry" and vector_norm(self._drink_error(view, stage)) < p.position_done_m:
+            stage = "offer"
+        if stage == "offer" and vector_norm(self._drink_error(view, stage)) < p.drink_done_m:
+            stage = "hold"
+        self._drink_stage = stage
+        if stage == "hold":
+            return None
+        return Mode.ORIENTATION if stage == "turn" else Mode.POSITION
+
+    def _drink_error(self, view: UserView, stage: str) -> np.ndarray:
+        """Where the rim of the held object should go, from where it is (3,), m: up in
+        the lift, out in front of the face (``drink_turn_m``) to turn the hand, to the
+        stand-off point in the carry, in front of the mouth in the offer."""
+        p = self.params
+        if stage == "lift":
+            return np.array([0.0, 0.0, p.place_carry_lift_m - view.held_lift_m])
+        out = {"approach": p.drink_turn_m, "turn": p.drink_turn_m, "carry": p.drink_stand_off_m}
+        point = view.mouth + (p.drink_gap_m + out.get(stage, 0.0)) * view.face_direction
+        return point - view.held_rim
+
+    def _drink_axes(self, view: UserView, mode: Mode) -> np.ndarray:
+        """The deflection of the drink task's stages (slow near the mouth)."""
+        p = self.params
+        if mode == Mode.ORIENTATION:
+            e_rot = rotation_error(view.drink_pose[3:7], view.ee_quat)
+            if self._drink_stage in ("lift", "approach"):
+                e_rot = _level_error(view.ee_rot)
+            frame = ee2_frame(view.ee_rot)
+            return angular_ee2_to_axes(frame.T @ (p.orientation_gain_per_rad * e_rot))
+        axes = linear_to_axes(p.position_gain_per_m * self._drink_error(view, self._drink_stage))
+        if vector_norm(view.held_rim - view.mouth) < p.drink_slow_m:
+            axes = clip_norm(axes, p.drink_slow_deflection)
+        return axes
+
     def _choose_mode(self, view: UserView, e_pos: np.ndarray, e_rot: np.ndarray) -> Mode | None:
         p = self.params
+        if view.task == "drink" and view.mouth is not None:
+            mode = self._drink_mode(view)
+            if mode is not False:
+                return mode
         if view.task == "place" and view.place_target is not None:
             mode = self._place_mode(view)
             if mode is not False:
@@ -252,7 +345,10 @@ class GoalDirectedUser(UserModel):
         placing = view.task == "place" and (
             view.held_lift_m is not None or self._withdraw_to is not None
         )
-        if mode == Mode.POSITION and placing:
+        drinking = view.task == "drink" and view.held_rim is not None
+        if mode in (Mode.POSITION, Mode.ORIENTATION) and drinking and view.held_index is not None:
+            axes = self._drink_axes(view, mode)
+        elif mode == Mode.POSITION and placing:
             axes = self._place_axes(view)
         elif mode == Mode.POSITION and view.task == "pickup" and view.held_lift_m is not None:
             rise = view.lift_height_m + p.lift_margin_m - view.held_lift_m
@@ -265,13 +361,24 @@ class GoalDirectedUser(UserModel):
         else:
             axes = np.zeros(3)
             held_other = view.held_index not in (None, self._goal_index)
-            release = (view.task in ("pickup", "place") and held_other) or self._opening
+            release = (view.task in ("pickup", "place", "drink") and held_other) or self._opening
             axes[AXIS_LEFT] = -1.0 if release else 1.0
-        if view.task in ("pickup", "place"):
+        if view.task in ("pickup", "place", "drink"):
             n = vector_norm(axes)
             if 0.0 < n < p.pickup_min_deflection:
                 axes = axes * (p.pickup_min_deflection / n)
         return clip_norm(axes, p.max_deflection)
+
+
+def _level_error(ee_rot: np.ndarray) -> np.ndarray:
+    """The rotation vector (3,), rad, that turns the hand's y axis (up in a side grasp)
+    back to the vertical: what a user levels to keep a held cup upright."""
+    y = ee_rot[:, 1]
+    axis = np.cross(y, (0.0, 0.0, 1.0))
+    n = vector_norm(axis)
+    if n < 1e-9:
+        return np.zeros(3)
+    return axis * (np.arctan2(n, float(y[2])) / n)
 
 
 __all__ = ["GoalDirectedParams", "GoalDirectedUser"]

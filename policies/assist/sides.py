@@ -19,6 +19,7 @@ import numpy as np
 from jaco_env.users.joystick import Mode
 from policies.core.homing import Homing
 from policies.core.observation import ParsedObservation, parse_observation
+from policies.core.person import cap_near_face, with_person_margin
 from policies.core.policy import Policy
 from policies.core.references import ApproachConfig, HoldReference, approach_target
 from policies.nmpc.expert import homing_velocity_change
@@ -70,14 +71,19 @@ class _NMPCSide(Policy):
     def _solve(self, obs: ParsedObservation, target: np.ndarray, mode: str, obj=None) -> np.ndarray:
         """One NMPC step toward ``target`` (7,) with the user's twist as the velocity
         reference, in weight mode ``mode``, keeping the line of sight to ``obj`` (3,), m
-        (None: to ``target``); records its times."""
+        (None: to ``target``), slower near a person's face and farther from the person
+        (:mod:`policies.core.person`); records its times."""
+        rows = obs.obstacles
+        if obs.mouth is not None:
+            cap_near_face(self.expert, obs.ee_pos, rows)
+            rows = with_person_margin(rows)
         u = self.expert.solve(
             obs.qpos,
             target,
             obs.twist,
             mode=mode,
             occlusion_target_m=obj,
-            obstacles=obs.obstacles,
+            obstacles=rows,
             fingers=obs.finger_qpos,
             qvel=obs.qvel,
         )

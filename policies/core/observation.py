@@ -51,6 +51,9 @@ class ParsedObservation:
     """The objects as obstacle capsules (k, 5) (``jaco_env.obstacles``), if observed."""
     finger_qpos: np.ndarray | None = None
     """Finger joint angles (3,), rad (the NMPC's grasp admission)."""
+    mouth: np.ndarray | None = None
+    """A person's mouth (3,), m, where the task has one (the drink's ``mouth``; the
+    head is then the second-last ``obstacles`` row): the NMPC slows near the face."""
 
 
 def require_keys(observation, keys: tuple[str, ...], who: str) -> None:
@@ -115,6 +118,7 @@ def parse_observation(observation) -> ParsedObservation:
         qvel=robot[STATE_LAYOUT["qvel"]],
         obstacles=obstacle_rows(observation),
         finger_qpos=robot[STATE_LAYOUT["finger_qpos"]],
+        mouth=finite_entry(observation, "mouth") if "mouth" in observation else None,
     )
 
 

@@ -18,16 +18,27 @@ from policies.nmpc.record import NMPCRecord
 TELEOP_MODES = ("position_fast", "orientation", "fingers")
 
 
-def nmpc_expert(control_dt_s: float) -> NMPCExpert:
+#: Tasks whose scene has obstacles as high as the arm, with the obstacle slots they take
+#: (the drink's person: ``jaco_env.tasks.drink.PERSON_ROWS``, the last two): their NMPCs
+#: keep the whole arm out of those (``NMPCConfig.whole_arm_slots``).
+WHOLE_ARM_TASKS = {"drink": 2}
+
+
+def nmpc_expert(control_dt_s: float, task: str = "reach") -> NMPCExpert:
     """One NMPC for one policy (every policy of ``policies.registry`` and the learned
-    twist-space assistance), its warm start shifted by the env's control period."""
-    return NMPCExpert(NMPCConfig(joystick_modes=TELEOP_MODES, control_dt_s=control_dt_s))
+    twist-space assistance), its warm start shifted by the env's control period, for
+    an env with task ``task`` (:data:`WHOLE_ARM_TASKS` cover the whole arm)."""
+    whole = WHOLE_ARM_TASKS.get(task, 0)
+    return NMPCExpert(
+        NMPCConfig(joystick_modes=TELEOP_MODES, control_dt_s=control_dt_s, whole_arm_slots=whole)
+    )
 
 
 __all__ = [
     "MODE_PRESETS",
     "QP_SOLVERS",
     "TELEOP_MODES",
+    "WHOLE_ARM_TASKS",
     "ModeWeights",
     "NMPCConfig",
     "NMPCExpert",

@@ -17,7 +17,7 @@ from policies.nmpc.backend import QPBackend, RtiBuffers
 from policies.nmpc.codegen import compile_functions
 from policies.nmpc.condensed import CondensedBackend
 from policies.nmpc.config import NMPCConfig
-from policies.nmpc.ocp import NU, Ocp, OcpSpec
+from policies.nmpc.ocp import DEFAULT_ARM_POINTS, NU, WHOLE_ARM_POINTS, Ocp, OcpSpec
 from policies.nmpc.riccati import RiccatiBackend
 
 
@@ -92,6 +92,8 @@ def ocp_spec(cfg: NMPCConfig, limits: RobotLimits) -> OcpSpec:
         slack_hessian=cfg.slack_hessian,
         speed_rows_stages=cfg.speed_rows_stages,
         obstacles=int(cfg.obstacle_slots) if cfg.obstacle_bound else 0,
+        arm_points=DEFAULT_ARM_POINTS + (WHOLE_ARM_POINTS if cfg.whole_arm_slots else ()),
+        whole_arm_slots=int(cfg.whole_arm_slots) if cfg.obstacle_bound else 0,
     )
 
 

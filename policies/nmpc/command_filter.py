@@ -56,6 +56,7 @@ class CommandFilter:
         self._high = np.array(joint_vel_high, dtype=float)
         self._u, self._qvel = np.zeros(NU), np.zeros(NU)
         v_max, w_max = (math.inf if x is None else x for x in limits)
+        self._nominal = limits
         z_min, tau = ground if ground is not None else (0.0, 1.0)
         self._cfg = np.array([v_max, w_max, 0.0, float(ground is not None), z_min, tau])
         self._compiled = None
@@ -64,6 +65,23 @@ class CommandFilter:
             fn.restype, fn.argtypes = None, [ctypes.c_void_p] * 7
             arrays = (self._u, self._qvel, buffers.jac_t, buffers.ee_pos, self._cfg)
             self._compiled = functools.partial(fn, *ptrs(*arrays, self._low, self._high))
+
+    def cap_linear(self, v_max: float | None) -> None:
+        """Cap the EE linear speed limit at ``v_max`` (m/s) under the nominal one, from
+        the next :meth:`apply` on (both chains); None: the nominal limit again.
+
+        Raises:
+            ValueError: ``v_max`` not a positive number.
+        """
+        nominal = self._nominal[0]
+        if v_max is None:
+            linear = nominal
+        else:
+            if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0):
+                raise ValueError(f"the EE speed cap must be a positive number (m/s), got {v_max!r}")
+            linear = float(v_max) if nominal is None else min(float(v_max), nominal)
+        self.limits = (linear, self.limits[1])
+        self._cfg[0] = math.inf if linear is None else linear
 
     @property
     def compiled(self) -> bool:

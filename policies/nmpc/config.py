@@ -192,6 +192,12 @@ class NMPCConfig:
     """Obstacle capsules the problem has room for (rows per stage: 5 arm points each)."""
     obstacle_margin_m: float = 0.01
     """Clearance added to each obstacle's radius (m)."""
+    whole_arm_slots: int = 0
+    """The last this many obstacle slots also keep the points that cover the rest of
+    the arm out (``ocp.WHOLE_ARM_POINTS``: the upper arm, the elbow, the forearm's
+    ends, the first wrist joint): for obstacles as high as the arm (the drink task's
+    person, its two rows); 0: every slot keeps out the forearm's middle, the wrist and
+    the hand only."""
     grasp_side_entry: bool = False
     """Let the grasp admission (``policies.nmpc.obstacles``) also take an object that
     slides into the open hand's slot from the side or from above: its axis within the
@@ -281,6 +287,13 @@ class NMPCConfig:
         for name in ("speed_margin", "speed_filter_margin"):
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        if not (isinstance(self.whole_arm_slots, int) and self.whole_arm_slots >= 0):
+            raise ValueError(f"whole_arm_slots must be an int >= 0, got {self.whole_arm_slots!r}")
+        if self.whole_arm_slots > self.obstacle_slots:
+            raise ValueError(
+                f"whole_arm_slots ({self.whole_arm_slots}) exceeds obstacle_slots "
+                f"({self.obstacle_slots})"
+            )
         slots = self.obstacle_slots
         if isinstance(slots, bool) or not isinstance(slots, int) or not 0 <= slots <= MAX_OBSTACLES:
             raise ValueError(

@@ -168,6 +168,12 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
         """
         self._buf.P[P_LAYOUT["camera"]] = finite("camera position", pos_m, (3,))
 
+    def cap_ee_speed(self, v_max_mps: float | None) -> None:
+        """Cap the applied command's EE linear speed at ``v_max_mps`` (m/s; under the
+        configured limit) from the next ``solve`` on, e.g. near a person's face; None:
+        the configured limit again (ValueError: not a positive number)."""
+        self._command_filter.cap_linear(v_max_mps)
+
     @property
     def spec(self) -> ocp.OcpSpec:
         """The formulation as built (constraints resolved against the model)."""
@@ -222,9 +228,10 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
     # -- warm start ----------------------------------------------------------------
     def reset(self) -> None:
         """Forget the warm start: the next call starts cold, with a fresh QP solver and
-        no memory of earlier calls (those of :meth:`forget_warm_start`); obstacles given
-        by :meth:`set_obstacles` stay."""
+        no memory of earlier calls (those of :meth:`forget_warm_start`, the speed cap
+        lifted); obstacles given by :meth:`set_obstacles` stay."""
         self._cold = True
+        self._command_filter.cap_linear(None)
         self._last_command[:] = 0.0
         self._hold.reset()
         self._backend.reset()

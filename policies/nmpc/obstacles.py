@@ -94,8 +94,8 @@ class ObstacleHandling:
 
     It uses the expert's ``config``, ``_spec`` (the obstacle slots), ``_buf`` (the
     parameters ``P`` and the measured EE pose) and ``_backend`` (``measure``), and
-    keeps ``_observed_obstacles``, ``_obstacles_observed``, ``_admitted`` and
-    ``_fingers_max``.
+    keeps ``_observed_obstacles``, ``_person_rows``, ``_obstacles_observed``,
+    ``_admitted`` and ``_fingers_max``.
     """
 
     @property
@@ -139,6 +139,7 @@ class ObstacleHandling:
         if flags.shape != (k,):
             raise ValueError(f"hand must have shape ({k},), got {flags.shape}")
         self._observed_obstacles = np.zeros((0, 5))
+        self._person_rows = np.zeros((0, 5))
         self._obstacles_observed = False
         block = self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)
         block[:] = INACTIVE_OBSTACLE
@@ -150,6 +151,7 @@ class ObstacleHandling:
         """No obstacles from the next ``solve`` on."""
         self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)[:] = INACTIVE_OBSTACLE
         self._observed_obstacles = np.zeros((0, 5))
+        self._person_rows = np.zeros((0, 5))
         self._obstacles_observed = False
 
     def observe_obstacles(self, rows) -> None:
@@ -157,7 +159,10 @@ class ObstacleHandling:
         (``jaco_env.obstacles``: rows of radius 0 are empty) as the obstacles of the
         next calls. Each ``solve`` then lets the hand close around the object it
         steers to (the capsule nearest its target, within the capsule's radius plus
-        ``GOAL_CAPTURE_M``) and keeps the whole arm out of the others.
+        ``GOAL_CAPTURE_M``) and keeps the whole arm out of the others. With
+        ``config.whole_arm_slots`` = w > 0 the entry's last w rows (a person's) go to
+        the last w slots, where the whole arm's points are kept out of them, and are
+        never the object the hand steers to.
 
         Raises:
             ValueError: not rows of 5 (flat or (k, 5)), NaN/inf, or more objects than
@@ -166,8 +171,14 @@ class ObstacleHandling:
         r = obstacle_array(rows)
         if not np.all(np.isfinite(r)):
             raise ValueError("obstacles must be finite")
+        tail = self._spec.whole_arm_slots  # a person's rows: the last slots, in place
+        if tail and r.shape[0] >= tail:
+            self._person_rows = r[-tail:].copy()
+            r = r[:-tail]
+        else:
+            self._person_rows = np.zeros((0, 5))
         r = r[r[:, 4] > 0.0]
-        if r.shape[0] > self.obstacle_slots:
+        if r.shape[0] + self._person_rows.shape[0] > self.obstacle_slots:
             if self.obstacle_slots == 0:
                 r = r[:0]
             else:
@@ -187,9 +198,9 @@ class ObstacleHandling:
         if rows.shape[0] == 0:
             self._admitted = None
             if self._obstacles_observed:  # an observation without objects: none left
-                self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)[:] = (
-                    INACTIVE_OBSTACLE
-                )
+                block = self._buf.P[P_LAYOUT["obstacles"]].reshape(-1, OBSTACLE_WIDTH)
+                block[:] = INACTIVE_OBSTACLE
+                self._write_person(block)
             return
         tx, ty = float(target_xyz[0]), float(target_xyz[1])  # scalar: a few rows, every step
         d = [math.hypot(x - tx, y - ty) for x, y in rows[:, :2].tolist()]
@@ -235,6 +246,22 @@ class ObstacleHandling:
         block[:k, :4] = rows[:, :4]
         block[:k, 4] = rows[:, 4] + self.config.obstacle_margin_m
         block[:k, 5] = hand
+        self._write_person(block)
+
+    def _write_person(self, block: np.ndarray) -> None:
+        """Write the person's rows (``observe_obstacles``) to the last slots of the
+        obstacle ``block``, whole (every arm point kept out), empty ones inactive."""
+        person = getattr(self, "_person_rows", None)
+        if person is None or person.shape[0] == 0:
+            return
+        n = block.shape[0]
+        for i, row in enumerate(person, start=n - person.shape[0]):
+            if row[4] > 0.0:
+                block[i, :4] = row[:4]
+                block[i, 4] = row[4] + self.config.obstacle_margin_m
+                block[i, 5] = 1.0
+            else:
+                block[i] = INACTIVE_OBSTACLE
 
     def _forget_admission(self) -> None:
         """No object admitted, the hand taken as open (``GRASP_*``)."""

@@ -98,7 +98,36 @@ ARM_POINTS = {
     "thumb": ArmPoint(6, 6, 0.0, 0.04, True, (0.064, 0.0, -0.028)),
     "finger2": ArmPoint(6, 6, 0.0, 0.04, True, (-0.059, -0.029, -0.028)),
     "finger3": ArmPoint(6, 6, 0.0, 0.04, True, (-0.059, 0.029, -0.028)),
+    "upper_arm_low": ArmPoint(1, 2, 0.35, 0.05, False),
+    "upper_arm_high": ArmPoint(1, 2, 0.7, 0.05, False),
+    "elbow": ArmPoint(2, 2, 0.0, 0.06, False),
+    "forearm_near": ArmPoint(3, 4, 0.2, 0.045, False),
+    "forearm_far": ArmPoint(3, 4, 0.8, 0.045, False),
+    "wrist_1": ArmPoint(4, 4, 0.0, 0.045, False),
+    "wrist_mid": ArmPoint(4, 5, 0.5, 0.045, False),
 }
+#: The points that cover the rest of the arm: two along the upper arm (link 2, DH
+#: frames 1 to 2, the shoulder to the elbow, 41 cm; the tube 4.5 cm in radius), the
+#: elbow's joint housing (frame 2, where links 2 and 3 meet), two more along the
+#: forearm (frames 3 to 4, 24 cm, which the default formulation covers by its middle
+#: only), the first wrist joint (frame 4) and the link from it to the second (frames 4
+#: to 5, 9 cm, whose middle the two joints' points leave 1 cm wide). Off by default:
+#: over the table these parts stay above every object. A scene with obstacles at their
+#: height (the drink task's person: the elbow, then the first wrist joint, touched the
+#: head) turns them on for the person's obstacle slots (``NMPCConfig.whole_arm_slots``;
+#: on the objects' slots the first wrist joint's point blocked grasps beside another
+#: object, tuning seed 300076).
+WHOLE_ARM_POINTS = (
+    "upper_arm_low",
+    "upper_arm_high",
+    "elbow",
+    "forearm_near",
+    "forearm_far",
+    "wrist_1",
+    "wrist_mid",
+)
+#: Arm points of the default formulation.
+DEFAULT_ARM_POINTS = tuple(n for n in ARM_POINTS if n not in WHOLE_ARM_POINTS)
 #: State layout of the ``"jacobian"`` model (the ``"kinematic"`` one has ``theta`` only).
 X_LAYOUT = {"theta": slice(0, 6), "p_ee": slice(6, 9), "q_ee": slice(9, 13)}
 #: Slack groups: each is one L1 slack shared by its rows over the horizon.
@@ -136,8 +165,12 @@ class OcpSpec:
     """EE speed rows only on stages k < this (None: every stage)."""
     obstacles: int = 0
     """Obstacle slots with distance rows (0: no obstacle rows; at most MAX_OBSTACLES)."""
-    arm_points: tuple[str, ...] = tuple(ARM_POINTS)
+    arm_points: tuple[str, ...] = DEFAULT_ARM_POINTS
     """Arm points (``ARM_POINTS`` names) kept out of the obstacles."""
+    whole_arm_slots: int = 0
+    """The last this many obstacle slots (a person's) also keep the
+    ``WHOLE_ARM_POINTS`` among ``arm_points`` out; the other slots do not (over the
+    table the first wrist joint's point blocked grasps beside another object)."""
 
     @property
     def nx(self) -> int:
@@ -353,7 +386,8 @@ def arm_point(frames, ee, name: str, rot=None):
 
 
 def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
-    """``flag (r^2 - d^2) <= 0`` for every obstacle slot and arm point: d is the
+    """``flag (r^2 - d^2) <= 0`` for every obstacle slot and arm point (the
+    ``WHOLE_ARM_POINTS`` only for the last ``whole_arm_slots`` slots): d is the
     distance from the point to the capsule's axis segment, r the capsule's radius plus
     the point's; ``flag`` is the slot's ``hand`` for hand points, 1 otherwise, times
     ``fingers_open`` for the finger points."""
@@ -361,7 +395,10 @@ def _obstacle_rows(m: _Model, spec: OcpSpec) -> list:
     obs = m.obstacles
     for i in range(spec.obstacles):
         x, y, z_lo, z_hi, radius, hand = (obs[OBSTACLE_WIDTH * i + k] for k in range(6))
+        whole = i >= spec.obstacles - spec.whole_arm_slots
         for name in spec.arm_points:
+            if name in WHOLE_ARM_POINTS and not whole:
+                continue
             p = arm_point(m.joints, m.p_ee, name, m.rot_ee)
             r_point, is_hand = ARM_POINTS[name].radius, ARM_POINTS[name].hand
             dz = ca.fmax(ca.fmax(z_lo - p[2], p[2] - z_hi), 0.0)
