@@ -56,8 +56,9 @@ from benchmarks.soak_resources import creations, memory_sample
 from benchmarks.soak_users import ADVERSARIES, RandomActions
 from jaco_env.users import COMMAND_LAYOUT
 from policies import registry as reaching_policies
-from policies.assist.grasping import PickUpExpert
+from policies.assist.drawer import DrawerExpert
 from policies.assist.drinking import DrinkExpert
+from policies.assist.grasping import PickUpExpert
 from policies.assist.placing import PlaceExpert
 from policies.nmpc_expert import NMPCConfig, NMPCExpert
 from policies.registry import POLICIES, learned_spec
@@ -152,11 +153,13 @@ def soak_policies() -> list[SoakPolicy]:
     (reaching the grasp pose) and random actions on ``JacoPickUp-v0``; the NMPC pick-up
     expert on every pick-up scenario with a known goal; the NMPC (reaching the grasp
     pose), the NMPC place expert and random actions on ``JacoPlace-v0``; the NMPC drink
-    expert and random actions on ``JacoDrink-v0``."""
+    expert and random actions on ``JacoDrink-v0``; the NMPC (reaching the handle), the
+    NMPC drawer expert and random actions on ``JacoDrawer-v0``."""
     reach, position = ("JacoReach-v0",), ("JacoReachPosition-v0",)
     pickup = ("JacoPickUp-v0",)  # random actions and the NMPC reaching its grasp pose
     place = ("JacoPlace-v0",)  # the same, and the NMPC place expert
     drink = ("JacoDrink-v0",)  # random actions and the NMPC drink expert
+    drawer = ("JacoDrawer-v0",)  # random actions, the NMPC reaching the handle, its expert
     joystick = tuple(e for e in jaco_env.ENV_IDS if e not in TASK_FREE_ENVS)
     learned = learned_spec("dagger_reach")
     out = [
@@ -172,7 +175,7 @@ def soak_policies() -> list[SoakPolicy]:
         SoakPolicy(
             "nmpc_reach",
             lambda dt, _, task: NMPCExpert(NMPCConfig(control_dt_s=dt)),
-            reach + pickup + place,
+            reach + pickup + place + drawer,
             True,
         ),
         SoakPolicy("learned_reach", lambda dt, _, task: _load("dagger_reach"), reach, False),
@@ -186,6 +189,9 @@ def soak_policies() -> list[SoakPolicy]:
         ),
         SoakPolicy("place_expert", lambda dt, _, task: PlaceExpert(dt), place, True, oracle=True),
         SoakPolicy("drink_expert", lambda dt, _, task: DrinkExpert(dt), drink, True, oracle=True),
+        SoakPolicy(
+            "drawer_expert", lambda dt, _, task: DrawerExpert(dt), drawer, True, oracle=True
+        ),
         SoakPolicy(
             "learned_reach_position",
             lambda dt, _, task: _load("sac_her_reach_position"),
@@ -318,10 +324,10 @@ TASK_FREE_ENVS = (
     "JacoPickUp-v0",
     "JacoPlace-v0",
     "JacoDrink-v0",
+    "JacoDrawer-v0",
 )
-#: The most objects an env takes (5 by default; the drink's person takes two obstacle
-#: rows).
-MAX_OBJECTS = {"JacoDrink-v0": 3}
+#: The most objects an env takes (5 by default; the drink's person takes two rows).
+MAX_OBJECTS = {"JacoDrink-v0": 3, "JacoDrawer-v0": 0}
 #: Share of the joystick-env batches that run the pick-up task.
 PICKUP_SHARE = 0.3
 
@@ -331,8 +337,10 @@ def draw_batch(rng: np.random.Generator, policies: list[SoakPolicy]) -> tuple[di
     env_id = str(rng.choice(jaco_env.ENV_IDS))
     kwargs: dict[str, Any] = {"control_dt": float(rng.choice(CONTROL_DTS_S))}
     n = int(rng.integers(1, 6))
-    if env_id in TASK_FREE_ENVS:
+    if env_id in TASK_FREE_ENVS and MAX_OBJECTS.get(env_id, 5) > 0:
         kwargs["n_objects"] = min(n, MAX_OBJECTS.get(env_id, 5))
+    elif env_id in TASK_FREE_ENVS:
+        pass  # no object in play
     else:
         kwargs.update(n_goals=n, user=str(rng.choice(list(ADVERSARIES))))
         if env_id == "JacoSharedAutonomy-v0":

@@ -2,7 +2,11 @@
 teleoperation baseline over seeded episodes, with the task's targets and whether each
 is met.
 
-Tasks today: ``place`` (``JacoPlace-v0``, :class:`policies.assist.placing.PlaceExpert`).
+Tasks today: ``place`` (``JacoPlace-v0``, :class:`policies.assist.placing.PlaceExpert`),
+``drink`` (``JacoDrink-v0``, :class:`policies.assist.drinking.DrinkExpert`; its
+assistance is not built yet, so its assistance targets are listed as not measured) and
+``drawer`` (``JacoDrawer-v0``, :class:`policies.assist.drawer.DrawerExpert`; no joystick
+framing yet, so its teleoperation and assistance targets are listed as not measured).
 Per episode (reset seed ``seed + i``): success at the episode's end (the task's rule,
 ``info["is_success"]``), the step it first held, the goal object's kind, whether any
 object was knocked over, whether the goal object was dropped, and the steps with a
@@ -12,7 +16,9 @@ bootstrap interval over the episodes (``--resamples``):
 
 - autonomous success >= 0.95;
 - nothing knocked over in >= 98 % of the episodes;
-- 0 steps with a constraint violated;
+- 0 steps with a constraint violated (the drink's near-face speed and contact with
+  the person among them, and judged on their own too, beside its largest carry tilt,
+  under 15 deg);
 - teleoperation succeeds in >= 70 % of the episodes: the ``goal_directed`` user on
   ``JacoTeleop-v0`` with ``task=NAME`` and the registry's ``teleop`` (the NMPC tracking
   the user's twist), the same reset seeds, the task env's episode limit.
@@ -73,6 +79,12 @@ TASKS: dict[str, dict[str, Any]] = {
         "env_id": "JacoDrink-v0",
         "assistance": "the drink task's assistance is not built yet (issue 23)",
     },
+    "drawer": {
+        "env_id": "JacoDrawer-v0",
+        "assistance": "the drawer task's assistance is not built yet (issue 23)",
+        "teleop": "the drawer task has no joystick framing yet (no task='drawer' of the "
+        "joystick envs, issue 23)",
+    },
 }
 #: The teleoperation baseline: the registry's policy and the user of the target.
 TELEOP_POLICY, TELEOP_USER = "teleop", "goal_directed"
@@ -85,7 +97,7 @@ ASSIST_TARGET = (
 
 @dataclass(frozen=True)
 class Args:
-    task: Literal["all", "place", "drink"] = "all"
+    task: Literal["all", "place", "drink", "drawer"] = "all"
     """The task to run (all: every task)."""
     assist: bool = True
     """Run the assistance half (every user x policy on the joystick env)."""
@@ -123,6 +135,10 @@ def _expert(task: str, control_dt: float):
         from policies.assist.drinking import DrinkExpert
 
         return DrinkExpert(control_dt)
+    if task == "drawer":
+        from policies.assist.drawer import DrawerExpert
+
+        return DrawerExpert(control_dt)
     raise ValueError(f"unknown task {task!r}")  # pragma: no cover - TASKS is the list
 
 
@@ -165,10 +181,12 @@ def run_episode(job: dict) -> dict:
         "user_effort_s": float(info.get("user_effort_s", float("nan"))),
         "placement_error_m": float(info.get("placement_error_m", float("nan"))),
         "knocked_over": run["knocked_over"],
-        "dropped": bool(info["object_dropped"]),
+        "dropped": bool(info.get("object_dropped", False)),
         "violation_steps": run["violation_steps"],
         **{f"{k[len('violation_') :]}_steps": v for k, v in run["task_violation_steps"].items()},
         "carry_tilt_max_deg": math.degrees(float(info.get("carry_tilt_max_rad", float("nan")))),
+        "max_pull_force_n": float(info.get("max_pull_force_n", float("nan"))),
+        "pull_force_exceeded": bool(info.get("pull_force_exceeded", False)),
         "wall_s": run["wall_s"],
     }
 
@@ -193,9 +211,10 @@ def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
     clean = [{"clean": not r["knocked_over"]} for r in auto]
     clean_rate, clean_ci = _rate(clean, "clean", resamples)
     violations = int(sum(r["violation_steps"] for r in auto))
+    others = sorted({str(r["kind"]) for r in auto} - set(OBJECT_NAMES))  # the drawer's handle
     kinds = {
         k: float(np.mean([r["success"] for r in auto if r["kind"] == k]))
-        for k in OBJECT_NAMES
+        for k in (*OBJECT_NAMES, *others)
         if any(r["kind"] == k for r in auto)
     }
     targets = [
@@ -215,6 +234,11 @@ def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
     ]
     if task == "drink":
         targets += _drink_targets(auto)
+    if task == "drawer":
+        over = int(sum(r["pull_force_exceeded"] for r in auto))
+        targets.append(
+            {"target": "pull force bound (40 N) never exceeded", "value": over, "met": over == 0}
+        )
     out = {
         "env_id": TASKS[task]["env_id"],
         "episodes": len(auto),
@@ -227,6 +251,15 @@ def task_summary(task: str, rows: list[dict], resamples: int) -> dict:
         "violation_steps": violations,
         "failures": [r["seed"] for r in auto if not r["success"]],
     }
+    if TASKS[task].get("teleop") is not None:
+        targets.append(
+            {
+                "target": f"teleoperation ({TELEOP_USER}) success >= 0.70",
+                "value": None,
+                "met": None,
+                "not_measured": TASKS[task]["teleop"],
+            }
+        )
     if teleop:
         rate, ci = _rate(teleop, "success", resamples)
         targets.append(
@@ -383,6 +416,7 @@ def main(argv: list[str] | None = None) -> dict:
         {"task": t, "mode": mode, "user": user, "seed": args.seed + i, "max_steps": args.max_steps}
         for t in tasks
         for mode, user in (("autonomous", None), ("teleop", TELEOP_USER))
+        if mode == "autonomous" or TASKS[t].get("teleop") is None
         for i in range(episodes)
     ]
     if args.assist:

@@ -101,7 +101,7 @@ def rollout(env, policy, seed: int) -> dict[str, Any]:
         for k in own:
             task_steps[k] += 1
         violations += int(bool(own) or any(info[k] for k in VIOLATIONS))
-        knocked = knocked or bool(info["objects_knocked_over"])
+        knocked = knocked or bool(info.get("objects_knocked_over", ()))  # none in play: ()
         if first is None and info["is_success"]:
             first = steps
     return {

@@ -27,6 +27,7 @@ _ENVS = {
     "JacoReachPosition-v0": ("jaco_env.envs.reach:JacoReachPositionEnv", 100),
     "JacoPlace-v0": ("jaco_env.envs.place:JacoPlaceEnv", 800),
     "JacoDrink-v0": ("jaco_env.envs.drink:JacoDrinkEnv", 1200),
+    "JacoDrawer-v0": ("jaco_env.envs.drawer:JacoDrawerEnv", 600),
 }
 
 #: Every environment id this package registers.

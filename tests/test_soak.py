@@ -162,7 +162,11 @@ def test_every_env_ran_with_random_settings():
     assert {d[0]["env_id"] for d in draws} == set(jaco_env.ENV_IDS)
     kw = [d[0]["env_kwargs"] for d in draws]
     assert {k["control_dt"] for k in kw} == set(soak.CONTROL_DTS_S)
-    assert {k.get("n_goals", k.get("n_objects")) for k in kw} == {1, 2, 3, 4, 5}
+    counts = {k.get("n_goals", k.get("n_objects")) for k in kw}
+    assert counts == {1, 2, 3, 4, 5, None}  # None: the drawer, no object in play
+    for d in draws:  # each env within its own limit of objects
+        limit = soak.MAX_OBJECTS.get(d[0]["env_id"], 5)
+        assert d[0]["env_kwargs"].get("n_objects", 0) <= limit
     assert {k["user"] for k in kw if "user" in k} == set(soak.ADVERSARIES)
     for scenario, fits in draws:
         assert fits and all(scenario["env_id"] in p.envs for p in fits)

@@ -5,9 +5,10 @@
 (:mod:`jaco_env.operators`) and with the assistants, which read the observation."""
 
 from jaco_env.tasks.base import Task
+from jaco_env.tasks.drawer import DrawerTask
 from jaco_env.tasks.drink import DrinkTask
 from jaco_env.tasks.pickup import PickUpTask
 from jaco_env.tasks.place import PlaceTask
 from jaco_env.tasks.reach import ReachTask
 
-__all__ = ["DrinkTask", "PickUpTask", "PlaceTask", "ReachTask", "Task"]
+__all__ = ["DrawerTask", "DrinkTask", "PickUpTask", "PlaceTask", "ReachTask", "Task"]

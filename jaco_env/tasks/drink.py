@@ -479,13 +479,7 @@ class DrinkTask(PickUpTask):
 
 def _fresh() -> dict[str, Any]:
     """An object's drink bookkeeping at reset."""
-    return {
-        "carry_tilt_max_rad": 0.0,
-        "held_s": 0.0,
-        "rim_m": math.inf,
-        "touch": False,
-        "contacted": False,
-    }
+    return dict(carry_tilt_max_rad=0.0, held_s=0.0, rim_m=math.inf, touch=False, contacted=False)
 
 
 __all__ = [
