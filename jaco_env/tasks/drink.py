@@ -40,7 +40,6 @@ touched, not dropped; it holds while the rim stays at the mouth.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -48,64 +47,31 @@ import numpy as np
 from gymnasium import spaces
 
 from jaco_env.checks import finite_number
-from jaco_env.envs.scene import OBJECT_NAMES, side_grasp_rotation
-from jaco_env.kinematics import mat_to_quat
-from jaco_env.robot import ASSETS_DIR, STATE_EE_POSE
+from jaco_env.envs.scene import OBJECT_NAMES
+from jaco_env.robot import STATE_EE_POSE
+from jaco_env.tasks.drink_scene import (
+    DRINK_SCENE_XML,
+    FACE_YAW_RAD,
+    HEAD_RADIUS_M,
+    MIN_GOAL_DISTANCE_M,
+    MOUTH_RANGE_M,
+    PERSON_ROWS,
+    RIMS,
+    TORSO_BACK_M,
+    TORSO_BOTTOM_M,
+    TORSO_RADIUS_M,
+    TORSO_TOP_M,
+    drink_pose,
+    face_direction,
+)
 from jaco_env.tasks.pickup import PickUpTask
 
-#: The drink scene: ``scene_pickup.xml`` and the person.
-DRINK_SCENE_XML: Path = ASSETS_DIR / "scene_drink.xml"
-#: Objects one can drink from, with their rim: radius (m) and height above the body's
-#: centre (m) of the top circle (the cup's body; the bottle's neck, scene_pickup.xml).
-RIMS = {"cup": (0.04, 0.06), "bottle": (0.014, 0.155)}
-#: The mouth's range at reset (m, base frame): beside the arm (x < 0), at the table's
-#: near edge, 0.36-0.46 m over the table top (a seated adult's mouth is 0.40-0.50 m over
-#: a 0.75 m table).
-MOUTH_RANGE_M = ((-0.46, -0.36), (-0.20, -0.13), (0.36, 0.46))
-#: The goal stands at least this far (m) from the mouth in the table plane: out of the
-#: person's reach, with room in front of the face for the arm to turn the hand (a cup
-#: 24 cm in front of the mouth left the arm no way around the head that kept the cup
-#: under 15 deg; tuning seed 300031).
-MIN_GOAL_DISTANCE_M = 0.30
-#: The face turns by up to this (rad) either way about the vertical; at 0 it looks along
-#: -y, toward the table.
-FACE_YAW_RAD = 0.25
-#: The head sphere's radius (m) and the torso capsule (``scene_drink.xml``): its
-#: radius, its axis's offset behind the head's centre and its ends below it (m).
-HEAD_RADIUS_M = 0.095
-TORSO_RADIUS_M, TORSO_BACK_M, TORSO_TOP_M, TORSO_BOTTOM_M = 0.13, 0.06, 0.24, 0.65
-#: The drink pose's approach axis is turned this far (rad) from square to the face,
-#: the palm away from it: the two fingers on the face's side of the cup then reach
-#: toward the face by cos(0.5) = 88 % of the cup's radius (square to it, the upper
-#: finger's tip, 2 cm under the rim, touched the face in closing).
-DRINK_TURN_RAD = 0.5
-#: Obstacle rows the person takes in the observation's ``obstacles`` (the last two).
-PERSON_ROWS = 2
+_SITE = mujoco.mjtObj.mjOBJ_SITE
+
 #: A grasped object counts as carried once this high over its rest height (m).
 _CARRIED_M = 0.01
 #: Draws of the person per scene, and scenes per reset.
 _PERSON_TRIES, _SCENE_TRIES = 200, 20
-
-
-def face_direction(yaw_rad: float) -> np.ndarray:
-    """The horizontal unit vector (3,) the face looks along, turned by ``yaw_rad``."""
-    return np.array([math.sin(yaw_rad), -math.cos(yaw_rad), 0.0])
-
-
-def drink_pose(
-    mouth: np.ndarray, face: np.ndarray, name: str, grasp_offset_m: float, gap_m: float
-) -> np.ndarray:
-    """The EE pose (7,) holding object ``name`` upright with its rim point ``gap_m`` in
-    front of ``mouth`` (3,) along the face's direction ``face`` (3,, horizontal unit),
-    the tool point ``grasp_offset_m`` above the object's centre, the approach axis
-    turned :data:`DRINK_TURN_RAD` from square to the face (module docstring)."""
-    radius, height = RIMS[name]
-    face = np.asarray(face, dtype=float)
-    centre = np.asarray(mouth, dtype=float) + (radius + gap_m) * face
-    centre[2] -= height
-    yaw = math.atan2(face[1], face[0]) - 0.5 * math.pi - DRINK_TURN_RAD
-    pos = centre + np.array([0.0, 0.0, grasp_offset_m])
-    return np.concatenate([pos, mat_to_quat(side_grasp_rotation(yaw))])
 
 
 class DrinkTask(PickUpTask):
@@ -179,6 +145,8 @@ class DrinkTask(PickUpTask):
         self.face_yaw_rad = 0.0
         self._state: dict[str, dict[str, Any]] = {}
         self._drinkable: list[str] = []
+        self._mouth = (0.0, 0.0, 0.0)
+        self._vel = np.zeros(6)
         self._step: dict[str, Any] = {}
 
     def bind(self, env) -> None:
@@ -228,7 +196,8 @@ class DrinkTask(PickUpTask):
         else:  # pragma: no cover - nearly every scene has a person within reach
             raise RuntimeError(f"no reachable person in {_SCENE_TRIES} scenes")
         self._state = {n: _fresh() for n in OBJECT_NAMES}
-        self._drinkable = [n for n in objects if n in RIMS]
+        judged = getattr(self.env.operator, "n_goals", 1)  # one known target: the first
+        self._drinkable = [n for n in objects[:judged] if n in RIMS]
         self._step = {}
         return objects, poses
 
@@ -266,6 +235,7 @@ class DrinkTask(PickUpTask):
         d.mocap_quat[self._mocap] = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
         mujoco.mj_forward(m, d)
         self.mouth = d.site_xpos[self._mouth_site].copy()
+        self._mouth = tuple(self.mouth.tolist())
         self.head = head.copy()
         self.face = face_direction(yaw)
         self.face_yaw_rad = yaw
@@ -302,12 +272,14 @@ class DrinkTask(PickUpTask):
         super().update(dt)
         if not self._state:
             return
-        robot = self.env.robot
-        ex, ey, ez = (robot.ee_pos - self.head).tolist()
+        env, robot = self.env, self.env.robot
+        ex, ey, ez = (env.data.site_xpos[robot.ee_site] - self.head).tolist()
         face_distance = max(math.sqrt(ex * ex + ey * ey + ez * ez) - HEAD_RADIUS_M, 0.0)
         speed = 0.0
-        if dt > 0:
-            vx, vy, vz = robot.ee_twist[:3].tolist()
+        if dt > 0:  # the EE's linear velocity (MuJoCo's, as the state vector's)
+            vel = self._vel
+            mujoco.mj_objectVelocity(env.model, env.data, _SITE, robot.ee_site, vel, 0)
+            vx, vy, vz = vel[3:6].tolist()
             speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         arm_touch, object_touch = self._person_contacts()
         self._step = {
@@ -333,20 +305,31 @@ class DrinkTask(PickUpTask):
     def rim_point(self, name: str) -> np.ndarray:
         """The rim point (3,) of object ``name`` (one of :data:`RIMS`): the point of its
         top circle nearest the mouth (module docstring)."""
-        radius, height = RIMS[name]
-        d = self.env.data
-        b = self.env.scene.body_id[name]
-        axis = d.xmat[b].reshape(3, 3)[:, 2]
-        centre = d.xpos[b] + height * axis
-        to_mouth = self.mouth - centre
-        in_plane = to_mouth - float(to_mouth @ axis) * axis
-        n = math.sqrt(float(in_plane @ in_plane))
-        return centre if n < 1e-9 else centre + radius * in_plane / n
+        return np.array(self._rim(name))
 
     def rim_distance(self, name: str) -> float:
         """Distance (m) of object ``name``'s rim point from the mouth."""
-        dx, dy, dz = (self.rim_point(name) - self.mouth).tolist()
-        return math.sqrt(dx * dx + dy * dy + dz * dz)
+        x, y, z = self._rim(name)
+        mx, my, mz = self._mouth
+        return math.sqrt((x - mx) ** 2 + (y - my) ** 2 + (z - mz) ** 2)
+
+    def _rim(self, name: str) -> tuple[float, float, float]:
+        """:meth:`rim_point` in plain floats (every step, for each candidate)."""
+        radius, height = RIMS[name]
+        d = self.env.data
+        b = self.env.scene.body_id[name]
+        _, _, ax, _, _, ay, _, _, az = d.xmat[b].tolist()  # the body's z axis
+        px, py, pz = d.xpos[b].tolist()
+        cx, cy, cz = px + height * ax, py + height * ay, pz + height * az
+        mx, my, mz = self._mouth
+        tx, ty, tz = mx - cx, my - cy, mz - cz
+        along = tx * ax + ty * ay + tz * az
+        tx, ty, tz = tx - along * ax, ty - along * ay, tz - along * az
+        n = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if n < 1e-9:
+            return cx, cy, cz
+        k = radius / n
+        return cx + k * tx, cy + k * ty, cz + k * tz
 
     def _person_contacts(self) -> tuple[bool, set[str]]:
         """Whether an arm geom touches the person, and the objects that touch it away
