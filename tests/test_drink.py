@@ -210,12 +210,13 @@ def test_bad_keywords_raise(kwargs, message):
         gym.make("JacoDrink-v0", **kwargs)
 
 
-def test_the_goal_is_the_cup_or_the_bottle():
+def test_the_goal_is_the_cup():
     env = gym.make("JacoDrink-v0")
-    _, info = env.reset(seed=3, options={"goal_object": "bottle"})
-    assert info["target_object"] == "bottle"
-    with pytest.raises(ValueError, match="goal_object must be one of"):
-        env.reset(seed=3, options={"goal_object": "box"})
+    _, info = env.reset(seed=3, options={"goal_object": "cup"})
+    assert info["target_object"] == "cup"
+    for other in ("bottle", "box"):
+        with pytest.raises(ValueError, match="goal_object must be one of"):
+            env.reset(seed=3, options={"goal_object": other})
 
 
 def test_the_expert_rejects_observations_of_other_tasks():
@@ -278,6 +279,16 @@ def test_the_joystick_envs_take_the_drink_task():
         assert not info["is_success"]
     with pytest.raises(ValueError, match="at most 3 objects"):
         gym.make("JacoTeleop-v0", task="drink", n_goals=4)
+
+
+def test_a_joystick_users_goal_is_always_something_to_drink_from():
+    env = gym.make("JacoSharedAutonomy-v0", task="drink", n_goals=3, reveal_goal=False)
+    goals = set()
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        assert info["goal_object"] in RIMS
+        goals.add(info["goal_object"])
+    assert goals == set(RIMS) == {"cup"}
 
 
 def test_the_goal_directed_user_drinks_by_joystick():

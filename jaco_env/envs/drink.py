@@ -38,7 +38,8 @@ success, then 0. ``compute_reward(achieved, desired, info)`` gives the same.
 
 Reset: as ``JacoPickUp-v0`` with the cup as the goal object (the same draws for the
 same seed), then the person is drawn (:mod:`jaco_env.tasks.drink`);
-``reset(options={"goal_object": "bottle"})`` drinks from the bottle.
+``reset(options={"goal_object": name})`` takes only ``"cup"`` (the one object drunk from
+upright: :data:`jaco_env.tasks.drink.RIMS`).
 
 Args:
     reward_type: ``"dense"`` or ``"sparse"``.

@@ -111,7 +111,11 @@ class JoystickOperator(Operator):
         self._goals_seen = self.candidate_goals.view()
         self._goals_seen.flags.writeable = False
         env.observed = env.observe_goals(env.objects, self.candidate_goals)
-        goal_index = int(env.np_random.integers(self.n_goals))
+        choices = env.task.goal_choices()  # None: any candidate can be the user's goal
+        if choices is None:
+            goal_index = int(env.np_random.integers(self.n_goals))
+        else:
+            goal_index = int(choices[int(env.np_random.integers(len(choices)))])
         self.interface.reset()
         self.user.reset(env.np_random, goal_index=goal_index, n_goals=self.n_goals, dt_s=env.dt)
         self._stats = dict.fromkeys(

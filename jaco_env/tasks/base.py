@@ -141,6 +141,11 @@ class Task:
         pairs = zip(pos.tolist(), ori.tolist(), strict=True)
         return [p < pos_tol and o < ori_tol for p, o in pairs]
 
+    def goal_choices(self) -> list[int] | None:
+        """The candidates (indices into ``env.objects``) that can be a joystick user's
+        goal at this reset; None: any of them (drawn uniformly either way)."""
+        return None
+
     def candidate_info(self, goal: int) -> dict[str, Any]:
         """``info`` entries of the task for the user's goal (index ``goal``)."""
         return {}

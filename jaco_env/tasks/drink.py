@@ -1,23 +1,24 @@
-"""Drink: pick the cup (or the bottle) up and bring its rim to a seated person's mouth,
+"""Drink: pick the cup up and bring its rim to a seated person's mouth,
 upright, and hold it there (``JacoDrink-v0``; ``task="drink"`` of the joystick envs).
 
 The scene is the pick-up's (free objects, the worm-gear hand,
 :mod:`jaco_env.tasks.pickup_scene`) with a person beside the arm, facing the table
 (``scene_drink.xml``: a head sphere, a torso capsule and the ``mouth`` site on one
 mocap body). At reset the objects are placed and settled as in the pick-up (the same
-draws from the seed; the goal object is the cup unless ``reset(options={"goal_object":
-"bottle"})``), then the person is drawn from the same generator: the mouth in
+draws from the seed; the goal object is the cup, the one object of :data:`RIMS`), then
+the person is drawn from the same generator: the mouth in
 ``MOUTH_RANGE_M``, the face turned by up to ``FACE_YAW_RAD`` about the vertical, the
 goal at least ``MIN_GOAL_DISTANCE_M`` from the mouth in the table plane, with the drink
 pose (below) and the pose ``approach_m`` in front of it reachable (IK-checked);
 a scene without such a person in 200 draws is drawn again.
 
 The rim (:data:`RIMS`): the top circle of the cup's body (radius 4 cm, 6 cm above its
-centre), or of the bottle's neck; the *rim point* is the point of that circle nearest
+centre); the *rim point* is the point of that circle nearest
 the mouth. The *drink pose* is the EE pose that holds the object (grasped at its grasp
 height, :meth:`jaco_env.envs.scene.TableScene.grasp_pose`) upright with its rim point
-``rim_gap_m`` in front of the mouth, the hand's approach axis horizontal and square to
-the face's direction (the hand beside the cup, the cup between the hand and the face).
+``rim_gap_m`` in front of the mouth, the hand's approach axis horizontal and turned
+:data:`jaco_env.tasks.drink_scene.DRINK_TURN_RAD` from square to the face (the hand
+beside the cup, the palm away from the face).
 
 Judged every step (:meth:`DrinkTask.drinking`):
 
@@ -438,6 +439,11 @@ class DrinkTask(PickUpTask):
 
     def candidates_done(self, state: np.ndarray, errors) -> list:
         return [self.drinking(n)["is_success"] for n in self.env.objects]
+
+    def goal_choices(self) -> list[int]:
+        """Only an object one can drink from (:data:`RIMS`) is a user's goal; the cup is
+        always among the candidates (the first)."""
+        return [i for i, n in enumerate(self.env.objects) if n in RIMS]
 
     def candidate_info(self, goal: int) -> dict[str, Any]:
         name = self.env.objects[goal]

@@ -15,9 +15,12 @@ from jaco_env.robot import ASSETS_DIR
 
 #: The drink scene: ``scene_pickup.xml`` and the person.
 DRINK_SCENE_XML: Path = ASSETS_DIR / "scene_drink.xml"
-#: Objects one can drink from, with their rim: radius (m) and height above the body's
-#: centre (m) of the top circle (the cup's body; the bottle's neck, scene_pickup.xml).
-RIMS = {"cup": (0.04, 0.06), "bottle": (0.014, 0.155)}
+#: Objects one can drink from upright, with their rim: radius (m) and height above the
+#: body's centre (m) of the top circle (the cup's body, ``scene_pickup.xml``). Not the
+#: bottle: its neck is 15.5 cm over its grasp, so that the hand holding it upright at
+#: the mouth would sit at the chest (the torso's capsule kept the NMPC 2.2 cm short of
+#: the mouth, and the goal-directed user too; one drinks from a bottle tilted).
+RIMS = {"cup": (0.04, 0.06)}
 #: The mouth's range at reset (m, base frame): beside the arm (x < 0), at the table's
 #: near edge, 0.36-0.46 m over the table top (a seated adult's mouth is 0.40-0.50 m over
 #: a 0.75 m table).
