@@ -7,6 +7,12 @@ import math
 import numbers
 
 
+def positive_numbers(**values) -> None:
+    """Check that every keyword is a finite real number > 0 (ValueError naming it)."""
+    for name, value in values.items():
+        finite_number(name, value, 0.0, low_inclusive=False)
+
+
 def finite_number(
     name: str,
     value,
@@ -68,4 +74,4 @@ def one_of(name: str, value, choices) -> str:
     return value
 
 
-__all__ = ["finite_number", "integer", "one_of"]
+__all__ = ["finite_number", "integer", "one_of", "positive_numbers"]

@@ -21,6 +21,7 @@ from jaco_env.tasks.drawer import (
     REACH_CHECK_M,
 )
 from policies.assist.drawer import DRAWER_PHASES, DrawerConfig, DrawerExpert
+from tests.conftest import compute_reward_matches_steps
 
 VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 
@@ -251,22 +252,8 @@ def test_an_expert_episode_is_deterministic():
 @pytest.mark.parametrize("reward_type", ["dense", "sparse"])
 def test_compute_reward_equals_the_step_reward(reward_type):
     env = gym.make("JacoDrawer-v0", reward_type=reward_type)
-    u = env.unwrapped
-    obs, _ = env.reset(seed=7)
-    expert = DrawerExpert(u.control_dt)
-    achieved, desired, rows, rewards = [], [], [], []
-    for _ in range(300):
-        action, _ = expert.predict(obs, deterministic=True)
-        obs, reward, _, _, info = env.step(action)
-        achieved.append(obs["achieved_goal"])
-        desired.append(obs["desired_goal"])
-        rows.append(info)
-        rewards.append(reward)
-        assert u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(
-            reward, abs=1e-9
-        )
-    batch = u.compute_reward(np.array(achieved), np.array(desired), rows)
-    np.testing.assert_allclose(batch, rewards, atol=1e-9)
+    expert = DrawerExpert(env.unwrapped.control_dt)
+    _, rewards = compute_reward_matches_steps(env, expert, 7, 300, atol=1e-9)
     if reward_type == "dense":
         assert max(rewards) >= 1.0  # the success term came in
     else:

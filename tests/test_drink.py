@@ -26,6 +26,7 @@ from jaco_env.tasks.drink import (
     face_direction,
 )
 from policies.assist.drinking import DRINK_PHASES, DrinkExpert
+from tests.conftest import compute_reward_matches_steps
 
 VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 SAFETY = (*VIOLATIONS, "violation_face_speed", "violation_head_contact")
@@ -174,22 +175,7 @@ def test_a_cup_let_go_on_the_way_is_dropped_and_fails():
 @pytest.mark.parametrize("reward_type", ["dense", "sparse"])
 def test_compute_reward_equals_the_step_reward(reward_type):
     env = gym.make("JacoDrink-v0", reward_type=reward_type)
-    u = env.unwrapped
-    obs, _ = env.reset(seed=4)
-    expert = DrinkExpert(u.control_dt)
-    achieved, desired, rows, rewards = [], [], [], []
-    for _ in range(200):
-        action, _ = expert.predict(obs, deterministic=True)
-        obs, reward, _, _, info = env.step(action)
-        achieved.append(obs["achieved_goal"])
-        desired.append(obs["desired_goal"])
-        rows.append(info)
-        rewards.append(reward)
-        assert u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(
-            reward, abs=1e-12
-        )
-    batch = u.compute_reward(np.array(achieved), np.array(desired), rows)
-    np.testing.assert_allclose(batch, rewards, atol=1e-12)
+    rows, _ = compute_reward_matches_steps(env, DrinkExpert(env.unwrapped.control_dt), 4, 200)
     if reward_type == "dense":
         carry = [i["reward_carry"] for i in rows if i["is_grasped"]]
         assert carry and carry[-1] > carry[0]  # the rim nears the mouth

@@ -15,6 +15,7 @@ import pytest
 import jaco_env  # noqa: F401  (registers the environments)
 from jaco_env.envs.scene import OBJECT_NAMES
 from policies.assist.placing import PLACE_PHASES, PlaceExpert, place_pose
+from tests.conftest import compute_reward_matches_steps
 
 VIOLATIONS = ("violation_ground", "violation_joint_limits", "violation_speed")
 
@@ -179,22 +180,7 @@ def test_a_hand_left_around_the_released_object_fails():
 @pytest.mark.parametrize("reward_type", ["dense", "sparse"])
 def test_compute_reward_equals_the_step_reward(reward_type):
     env = gym.make("JacoPlace-v0", reward_type=reward_type)
-    u = env.unwrapped
-    obs, _ = env.reset(seed=2)
-    expert = PlaceExpert(u.control_dt)
-    achieved, desired, rows, rewards = [], [], [], []
-    for _ in range(260):
-        action, _ = expert.predict(obs, deterministic=True)
-        obs, reward, _, _, info = env.step(action)
-        achieved.append(obs["achieved_goal"])
-        desired.append(obs["desired_goal"])
-        rows.append(info)
-        rewards.append(reward)
-        assert u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(
-            reward, abs=1e-12
-        )
-    batch = u.compute_reward(np.array(achieved), np.array(desired), rows)
-    np.testing.assert_allclose(batch, rewards, atol=1e-12)
+    _, rewards = compute_reward_matches_steps(env, PlaceExpert(env.unwrapped.control_dt), 2, 260)
     if reward_type == "dense":
         assert max(rewards) >= 1.0  # the success term came in
 

@@ -84,7 +84,7 @@ import mujoco
 import numpy as np
 
 from jaco_env.envs.goals import ObservedGoals
-from jaco_env.envs.jaco import JacoEnv
+from jaco_env.envs.jaco import GoalRewardMixin, JacoEnv
 from jaco_env.envs.scene import side_grasp_rotation
 from jaco_env.kinematics import mat_to_quat
 from jaco_env.operators import NoOperator
@@ -107,7 +107,7 @@ HANDLE_PROUD_M = 0.048
 HANDLE_MIN_POINTS = 20
 
 
-class JacoDrawerEnv(JacoEnv):
+class JacoDrawerEnv(GoalRewardMixin, JacoEnv):
     """Pull the drawer open by its handle within the force bound and let go; the
     observation, action, success rule, ``info``, reward and reset are in the module
     docstring (:mod:`jaco_env.envs.drawer`)."""
@@ -123,16 +123,6 @@ class JacoDrawerEnv(JacoEnv):
     ):
         task = DrawerTask(reward_type, orientation_weight, open_m, pull_force_bound_n)
         super().__init__(task, NoOperator(1, terminate_on_success), **kwargs)
-
-    def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
-        """Named reward terms of (batches of) achieved and desired goals (7,) and the
-        ``info`` (one dict or a sequence of them) of the same steps."""
-        return self.task.reward_terms(achieved_goal, desired_goal, info)
-
-    def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
-        """Reward of (batches of) achieved and desired goals with their steps' ``info``,
-        equal to ``step``'s."""
-        return sum(self.reward_terms(achieved_goal, desired_goal, info).values())
 
     # -- the physics: the force on the drawer at every physics step ----------------
     def _apply_action(self, action: np.ndarray) -> None:

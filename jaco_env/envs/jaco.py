@@ -185,4 +185,22 @@ class JacoEnv(JacoBaseEnv):
         return self.operator.user_view()
 
 
-__all__ = ["FINGER_BODIES", "JacoEnv"]
+class GoalRewardMixin:
+    """``reward_terms`` and ``compute_reward`` of a one-known-target env from its task's
+    ``reward_terms`` (Gymnasium-Robotics' goal-conditioned interface, for hindsight
+    relabelling; the joystick envs have no known goal and do not offer it)."""
+
+    task: Task
+
+    def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
+        """Named reward terms of (batches of) achieved and desired goals (7,) and the
+        ``info`` (one dict or a sequence of them) of the same steps."""
+        return self.task.reward_terms(achieved_goal, desired_goal, info)
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
+        """Reward of (batches of) achieved and desired goals with their steps' ``info``,
+        equal to ``step``'s."""
+        return sum(self.reward_terms(achieved_goal, desired_goal, info).values())
+
+
+__all__ = ["FINGER_BODIES", "GoalRewardMixin", "JacoEnv"]

@@ -53,12 +53,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from jaco_env.envs.jaco import JacoEnv
+from jaco_env.envs.jaco import GoalRewardMixin, JacoEnv
 from jaco_env.operators import NoOperator
 from jaco_env.tasks.place import PlaceTask
 
 
-class JacoPlaceEnv(JacoEnv):
+class JacoPlaceEnv(GoalRewardMixin, JacoEnv):
     """Pick the goal object, set it upright on the spot, let go and withdraw; the
     observation, action, success rule, ``info``, reward and reset are in the module
     docstring (:mod:`jaco_env.envs.place`)."""
@@ -92,16 +92,6 @@ class JacoPlaceEnv(JacoEnv):
             settle_steps,
         )
         super().__init__(task, NoOperator(n_objects, terminate_on_success), **kwargs)
-
-    def reward_terms(self, achieved_goal, desired_goal, info) -> dict[str, Any]:
-        """Named reward terms of (batches of) achieved and desired goals (7,) and the
-        ``info`` (one dict or a sequence of them) of the same steps."""
-        return self.task.reward_terms(achieved_goal, desired_goal, info)
-
-    def compute_reward(self, achieved_goal, desired_goal, info) -> Any:
-        """Reward of (batches of) achieved and desired goals with their steps' ``info``,
-        equal to ``step``'s."""
-        return sum(self.reward_terms(achieved_goal, desired_goal, info).values())
 
 
 __all__ = ["JacoPlaceEnv"]

@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from jaco_env.checks import finite_number
+from jaco_env.checks import positive_numbers
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import STATE_EE_POSE
 from jaco_env.tasks.drink_scene import (
@@ -114,18 +114,15 @@ class DrinkTask(PickUpTask):
         super().__init__(
             reward_type, orientation_weight, drop_height_m=drop_height_m, settle_steps=settle_steps
         )
-        for name, value in (
-            ("mouth_tolerance_m", mouth_tolerance_m),
-            ("hold_time_s", hold_time_s),
-            ("tilt_limit_deg", tilt_limit_deg),
-            ("face_zone_m", face_zone_m),
-            ("face_speed_mps", face_speed_mps),
-            ("rim_gap_m", rim_gap_m),
-            ("approach_m", approach_m),
-        ):
-            finite_number(name, value, 0.0)
-            if value <= 0.0:
-                raise ValueError(f"{name} must be positive, got {value}")
+        positive_numbers(
+            mouth_tolerance_m=mouth_tolerance_m,
+            hold_time_s=hold_time_s,
+            tilt_limit_deg=tilt_limit_deg,
+            face_zone_m=face_zone_m,
+            face_speed_mps=face_speed_mps,
+            rim_gap_m=rim_gap_m,
+            approach_m=approach_m,
+        )
         if rim_gap_m >= mouth_tolerance_m:
             raise ValueError(
                 f"rim_gap_m ({rim_gap_m}) must be below mouth_tolerance_m ({mouth_tolerance_m})"

@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from jaco_env.checks import finite_number
+from jaco_env.checks import positive_numbers
 from jaco_env.envs.scene import OBJECT_NAMES
 from jaco_env.robot import ASSETS_DIR, FINGER_JOINTS, STATE_EE_POSE
 from jaco_env.tasks.pickup import PickUpTask
@@ -92,17 +92,14 @@ class PlaceTask(PickUpTask):
         super().__init__(
             reward_type, orientation_weight, drop_height_m=drop_height_m, settle_steps=settle_steps
         )
-        for name, value in (
-            ("place_tolerance_m", place_tolerance_m),
-            ("tilt_tolerance_deg", tilt_tolerance_deg),
-            ("clearance_m", clearance_m),
-            ("rest_speed_mps", rest_speed_mps),
-            ("spot_clearance_m", spot_clearance_m),
-            ("spot_min_travel_m", spot_min_travel_m),
-        ):
-            finite_number(name, value, 0.0)
-            if value <= 0.0:
-                raise ValueError(f"{name} must be positive, got {value}")
+        positive_numbers(
+            place_tolerance_m=place_tolerance_m,
+            tilt_tolerance_deg=tilt_tolerance_deg,
+            clearance_m=clearance_m,
+            rest_speed_mps=rest_speed_mps,
+            spot_clearance_m=spot_clearance_m,
+            spot_min_travel_m=spot_min_travel_m,
+        )
         self.place_tolerance_m = float(place_tolerance_m)
         self.tilt_tolerance_rad = math.radians(float(tilt_tolerance_deg))
         self.clearance_m = float(clearance_m)
