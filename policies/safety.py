@@ -34,7 +34,10 @@ The line of sight is kept to the observation's ``desired_goal`` where there is o
 (the object or point the task reaches), else to the hand (as in goal-free
 teleoperation). The obstacles are the observation's ``obstacles`` entry
 (:mod:`jaco_env.obstacles`): the object the proposal's line of sight points at may be
-grasped, the others are kept out of the whole arm.
+grasped, the others are kept out of the whole arm. Where the observation shows a person
+(the drink task's ``mouth`` and its last two obstacle rows), the command is capped at
+0.07 m/s near the face and the person is kept 2 cm farther off
+(:mod:`policies.core.person`).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from jaco_env.kinematics import ground_filter
 from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from policies.core.observation import is_episode_start, require_keys
+from policies.core.person import cap_near_face, with_person_margin
 from policies.core.policy import batch_row, episode_starts
 from policies.nmpc import ModeWeights, NMPCConfig, NMPCExpert
 from policies.nmpc.numerics import finite
@@ -290,6 +294,9 @@ class SafetyFilter:
         obj = goal if goal is not None else ee_pose[:3]
         rows = observation.get("obstacles")
         rows = None if rows is None else obstacle_array(rows)
+        if "mouth" in observation:  # a person: slower near the face, farther from it
+            cap_near_face(expert, ee_pose[:3], rows)
+            rows = with_person_margin(rows)
         proposed = np.clip(a[:NU], expert.joint_vel_low, expert.joint_vel_high)
         last = expert.last_command
         t0 = time.perf_counter()

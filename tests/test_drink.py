@@ -164,6 +164,19 @@ def test_a_fast_hand_near_the_face_is_flagged():
     assert info["violation_face_speed"]
 
 
+def test_the_safety_filter_slows_a_fast_command_near_the_face():
+    from policies.safety import SafetyFilter
+
+    env, obs, _ = _expert_until(4, "hold", 5)
+    fast = np.r_[-0.6, np.zeros(5), 1.0]  # 0.28 m/s at the EE unfiltered (the test above)
+    safety = SafetyFilter(control_dt_s=env.unwrapped.control_dt)
+    for _ in range(6):
+        obs, _, _, _, info = env.step(safety.filter(obs, fast))
+        assert info["face_distance_m"] < 0.22 and not info["violation_face_speed"]
+        assert info["ee_speed_mps"] <= 0.1
+    assert safety.last_record.intervened
+
+
 def test_a_cup_let_go_on_the_way_is_dropped_and_fails():
     env, _, _ = _expert_until(4, "carry", 20)
     info = None
