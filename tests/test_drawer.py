@@ -2,7 +2,8 @@
 pull force (against MuJoCo's own body forces), scripted failures of each kind (never
 opened, not opened far enough, still holding, the force bound exceeded), the reward,
 keyword validation, the camera's handle, and the NMPC drawer expert (every phase in
-order, the drawer open, no constraint broken, deterministic)."""
+order, the drawer open, no constraint broken, deterministic, a stalled approach's
+detour)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import pytest
 
 import jaco_env  # noqa: F401  (registers the environments)
 from jaco_env.envs.scene import OBJECT_NAMES
-from jaco_env.kinematics import quat_z_axis
+from jaco_env.kinematics import THESIS_JOINT_LOW_RAD, quat_z_axis
+from jaco_env.robot import STATE_LAYOUT
 from jaco_env.tasks.drawer import (
     CABINET_X_RANGE_M,
     CABINET_Y_RANGE_M,
@@ -238,6 +240,30 @@ def test_the_expert_succeeds_without_violations(seed):
     assert infos[-1]["is_success"], phases[-1]
     assert not any(info[k] for info in infos for k in VIOLATIONS)
     assert not infos[-1]["pull_force_exceeded"]
+
+
+def test_a_stalled_approach_detours_and_the_drawer_opens():
+    """Seed 9 (the cabinet at x >= 0.29 m turned toward +x): the funnel's approach
+    stalls with the elbow at joint 3's lower box and never gets out; the detour (the
+    default) gets it out and the drawer opens, no constraint broken."""
+    env = gym.make("JacoDrawer-v0")
+    stuck = DrawerExpert(env.unwrapped.control_dt, DrawerConfig(stall_s=1e6))
+    obs, _ = env.reset(seed=9)
+    for _ in range(300):
+        obs = env.step(stuck.predict(obs, deterministic=True)[0])[0]
+    qpos = obs["observation"][STATE_LAYOUT["qpos"]]
+    assert stuck.phase == "approach" and stuck.detours == 0
+    assert qpos[2] - THESIS_JOINT_LOW_RAD[2] < 0.1
+    expert = DrawerExpert(env.unwrapped.control_dt)
+    obs, info = env.reset(seed=9)
+    infos, done = [info], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(expert.predict(obs, deterministic=True)[0])
+        infos.append(info)
+        done = terminated or truncated
+    assert info["is_success"] and expert.detours == 1 and expert.attempt == 1
+    assert not any(i[k] for i in infos for k in VIOLATIONS)
+    assert not info["pull_force_exceeded"]
 
 
 def test_an_expert_episode_is_deterministic():

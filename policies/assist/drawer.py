@@ -10,7 +10,10 @@ the one NMPC (:class:`policies.nmpc.NMPCExpert`), in the style of
 - ``approach``: the handle's grasp pose (``desired_goal``: it follows the drawer)
   through the pre-grasp funnel (:func:`policies.core.references.approach_target`: the
   hand comes in along the drawer's axis), the hand open; it ends within
-  ``grasp_position_m`` and ``grasp_orientation_deg`` of the grasp pose;
+  ``grasp_position_m`` and ``grasp_orientation_deg`` of the grasp pose. An approach
+  that stalls (``stall_s`` without ``stall_progress_m`` of progress) heads for a
+  detour waypoint ``detour_out_m`` out along the drawer's axis first (``detour_s``),
+  then goes on;
 - ``close``: the grasp pose held in the weight mode of joystick mode 3 (``fingers``:
   the arm keeps still while the hand works), the fingers closing, until the thumb and
   another finger touch the handle for ``grasp_confirm_s``; after ``close_timeout_s``
@@ -36,7 +39,8 @@ the one NMPC (:class:`policies.nmpc.NMPCExpert`), in the style of
   reached.
 
 The line of sight (eq. 4.4) is kept to the handle (``occlusion_target``) throughout.
-:attr:`phase_log` lists the phase of every call since the reset.
+:attr:`phase_log` lists the phase of every call since the reset, :attr:`detours` counts
+the stalled approaches' detours.
 """
 
 from __future__ import annotations
@@ -108,6 +112,26 @@ class DrawerConfig:
     """How far the hand draws back along the drawer's axis (m) ..."""
     withdraw_up_m: float = 0.04
     """... and up (m)."""
+    stall_s: float = 2.0
+    """An approach whose distance to its target has not fallen by ``stall_progress_m``
+    in this long (s) ..."""
+    stall_progress_m: float = 0.01
+    """... (m) ..."""
+    stall_far_m: float = 0.05
+    """... while still farther than this from it (m) is stalled: the NMPC sat in a
+    local minimum with the elbow folded to joint 3's lower box (0.38 rad) and joint 2
+    at its own (2.50), the EE ~0.35 m short of the pre-grasp, all slacks 0, for good
+    (tuning seeds 9, 22, 158 of 0-199: the cabinet at x >= 0.29 m turned toward +x;
+    76 and 310013 came to it too, and got out by themselves)."""
+    detour_out_m: float = 0.25
+    """A stalled approach heads for the handle's grasp pose drawn this far out along
+    the drawer's axis (m; about twice the funnel's 0.12) ..."""
+    detour_reach_m: float = 0.03
+    """... until within this of it (m) ..."""
+    detour_s: float = 3.0
+    """... or for at most this long (s), then the funnel again (the stall watch anew):
+    the swing out unfolded the elbow (seeds 9, 22, 158 opened, 0 violations; 0.20 and
+    0.30 m, or a 1.5 or 3 s stall, did as well on them)."""
     finger_velocity_radps: float = 1.0
     """Finger command while closing and holding (+) and opening (-), rad/s."""
     approach_mode: str | None = None
@@ -166,11 +190,16 @@ class DrawerExpert(Policy):
         self._count = 0
         self._reopen_steps = 0
         self._held: np.ndarray | None = None
+        self._watch_stall()
         self.attempt = 1
+        self.detours = 0
         self.phase_log: list[str] = []
 
     def _enter(self, phase: str) -> None:
         self.phase, self._phase_steps, self._count = phase, 0, 0
+
+    def _watch_stall(self) -> None:
+        self._best, self._stalled, self._detour_steps = math.inf, 0, 0
 
     def _steps(self, seconds: float) -> int:
         return max(1, round(seconds / self.dt))
@@ -178,6 +207,7 @@ class DrawerExpert(Policy):
     def _start_over(self) -> None:
         self._enter("approach")
         self._reopen_steps = self._steps(self.config.reopen_s)
+        self._watch_stall()
         self.attempt += 1
 
     def _predict(self, observation, deterministic):
@@ -211,7 +241,7 @@ class DrawerExpert(Policy):
                 self._reopen_steps -= 1
                 target, mode = np.r_[ee_pos, ee_quat], cfg.close_mode
             else:
-                target = approach_target(ee_pos, ee_quat, grasp, self.expert.config.approach)
+                target = self._approach(ee_pos, ee_quat, grasp, axis)
         elif self.phase == "close":
             target, mode = grasp, cfg.close_mode
         elif self.phase == "pull":
@@ -236,6 +266,30 @@ class DrawerExpert(Policy):
         self._phase_steps += 1
         self.phase_log.append(self.phase)
         return np.append(u, finger)
+
+    def _approach(self, ee_pos, ee_quat, grasp, axis) -> np.ndarray:
+        """The approach's target (7,): the funnel's (:func:`approach_target`), watched
+        for a stall, or the detour's waypoint while one runs (``stall_s``)."""
+        cfg = self.config
+        if self._detour_steps > 0:
+            self._detour_steps -= 1
+            target = grasp.copy()
+            target[:3] += cfg.detour_out_m * axis
+            if np.linalg.norm(ee_pos - target[:3]) < cfg.detour_reach_m:
+                self._detour_steps = 0
+            if self._detour_steps == 0:
+                self._watch_stall()
+            return target
+        target = approach_target(ee_pos, ee_quat, grasp, self.expert.config.approach)
+        distance = float(np.linalg.norm(ee_pos - target[:3]))
+        if distance < self._best - cfg.stall_progress_m:
+            self._best, self._stalled = distance, 0
+        else:
+            self._stalled += 1
+            if self._stalled >= self._steps(cfg.stall_s) and distance > cfg.stall_far_m:
+                self._detour_steps = self._steps(cfg.detour_s)
+                self.detours += 1
+        return target
 
     def _pull_lead(self, force: float, opening: float) -> float:
         """How far ahead of the EE along the drawer's axis the pull's target lies (m):
