@@ -11,6 +11,8 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -46,3 +48,18 @@ def test_the_wheel_carries_every_data_file_and_the_typing_markers(tmp_path):
     assert any(n.endswith("scene_drink.xml") for n in names)  # the newest scenes too
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top == {"jaco_env", "policies", "benchmarks"}
+
+
+def test_the_citation_file_names_this_version_and_the_thesis():
+    yaml = pytest.importorskip("yaml")
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11 on
+
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text(encoding="utf-8"))
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    assert cff["cff-version"] == "1.2.0" and cff["type"] == "software"
+    assert str(cff["version"]) == project["version"]
+    assert cff["authors"] and cff["title"].startswith("jaco-env")
+    (thesis,) = cff["references"]
+    assert thesis["type"] == "thesis" and thesis["year"] == 2021
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert f"version = {{{project['version']}}}" in readme  # the BibTeX block agrees
