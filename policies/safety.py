@@ -55,7 +55,7 @@ from jaco_env.kinematics import ground_filter
 from jaco_env.obstacles import obstacle_array
 from jaco_env.robot import STATE_DIM, STATE_LAYOUT
 from policies.core.observation import is_episode_start, require_keys
-from policies.core.person import cap_near_face, with_person_margin
+from policies.core.person import guard_person
 from policies.core.policy import batch_row, episode_starts
 from policies.nmpc import ModeWeights, NMPCConfig, NMPCExpert
 from policies.nmpc.numerics import finite
@@ -295,8 +295,7 @@ class SafetyFilter:
         rows = observation.get("obstacles")
         rows = None if rows is None else obstacle_array(rows)
         if "mouth" in observation:  # a person: slower near the face, farther from it
-            cap_near_face(expert, ee_pose[:3], rows)
-            rows = with_person_margin(rows)
+            rows = guard_person(expert, ee_pose[:3], rows)
         proposed = np.clip(a[:NU], expert.joint_vel_low, expert.joint_vel_high)
         last = expert.last_command
         t0 = time.perf_counter()

@@ -49,6 +49,7 @@ from gymnasium import spaces
 
 from jaco_env.checks import positive_numbers
 from jaco_env.envs.scene import OBJECT_NAMES
+from jaco_env.obstacles import MAX_OBSTACLES
 from jaco_env.robot import STATE_EE_POSE
 from jaco_env.tasks.drink_scene import (
     DRINK_SCENE_XML,
@@ -64,6 +65,7 @@ from jaco_env.tasks.drink_scene import (
     TORSO_TOP_M,
     drink_pose,
     face_direction,
+    rim_point,
 )
 from jaco_env.tasks.pickup import PickUpTask
 
@@ -146,6 +148,7 @@ class DrinkTask(PickUpTask):
         self._mouth = (0.0, 0.0, 0.0)
         self._vel = np.zeros(6)
         self._step: dict[str, Any] = {}
+        self._person_rows = self._person_rows_now()
 
     def bind(self, env) -> None:
         super().bind(env)
@@ -175,8 +178,6 @@ class DrinkTask(PickUpTask):
     def check_n_objects(self, n_objects: int) -> None:
         """The person takes the last :data:`PERSON_ROWS` obstacle rows: at most three
         objects (ValueError)."""
-        from jaco_env.obstacles import MAX_OBSTACLES
-
         if n_objects > MAX_OBSTACLES - PERSON_ROWS:
             raise ValueError(
                 f"the drink task takes at most {MAX_OBSTACLES - PERSON_ROWS} objects "
@@ -237,6 +238,7 @@ class DrinkTask(PickUpTask):
         self.head = head.copy()
         self.face = face_direction(yaw)
         self.face_yaw_rad = yaw
+        self._person_rows = self._person_rows_now()
 
     def grasp_offset(self, name: str) -> float:
         """The tool point's height over object ``name``'s centre when grasped (m): the
@@ -250,11 +252,15 @@ class DrinkTask(PickUpTask):
         return drink_pose(self.mouth, self.face, name, self.grasp_offset(name), self.rim_gap_m)
 
     def fixed_obstacles(self) -> np.ndarray:
-        return self.person_obstacles()
+        return self._person_rows  # the env copies them into the observation's rows
 
     def person_obstacles(self) -> np.ndarray:
         """The person's obstacle rows (2, 5): the head (a sphere: a capsule of zero
-        length) and the torso (``jaco_env.obstacles`` rows)."""
+        length) and the torso (``jaco_env.obstacles`` rows); a copy."""
+        return self._person_rows.copy()
+
+    def _person_rows_now(self) -> np.ndarray:
+        """:meth:`person_obstacles` of the person where it is (once per reset)."""
         back = -TORSO_BACK_M * self.face  # behind the head's centre
         x, y = self.head[0] + back[0], self.head[1] + back[1]
         z = self.head[2]
@@ -313,21 +319,10 @@ class DrinkTask(PickUpTask):
 
     def _rim(self, name: str) -> tuple[float, float, float]:
         """:meth:`rim_point` in plain floats (every step, for each candidate)."""
-        radius, height = RIMS[name]
         d = self.env.data
         b = self.env.scene.body_id[name]
         _, _, ax, _, _, ay, _, _, az = d.xmat[b].tolist()  # the body's z axis
-        px, py, pz = d.xpos[b].tolist()
-        cx, cy, cz = px + height * ax, py + height * ay, pz + height * az
-        mx, my, mz = self._mouth
-        tx, ty, tz = mx - cx, my - cy, mz - cz
-        along = tx * ax + ty * ay + tz * az
-        tx, ty, tz = tx - along * ax, ty - along * ay, tz - along * az
-        n = math.sqrt(tx * tx + ty * ty + tz * tz)
-        if n < 1e-9:
-            return cx, cy, cz
-        k = radius / n
-        return cx + k * tx, cy + k * ty, cz + k * tz
+        return rim_point(d.xpos[b].tolist(), (ax, ay, az), self._mouth, name)
 
     def _person_contacts(self) -> tuple[bool, set[str]]:
         """Whether an arm geom touches the person, and the objects that touch it away

@@ -67,6 +67,25 @@ def drink_pose(
     return np.concatenate([pos, mat_to_quat(side_grasp_rotation(yaw))])
 
 
+def rim_point(centre, axis, mouth, name: str) -> tuple[float, float, float]:
+    """The rim point of object ``name`` (one of :data:`RIMS`) whose body centre is
+    ``centre`` (3,) and upright axis ``axis`` (3,, unit): the point of its top circle
+    nearest ``mouth`` (3,). Plain floats: the task runs it every step."""
+    radius, height = RIMS[name]
+    px, py, pz = (float(v) for v in centre)
+    ax, ay, az = (float(v) for v in axis)
+    mx, my, mz = (float(v) for v in mouth)
+    cx, cy, cz = px + height * ax, py + height * ay, pz + height * az
+    tx, ty, tz = mx - cx, my - cy, mz - cz
+    along = tx * ax + ty * ay + tz * az
+    tx, ty, tz = tx - along * ax, ty - along * ay, tz - along * az
+    n = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if n < 1e-9:
+        return cx, cy, cz
+    k = radius / n
+    return cx + k * tx, cy + k * ty, cz + k * tz
+
+
 __all__ = [
     "DRINK_SCENE_XML",
     "DRINK_TURN_RAD",
@@ -82,4 +101,5 @@ __all__ = [
     "TORSO_TOP_M",
     "drink_pose",
     "face_direction",
+    "rim_point",
 ]

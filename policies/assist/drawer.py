@@ -53,7 +53,7 @@ import numpy as np
 from jaco_env.kinematics import quat_z_axis
 from jaco_env.robot import STATE_LAYOUT
 from jaco_env.tasks.pickup_scene import is_grasp
-from policies.assist.grasping import at_grasp
+from policies.assist.grasping import at_grasp, expert_nmpc
 from policies.core.observation import finite_entry, obstacle_rows, require_keys
 from policies.core.policy import Policy
 from policies.core.references import approach_target
@@ -170,14 +170,7 @@ class DrawerExpert(Policy):
         expert: NMPCExpert | None = None,
     ):
         self.config = config if config is not None else DrawerConfig()
-        if expert is None:
-            expert = NMPCExpert(nmpc_config or NMPCConfig(control_dt_s=control_dt))
-        if abs(expert.config.control_dt_s - control_dt) > 1e-9:
-            raise ValueError(
-                f"the NMPC runs at control_dt_s={expert.config.control_dt_s}, "
-                f"the env at {control_dt}"
-            )
-        self.expert = expert
+        self.expert = expert = expert_nmpc(control_dt, nmpc_config, expert)
         self.dt = float(control_dt)
         self._approach_mode = self.config.approach_mode or expert.config.default_mode
         self.reset()

@@ -6,9 +6,9 @@ other objects and the person's head and torso) on throughout.
 :class:`DrinkExpert` drives one episode at a time; its phases, each a reference for the
 one NMPC (:class:`policies.nmpc.NMPCExpert`):
 
-- ``approach``, ``close``, ``lift``: :class:`policies.assist.grasping.PickUpExpert`'s;
-  the carry starts once the cup is up at the carry height (its base
-  ``carry_clearance_m`` over the tallest other object,
+- ``approach``, ``close``: :class:`policies.assist.grasping.PickUpExpert`'s;
+- ``lift``: straight up from where the grasp closed, until the cup is up at the carry
+  height (its base ``carry_clearance_m`` over the tallest other object,
   :func:`policies.assist.placing.carry_height`);
 - ``carry``: the drink pose (:func:`jaco_env.tasks.drink.drink_pose`, the cup's rim
   ``rim_gap_m`` in front of the mouth) drawn back ``stand_off_m`` along the face's
@@ -42,7 +42,8 @@ import numpy as np
 
 from jaco_env.kinematics import quat_angle
 from jaco_env.robot import STATE_LAYOUT
-from jaco_env.tasks.drink import HEAD_RADIUS_M, PERSON_ROWS, RIMS, drink_pose
+from jaco_env.tasks.drink import HEAD_RADIUS_M, PERSON_ROWS, drink_pose
+from jaco_env.tasks.drink_scene import rim_point
 from jaco_env.tasks.pickup_scene import is_grasp
 from policies.assist.grasping import PickUpConfig, PickUpExpert
 from policies.assist.placing import PlaceConfig, _without_held, carry_height
@@ -60,7 +61,7 @@ from policies.nmpc import ModeWeights, NMPCConfig, NMPCExpert
 __all__ = ["DRINK_PHASES", "UPRIGHT_WEIGHTS", "DrinkConfig", "DrinkExpert"]
 
 #: The weights of the lift, the carry and the offer: ``autonomous_fast``'s with the
-#: orientation's ten times heavier, so that the NMPC keeps the cup upright rather than
+#: orientation's a hundred times heavier, so that the NMPC keeps the cup upright rather than
 #: trade its tilt for position (with the preset's weights the hand tilted up to 9 deg
 #: where the obstacle rows bent the carry's path, tuning seed 300009).
 UPRIGHT_WEIGHTS = ModeWeights.from_blocks(1.0, 100.0, 2e-2, 5e-3, 1e-4, 1.0, 100.0)
@@ -109,7 +110,8 @@ class DrinkConfig:
     near_face_speed_mps: float = NEAR_FACE_SPEED_MPS
     """... at this (m/s; the task's bound is 0.1)."""
     drop_height_m: float = 0.02
-    """A grasp lost with the cup below this lift (m) ends in ``lost``."""
+    """A grasp lost with the cup below this lift (m): the pick starts over in the lift,
+    and it ends in ``lost`` later."""
     finger_velocity_radps: float = 1.0
     """Finger command while holding (+) and opening (-), rad/s."""
 
@@ -327,13 +329,8 @@ class DrinkExpert(Policy):
 
     def _rim_gap(self, observation) -> float:
         """The rim point's distance (m) from the mouth, the cup taken upright at
-        ``object_pose``."""
-        radius, height = RIMS[self.config.object_name]
+        ``object_pose`` (:func:`jaco_env.tasks.drink_scene.rim_point`)."""
         mouth = np.asarray(observation["mouth"], dtype=float).reshape(3)
-        top = np.asarray(observation["object_pose"], dtype=float).reshape(7)[:3].copy()
-        top[2] += height
-        flat = mouth - top
-        flat[2] = 0.0
-        n = float(np.linalg.norm(flat))
-        rim = top if n < 1e-9 else top + radius * flat / n
-        return float(np.linalg.norm(rim - mouth))
+        centre = np.asarray(observation["object_pose"], dtype=float).reshape(7)[:3]
+        rim = rim_point(centre, (0.0, 0.0, 1.0), mouth, self.config.object_name)
+        return float(np.linalg.norm(np.asarray(rim) - mouth))

@@ -38,7 +38,7 @@ from policies.core.references import approach_target
 from policies.nmpc import NMPCConfig, NMPCExpert, NMPCRecord
 from policies.nmpc.obstacles import GRASP_FINGERS_OPEN_RAD
 
-__all__ = ["PHASES", "PickUpConfig", "PickUpExpert", "PickUpRecord"]
+__all__ = ["PHASES", "PickUpConfig", "PickUpExpert", "PickUpRecord", "expert_nmpc"]
 
 #: The phases, in task order.
 PHASES = ("approach", "close", "lift", "hold")
@@ -130,6 +130,24 @@ class PickUpRecord:
     """The NMPC's record of the same call."""
 
 
+def expert_nmpc(
+    control_dt: float, nmpc_config: NMPCConfig | None = None, expert: NMPCExpert | None = None
+) -> NMPCExpert:
+    """The NMPC an expert phase machine drives: ``expert`` if given, else a new one of
+    ``nmpc_config`` (default ``NMPCConfig()`` at ``control_dt``).
+
+    Raises:
+        ValueError: the NMPC's ``control_dt_s`` is not ``control_dt``.
+    """
+    if expert is None:
+        expert = NMPCExpert(nmpc_config or NMPCConfig(control_dt_s=control_dt))
+    if abs(expert.config.control_dt_s - control_dt) > 1e-9:
+        raise ValueError(
+            f"the NMPC runs at control_dt_s={expert.config.control_dt_s}, the env at {control_dt}"
+        )
+    return expert
+
+
 class PickUpExpert(Policy):
     """Autonomous pick-up with the NMPC (SB3 ``predict``), one episode at a time.
 
@@ -149,15 +167,7 @@ class PickUpExpert(Policy):
         expert: NMPCExpert | None = None,
     ):
         self.config = config if config is not None else PickUpConfig()
-        if expert is None:
-            nmpc_config = nmpc_config or NMPCConfig(control_dt_s=control_dt)
-            expert = NMPCExpert(nmpc_config)
-        if abs(expert.config.control_dt_s - control_dt) > 1e-9:
-            raise ValueError(
-                f"the NMPC runs at control_dt_s={expert.config.control_dt_s}, "
-                f"the env at {control_dt}"
-            )
-        self.expert = expert
+        self.expert = expert = expert_nmpc(control_dt, nmpc_config, expert)
         self.dt = float(control_dt)
         self._approach_mode = self.config.approach_mode or expert.config.default_mode
         self.reset()

@@ -19,7 +19,7 @@ import numpy as np
 from jaco_env.users.joystick import Mode
 from policies.core.homing import Homing
 from policies.core.observation import ParsedObservation, parse_observation
-from policies.core.person import cap_near_face, with_person_margin
+from policies.core.person import guard_person
 from policies.core.policy import Policy
 from policies.core.references import ApproachConfig, HoldReference, approach_target
 from policies.nmpc.expert import homing_velocity_change
@@ -75,8 +75,7 @@ class _NMPCSide(Policy):
         (:mod:`policies.core.person`); records its times."""
         rows = obs.obstacles
         if obs.mouth is not None:
-            cap_near_face(self.expert, obs.ee_pos, rows)
-            rows = with_person_margin(rows)
+            rows = guard_person(self.expert, obs.ee_pos, rows)
         u = self.expert.solve(
             obs.qpos,
             target,

@@ -20,6 +20,7 @@ __all__ = [
     "NEAR_FACE_ZONE_M",
     "PERSON_MARGIN_M",
     "cap_near_face",
+    "guard_person",
     "head_centre",
     "with_person_margin",
 ]
@@ -33,6 +34,13 @@ NEAR_FACE_SPEED_MPS = 0.07
 #: NMPC's 1 cm alone the first wrist link grazed the head in a carry that turned the
 #: hand beside it, tuning seed 300031).
 PERSON_MARGIN_M = 0.02
+
+
+def guard_person(expert, ee_pos: np.ndarray, rows: np.ndarray | None) -> np.ndarray | None:
+    """Both for one solve of ``expert`` near a person: the speed cap at ``ee_pos``
+    (:func:`cap_near_face`) and the rows to hand it (:func:`with_person_margin`)."""
+    cap_near_face(expert, ee_pos, rows)
+    return with_person_margin(rows)
 
 
 def with_person_margin(rows: np.ndarray | None, margin_m: float = PERSON_MARGIN_M):

@@ -170,8 +170,8 @@ class NMPCExpert(RebuiltOnUnpickle, ObstacleHandling, SB3Predict):
 
     def cap_ee_speed(self, v_max_mps: float | None) -> None:
         """Cap the applied command's EE linear speed at ``v_max_mps`` (m/s; under the
-        configured limit) from the next ``solve`` on, e.g. near a person's face; None:
-        the configured limit again (ValueError: not a positive number)."""
+        configured limit) from the next ``solve`` on (not kept by ``reset`` or a pickle),
+        e.g. near a face; None: the configured limit (ValueError: not positive)."""
         self._command_filter.cap_linear(v_max_mps)
 
     @property

@@ -251,8 +251,8 @@ class ObstacleHandling:
     def _write_person(self, block: np.ndarray) -> None:
         """Write the person's rows (``observe_obstacles``) to the last slots of the
         obstacle ``block``, whole (every arm point kept out), empty ones inactive."""
-        person = getattr(self, "_person_rows", None)
-        if person is None or person.shape[0] == 0:
+        person = self._person_rows  # set by clear_obstacles in the expert's __init__
+        if person.shape[0] == 0:
             return
         n = block.shape[0]
         for i, row in enumerate(person, start=n - person.shape[0]):
